@@ -1,0 +1,15 @@
+//! # binpick
+//!
+//! The pipeline that turns what a bin-picking cell sees into the next pick, and the `binpick`
+//! command line. So far it exposes the cloud stage; segmentation, pose and grasp stages join as
+//! their crates land.
+//!
+//! ```
+//! use binpick::cloud::{PointCloud, Point, filter::{passthrough, PassThrough}, Axis};
+//! let c = PointCloud::from_points(vec![Point::new(0.0, 0.0, 0.5), Point::new(0.0, 0.0, 2.0)]);
+//! let near = passthrough(&c, &PassThrough { axis: Axis::Z, min: 0.0, max: 1.0, negative: false })?;
+//! assert_eq!(near.len(), 1);
+//! # Ok::<(), binpick::cloud::CloudError>(())
+//! ```
+
+pub use binpick_cloud as cloud;

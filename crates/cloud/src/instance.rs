@@ -1,0 +1,257 @@
+//! Instance handling from paper 2 (Cordeiro et al. 2022, Algorithm 2): given an instance-id
+//! image aligned with an organized cloud, pick the instance closest to the sensor and crop its
+//! points.
+//!
+//! Closeness is the mean `z` of the valid points (finite, `z > 0`) in a `(2r+1)²` pixel window
+//! centred on each instance's bounding-box centre (`r = 8` in the paper). Rules, each tested:
+//! - the box centre is `((min + max) / 2)` in integer pixels, per axis, of the inclusive box;
+//! - the window is clipped to the image;
+//! - an instance whose window holds no valid point has no depth and is never chosen;
+//! - the smallest mean `z` wins; equal means go to the smaller instance id;
+//! - no instance with a depth gives `None` ("nothing to pick"), not an error.
+
+use serde::{Deserialize, Serialize};
+
+use crate::cloud::{OrganizedCloud, PointCloud, is_finite};
+use crate::error::{CloudError, Result};
+
+/// A per-pixel instance-id image: 0 is background, `1..` are instances. Row-major.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InstanceImage {
+    width: usize,
+    height: usize,
+    ids: Vec<u32>,
+}
+
+impl InstanceImage {
+    /// Wraps row-major ids; `ids.len()` must be `width * height`.
+    pub fn new(width: usize, height: usize, ids: Vec<u32>) -> Result<Self> {
+        if width.checked_mul(height) != Some(ids.len()) {
+            return Err(CloudError::SizeMismatch {
+                what: "instance image (width*height)",
+                expected: ids.len(),
+                got: width.saturating_mul(height),
+            });
+        }
+        Ok(InstanceImage { width, height, ids })
+    }
+
+    /// Builds an id image from binary masks (row-major, `width * height` each): mask `i` gets id
+    /// `i + 1`. Where masks overlap, the earlier mask wins (pass them best-scored first).
+    pub fn from_masks(width: usize, height: usize, masks: &[&[bool]]) -> Result<Self> {
+        let n = width.checked_mul(height).ok_or_else(|| {
+            CloudError::param("width*height", format!("{width}x{height}"), "overflows")
+        })?;
+        let mut ids = vec![0u32; n];
+        for (mi, m) in masks.iter().enumerate() {
+            if m.len() != n {
+                return Err(CloudError::SizeMismatch {
+                    what: "mask",
+                    expected: n,
+                    got: m.len(),
+                });
+            }
+            let id = u32::try_from(mi + 1)
+                .map_err(|_| CloudError::param("masks", masks.len(), "too many masks"))?;
+            for (d, &on) in ids.iter_mut().zip(m.iter()) {
+                if on && *d == 0 {
+                    *d = id;
+                }
+            }
+        }
+        Ok(InstanceImage { width, height, ids })
+    }
+
+    /// Columns.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Rows.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// Row-major ids.
+    pub fn ids(&self) -> &[u32] {
+        &self.ids
+    }
+
+    /// Bounding boxes of every instance present, ascending by id.
+    pub fn boxes(&self) -> Vec<InstanceBox> {
+        let mut map: std::collections::BTreeMap<u32, InstanceBox> = Default::default();
+        for (i, &id) in self.ids.iter().enumerate() {
+            if id == 0 {
+                continue;
+            }
+            let (c, r) = (i % self.width, i / self.width);
+            let b = map.entry(id).or_insert(InstanceBox {
+                id,
+                min_col: c,
+                min_row: r,
+                max_col: c,
+                max_row: r,
+                pixels: 0,
+            });
+            b.min_col = b.min_col.min(c);
+            b.max_col = b.max_col.max(c);
+            b.min_row = b.min_row.min(r);
+            b.max_row = b.max_row.max(r);
+            b.pixels += 1;
+        }
+        map.into_values().collect()
+    }
+}
+
+/// An instance's inclusive pixel bounding box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct InstanceBox {
+    /// Instance id.
+    pub id: u32,
+    /// Leftmost column.
+    pub min_col: usize,
+    /// Top row.
+    pub min_row: usize,
+    /// Rightmost column (inclusive).
+    pub max_col: usize,
+    /// Bottom row (inclusive).
+    pub max_row: usize,
+    /// Pixels of the instance.
+    pub pixels: usize,
+}
+
+impl InstanceBox {
+    /// The box centre `(col, row)`, rounded down.
+    pub fn centre(&self) -> (usize, usize) {
+        (
+            (self.min_col + self.max_col) / 2,
+            (self.min_row + self.max_row) / 2,
+        )
+    }
+}
+
+/// Parameters of the closest-instance choice.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ClosestInstance {
+    /// Window half-size `r`: the window is `(2r+1)²` pixels. The paper uses 8.
+    pub window_radius: usize,
+    /// Count only window pixels that belong to the instance itself. The paper counts every
+    /// pixel of the window (`false`), which can measure the background when the box centre
+    /// falls off a concave object.
+    pub same_instance_only: bool,
+}
+
+impl Default for ClosestInstance {
+    fn default() -> Self {
+        ClosestInstance {
+            window_radius: 8,
+            same_instance_only: false,
+        }
+    }
+}
+
+/// An instance's depth as Algorithm 2 measures it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct InstanceDepth {
+    /// Instance id.
+    pub id: u32,
+    /// Box centre `(col, row)`.
+    pub centre: (usize, usize),
+    /// Mean `z` of the valid window points, metres; `None` when the window had none.
+    pub mean_z: Option<f32>,
+    /// Valid points in the window.
+    pub valid: usize,
+}
+
+fn check_shapes(cloud: &OrganizedCloud, ids: &InstanceImage) -> Result<()> {
+    if cloud.width() != ids.width || cloud.height() != ids.height {
+        return Err(CloudError::param(
+            "instance image",
+            format!("{}x{}", ids.width, ids.height),
+            format!(
+                "must match the organized cloud's {}x{}",
+                cloud.width(),
+                cloud.height()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The window depth of every instance, ascending by id.
+pub fn instance_depths(
+    cloud: &OrganizedCloud,
+    ids: &InstanceImage,
+    params: &ClosestInstance,
+) -> Result<Vec<InstanceDepth>> {
+    check_shapes(cloud, ids)?;
+    let (w, h) = (ids.width, ids.height);
+    let r = params.window_radius;
+    Ok(ids
+        .boxes()
+        .iter()
+        .map(|b| {
+            let (cc, cr) = b.centre();
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for row in cr.saturating_sub(r)..(cr + r + 1).min(h) {
+                for col in cc.saturating_sub(r)..(cc + r + 1).min(w) {
+                    let i = row * w + col;
+                    if params.same_instance_only && ids.ids[i] != b.id {
+                        continue;
+                    }
+                    let p = cloud.cloud().points[i];
+                    if is_finite(&p) && p.z > 0.0 {
+                        sum += p.z as f64;
+                        n += 1;
+                    }
+                }
+            }
+            InstanceDepth {
+                id: b.id,
+                centre: (cc, cr),
+                mean_z: (n > 0).then(|| (sum / n as f64) as f32),
+                valid: n,
+            }
+        })
+        .collect())
+}
+
+/// The instance closest to the sensor (see the module doc for the rules), or `None`.
+pub fn closest_instance(
+    cloud: &OrganizedCloud,
+    ids: &InstanceImage,
+    params: &ClosestInstance,
+) -> Result<Option<InstanceDepth>> {
+    Ok(rank_by_depth(instance_depths(cloud, ids, params)?)
+        .into_iter()
+        .next())
+}
+
+/// Instances with a depth, closest first (ties by id): the order in which a picker tries them.
+pub fn rank_by_depth(mut d: Vec<InstanceDepth>) -> Vec<InstanceDepth> {
+    d.retain(|x| x.mean_z.is_some());
+    d.sort_by(|a, b| {
+        a.mean_z
+            .unwrap_or(f32::INFINITY)
+            .total_cmp(&b.mean_z.unwrap_or(f32::INFINITY))
+            .then(a.id.cmp(&b.id))
+    });
+    d
+}
+
+/// The valid (finite) points of instance `id`, in row-major pixel order, with their pixel
+/// indices. An id absent from the image gives an empty cloud.
+pub fn crop_instance(
+    cloud: &OrganizedCloud,
+    ids: &InstanceImage,
+    id: u32,
+) -> Result<(PointCloud, Vec<usize>)> {
+    check_shapes(cloud, ids)?;
+    let pix: Vec<usize> = ids
+        .ids
+        .iter()
+        .enumerate()
+        .filter(|&(i, &v)| v == id && is_finite(&cloud.cloud().points[i]))
+        .map(|(i, _)| i)
+        .collect();
+    Ok((cloud.cloud().select(&pix), pix))
+}

@@ -1,0 +1,687 @@
+//! PCD (PCL's point cloud format) reading and writing: `ascii`, `binary` and
+//! `binary_compressed` (LZF), versions 0.6 and 0.7.
+//!
+//! Understood fields: `x y z`, `normal_x normal_y normal_z`, `curvature`, `intensity`, and
+//! `rgb`/`rgba` (packed 0xAARRGGBB in 4 bytes, as `F` or `U`). Other fields (`label`, `_`
+//! padding, ...) are read past and reported by [`PcdHeader::fields`]. Scalar types `I`/`U` of 1,
+//! 2, 4, 8 bytes and `F` of 4 or 8 bytes; `COUNT` > 1 is read past for unknown fields and
+//! refused for known ones.
+
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::Vector3;
+
+use crate::cloud::{Point, PointCloud};
+use crate::error::{CloudError, Result};
+
+/// PCD data encodings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PcdEncoding {
+    /// Text, one point a line.
+    Ascii,
+    /// Raw little-endian records, one per point.
+    Binary,
+    /// LZF-compressed, field-major (struct of arrays).
+    BinaryCompressed,
+}
+
+/// A PCD header's facts, as read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PcdHeader {
+    /// Field names in file order.
+    pub fields: Vec<String>,
+    /// Grid columns (points for an unorganized cloud).
+    pub width: usize,
+    /// Grid rows (1 for an unorganized cloud).
+    pub height: usize,
+    /// Number of points (`width * height`).
+    pub points: usize,
+    /// The data encoding.
+    pub encoding: PcdEncoding,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct FieldSpec {
+    size: usize,
+    kind: u8, // b'F', b'I', b'U'
+    count: usize,
+    offset: usize,
+    role: Role,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Role {
+    X,
+    Y,
+    Z,
+    Nx,
+    Ny,
+    Nz,
+    Curvature,
+    Intensity,
+    Rgb,
+    Other,
+}
+
+fn role_of(name: &str) -> Role {
+    match name {
+        "x" => Role::X,
+        "y" => Role::Y,
+        "z" => Role::Z,
+        "normal_x" => Role::Nx,
+        "normal_y" => Role::Ny,
+        "normal_z" => Role::Nz,
+        "curvature" => Role::Curvature,
+        "intensity" => Role::Intensity,
+        "rgb" | "rgba" => Role::Rgb,
+        _ => Role::Other,
+    }
+}
+
+/// Reads a PCD file: the cloud (NaN points kept) and its header.
+pub fn read_pcd(path: impl AsRef<Path>) -> Result<(PointCloud, PcdHeader)> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| CloudError::io(path, e))?;
+    parse_pcd(&bytes, path)
+}
+
+/// Parses PCD bytes; `path` is used in error messages only.
+pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<(PointCloud, PcdHeader)> {
+    let ferr = |line: Option<usize>, msg: String| CloudError::format(path, line, msg);
+    // Header: text lines until and including DATA.
+    let mut pos = 0usize;
+    let mut lineno = 0usize;
+    let mut fields: Option<Vec<String>> = None;
+    let mut sizes: Option<Vec<usize>> = None;
+    let mut types: Option<Vec<u8>> = None;
+    let mut counts: Option<Vec<usize>> = None;
+    let (mut width, mut height, mut npoints) = (None, None, None);
+    let encoding;
+    loop {
+        if pos >= bytes.len() {
+            return Err(ferr(
+                Some(lineno),
+                "header ends before its DATA line (not a PCD file, or truncated)".into(),
+            ));
+        }
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map(|e| pos + e)
+            .unwrap_or(bytes.len());
+        let raw = &bytes[pos..end];
+        pos = (end + 1).min(bytes.len());
+        lineno += 1;
+        let line = std::str::from_utf8(raw)
+            .map_err(|_| ferr(Some(lineno), "header line is not text".into()))?;
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let mut toks = line.split_whitespace();
+        let key = toks.next().unwrap_or_default().to_ascii_uppercase();
+        let rest: Vec<&str> = toks.collect();
+        let parse_usizes = |what: &str| -> Result<Vec<usize>> {
+            rest.iter()
+                .map(|t| {
+                    t.parse::<usize>().map_err(|_| {
+                        ferr(
+                            Some(lineno),
+                            format!("{what}: `{t}` is not a non-negative integer"),
+                        )
+                    })
+                })
+                .collect()
+        };
+        let one = |what: &str| -> Result<usize> {
+            match parse_usizes(what)?.as_slice() {
+                [v] => Ok(*v),
+                _ => Err(ferr(
+                    Some(lineno),
+                    format!("{what} needs exactly one value"),
+                )),
+            }
+        };
+        match key.as_str() {
+            "VERSION" | "VIEWPOINT" => {}
+            "FIELDS" | "COLUMNS" => fields = Some(rest.iter().map(|s| s.to_string()).collect()),
+            "SIZE" => sizes = Some(parse_usizes("SIZE")?),
+            "TYPE" => {
+                let mut t = Vec::new();
+                for s in &rest {
+                    match *s {
+                        "F" | "I" | "U" => t.push(s.as_bytes()[0]),
+                        other => {
+                            return Err(ferr(
+                                Some(lineno),
+                                format!("TYPE `{other}` is not one of F, I, U"),
+                            ));
+                        }
+                    }
+                }
+                types = Some(t);
+            }
+            "COUNT" => counts = Some(parse_usizes("COUNT")?),
+            "WIDTH" => width = Some(one("WIDTH")?),
+            "HEIGHT" => height = Some(one("HEIGHT")?),
+            "POINTS" => npoints = Some(one("POINTS")?),
+            "DATA" => {
+                encoding = match rest.first().map(|s| s.to_ascii_lowercase()).as_deref() {
+                    Some("ascii") => PcdEncoding::Ascii,
+                    Some("binary") => PcdEncoding::Binary,
+                    Some("binary_compressed") => PcdEncoding::BinaryCompressed,
+                    other => {
+                        return Err(ferr(
+                            Some(lineno),
+                            format!(
+                                "DATA `{}` is not ascii, binary or binary_compressed",
+                                other.unwrap_or("")
+                            ),
+                        ));
+                    }
+                };
+                break;
+            }
+            other => {
+                return Err(ferr(
+                    Some(lineno),
+                    format!("unknown header keyword `{other}`"),
+                ));
+            }
+        }
+    }
+    let fields = fields.ok_or_else(|| ferr(None, "header has no FIELDS line".into()))?;
+    let nf = fields.len();
+    let sizes = sizes.ok_or_else(|| ferr(None, "header has no SIZE line".into()))?;
+    let types = types.ok_or_else(|| ferr(None, "header has no TYPE line".into()))?;
+    let counts = counts.unwrap_or_else(|| vec![1; nf]);
+    if sizes.len() != nf || types.len() != nf || counts.len() != nf {
+        return Err(ferr(
+            None,
+            format!(
+                "FIELDS has {nf} entries but SIZE has {}, TYPE {}, COUNT {}",
+                sizes.len(),
+                types.len(),
+                counts.len()
+            ),
+        ));
+    }
+    let width = width.ok_or_else(|| ferr(None, "header has no WIDTH line".into()))?;
+    let height = height.unwrap_or(1);
+    let grid = width
+        .checked_mul(height)
+        .ok_or_else(|| ferr(None, format!("WIDTH {width} x HEIGHT {height} overflows")))?;
+    let npoints = npoints.unwrap_or(grid);
+    if npoints != grid {
+        return Err(ferr(
+            None,
+            format!("POINTS {npoints} does not equal WIDTH {width} x HEIGHT {height} = {grid}"),
+        ));
+    }
+    let mut specs = Vec::with_capacity(nf);
+    let mut offset = 0usize;
+    for i in 0..nf {
+        let (size, kind, count) = (sizes[i], types[i], counts[i]);
+        let ok = match kind {
+            b'F' => size == 4 || size == 8,
+            _ => matches!(size, 1 | 2 | 4 | 8),
+        };
+        if !ok {
+            return Err(ferr(
+                None,
+                format!(
+                    "field `{}`: TYPE {} with SIZE {size} is not a valid scalar",
+                    fields[i], kind as char
+                ),
+            ));
+        }
+        if count == 0 {
+            return Err(ferr(None, format!("field `{}` has COUNT 0", fields[i])));
+        }
+        let role = role_of(&fields[i]);
+        if role != Role::Other && count != 1 {
+            return Err(ferr(
+                None,
+                format!(
+                    "field `{}` has COUNT {count}; binpick reads it only as a scalar",
+                    fields[i]
+                ),
+            ));
+        }
+        if role == Role::Rgb && size != 4 {
+            return Err(ferr(
+                None,
+                format!(
+                    "field `{}` must be 4 bytes (packed colour), not {size}",
+                    fields[i]
+                ),
+            ));
+        }
+        specs.push(FieldSpec {
+            size,
+            kind,
+            count,
+            offset,
+            role,
+        });
+        offset = size
+            .checked_mul(count)
+            .and_then(|b| offset.checked_add(b))
+            .ok_or_else(|| ferr(None, "point record size overflows".into()))?;
+    }
+    let point_size = offset;
+    for (r, n) in [(Role::X, "x"), (Role::Y, "y"), (Role::Z, "z")] {
+        if !specs.iter().any(|s| s.role == r) {
+            return Err(ferr(None, format!("FIELDS has no `{n}`")));
+        }
+    }
+    let header = PcdHeader {
+        fields: fields.clone(),
+        width,
+        height,
+        points: npoints,
+        encoding,
+    };
+    let body = &bytes[pos..];
+    let cloud = match encoding {
+        PcdEncoding::Ascii => read_ascii(body, &specs, npoints, lineno, path)?,
+        PcdEncoding::Binary => {
+            let need = npoints
+                .checked_mul(point_size)
+                .ok_or_else(|| ferr(None, "data size overflows".into()))?;
+            if body.len() < need {
+                return Err(ferr(
+                    None,
+                    format!(
+                        "binary data is truncated: {npoints} points x {point_size} bytes = {need} bytes expected, {} present",
+                        body.len()
+                    ),
+                ));
+            }
+            decode_records(&body[..need], &specs, npoints, |s, i| {
+                i * point_size + s.offset
+            })
+        }
+        PcdEncoding::BinaryCompressed => {
+            if body.len() < 8 {
+                return Err(ferr(
+                    None,
+                    "binary_compressed data is truncated before its two size words".into(),
+                ));
+            }
+            let csize = u32::from_le_bytes([body[0], body[1], body[2], body[3]]) as usize;
+            let usize_ = u32::from_le_bytes([body[4], body[5], body[6], body[7]]) as usize;
+            let need = npoints
+                .checked_mul(point_size)
+                .ok_or_else(|| ferr(None, "data size overflows".into()))?;
+            if usize_ != need {
+                return Err(ferr(
+                    None,
+                    format!(
+                        "binary_compressed: uncompressed size {usize_} bytes does not match {npoints} points x {point_size} bytes = {need}"
+                    ),
+                ));
+            }
+            if body.len() - 8 < csize {
+                return Err(ferr(
+                    None,
+                    format!(
+                        "binary_compressed data is truncated: {csize} compressed bytes declared, {} present",
+                        body.len() - 8
+                    ),
+                ));
+            }
+            let raw = if npoints == 0 {
+                Vec::new()
+            } else {
+                super::lzf::decompress(&body[8..8 + csize], need)
+                    .map_err(|m| ferr(None, format!("binary_compressed: {m}")))?
+            };
+            // Field-major layout: each field's values for all points, one after another.
+            let mut starts = Vec::with_capacity(specs.len());
+            let mut acc = 0usize;
+            for s in &specs {
+                starts.push(acc);
+                acc += s.size * s.count * npoints;
+            }
+            let specs2: Vec<FieldSpec> = specs
+                .iter()
+                .zip(&starts)
+                .map(|(s, &st)| FieldSpec { offset: st, ..*s })
+                .collect();
+            decode_records(&raw, &specs2, npoints, |s, i| {
+                s.offset + i * s.size * s.count
+            })
+        }
+    };
+    Ok((cloud, header))
+}
+
+fn scalar(bytes: &[u8], kind: u8, size: usize) -> f64 {
+    let mut b = [0u8; 8];
+    b[..size].copy_from_slice(&bytes[..size]);
+    match (kind, size) {
+        (b'F', 4) => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+        (b'F', _) => f64::from_le_bytes(b),
+        (b'U', 1) => b[0] as f64,
+        (b'U', 2) => u16::from_le_bytes([b[0], b[1]]) as f64,
+        (b'U', 4) => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+        (b'U', _) => u64::from_le_bytes(b) as f64,
+        (_, 1) => b[0] as i8 as f64,
+        (_, 2) => i16::from_le_bytes([b[0], b[1]]) as f64,
+        (_, 4) => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+        _ => i64::from_le_bytes(b) as f64,
+    }
+}
+
+fn unpack_rgb(bytes: &[u8]) -> [u8; 3] {
+    // 0x00RRGGBB little-endian: bytes are B, G, R, A.
+    [bytes[2], bytes[1], bytes[0]]
+}
+
+struct Builder {
+    cloud: PointCloud,
+}
+
+impl Builder {
+    fn new(specs: &[FieldSpec], n: usize) -> Self {
+        let has = |r: Role| specs.iter().any(|s| s.role == r);
+        let mut cloud = PointCloud {
+            points: Vec::with_capacity(n),
+            ..Default::default()
+        };
+        if has(Role::Nx) && has(Role::Ny) && has(Role::Nz) {
+            cloud.normals = Some(Vec::with_capacity(n));
+        }
+        if has(Role::Curvature) {
+            cloud.curvature = Some(Vec::with_capacity(n));
+        }
+        if has(Role::Intensity) {
+            cloud.intensity = Some(Vec::with_capacity(n));
+        }
+        if has(Role::Rgb) {
+            cloud.colors = Some(Vec::with_capacity(n));
+        }
+        Builder { cloud }
+    }
+}
+
+fn decode_records(
+    data: &[u8],
+    specs: &[FieldSpec],
+    n: usize,
+    at: impl Fn(&FieldSpec, usize) -> usize,
+) -> PointCloud {
+    let mut b = Builder::new(specs, n);
+    for i in 0..n {
+        let (mut p, mut nrm) = ([f32::NAN; 3], [f32::NAN; 3]);
+        for s in specs {
+            let o = at(s, i);
+            let v = &data[o..o + s.size];
+            match s.role {
+                Role::X => p[0] = scalar(v, s.kind, s.size) as f32,
+                Role::Y => p[1] = scalar(v, s.kind, s.size) as f32,
+                Role::Z => p[2] = scalar(v, s.kind, s.size) as f32,
+                Role::Nx => nrm[0] = scalar(v, s.kind, s.size) as f32,
+                Role::Ny => nrm[1] = scalar(v, s.kind, s.size) as f32,
+                Role::Nz => nrm[2] = scalar(v, s.kind, s.size) as f32,
+                Role::Curvature => {
+                    if let Some(c) = b.cloud.curvature.as_mut() {
+                        c.push(scalar(v, s.kind, s.size) as f32)
+                    }
+                }
+                Role::Intensity => {
+                    if let Some(c) = b.cloud.intensity.as_mut() {
+                        c.push(scalar(v, s.kind, s.size) as f32)
+                    }
+                }
+                Role::Rgb => {
+                    if let Some(c) = b.cloud.colors.as_mut() {
+                        c.push(unpack_rgb(v))
+                    }
+                }
+                Role::Other => {}
+            }
+        }
+        b.cloud.points.push(Point::new(p[0], p[1], p[2]));
+        if let Some(ns) = b.cloud.normals.as_mut() {
+            ns.push(Vector3::new(nrm[0], nrm[1], nrm[2]));
+        }
+    }
+    b.cloud
+}
+
+fn read_ascii(
+    body: &[u8],
+    specs: &[FieldSpec],
+    n: usize,
+    header_lines: usize,
+    path: &Path,
+) -> Result<PointCloud> {
+    let text = std::str::from_utf8(body)
+        .map_err(|_| CloudError::format(path, None, "ascii data is not valid text"))?;
+    let per_point: usize = specs.iter().map(|s| s.count).sum();
+    let mut b = Builder::new(specs, n.min(1 << 24));
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let mut toks: Vec<&str> = Vec::with_capacity(per_point);
+    for i in 0..n {
+        let Some((li, line)) = lines.next() else {
+            return Err(CloudError::format(
+                path,
+                None,
+                format!("ascii data is truncated: POINTS declares {n}, only {i} lines present"),
+            ));
+        };
+        let lineno = header_lines + li + 1;
+        toks.clear();
+        toks.extend(line.split_whitespace());
+        if toks.len() != per_point {
+            return Err(CloudError::format(
+                path,
+                Some(lineno),
+                format!("expected {per_point} values, found {}", toks.len()),
+            ));
+        }
+        let (mut p, mut nrm) = ([f32::NAN; 3], [f32::NAN; 3]);
+        let mut t = 0usize;
+        for s in specs {
+            let tok = toks[t];
+            t += s.count;
+            if s.role == Role::Other {
+                continue;
+            }
+            if s.role == Role::Rgb {
+                // PCL writes packed colour as a float (TYPE F) or an integer (TYPE U).
+                let bits = if s.kind == b'F' {
+                    tok.parse::<f32>().map(f32::to_bits).ok()
+                } else {
+                    tok.parse::<u64>().ok().map(|v| v as u32)
+                };
+                let bits = bits.ok_or_else(|| {
+                    CloudError::format(
+                        path,
+                        Some(lineno),
+                        format!("`{tok}` is not a packed colour"),
+                    )
+                })?;
+                if let Some(c) = b.cloud.colors.as_mut() {
+                    c.push(unpack_rgb(&bits.to_le_bytes()));
+                }
+                continue;
+            }
+            let v: f32 = parse_float(tok).ok_or_else(|| {
+                CloudError::format(path, Some(lineno), format!("`{tok}` is not a number"))
+            })?;
+            match s.role {
+                Role::X => p[0] = v,
+                Role::Y => p[1] = v,
+                Role::Z => p[2] = v,
+                Role::Nx => nrm[0] = v,
+                Role::Ny => nrm[1] = v,
+                Role::Nz => nrm[2] = v,
+                Role::Curvature => {
+                    if let Some(c) = b.cloud.curvature.as_mut() {
+                        c.push(v)
+                    }
+                }
+                Role::Intensity => {
+                    if let Some(c) = b.cloud.intensity.as_mut() {
+                        c.push(v)
+                    }
+                }
+                Role::Rgb | Role::Other => {}
+            }
+        }
+        b.cloud.points.push(Point::new(p[0], p[1], p[2]));
+        if let Some(ns) = b.cloud.normals.as_mut() {
+            ns.push(Vector3::new(nrm[0], nrm[1], nrm[2]));
+        }
+    }
+    Ok(b.cloud)
+}
+
+fn parse_float(tok: &str) -> Option<f32> {
+    match tok {
+        "nan" | "NaN" | "-nan" | "NAN" => Some(f32::NAN),
+        _ => tok.parse::<f32>().ok(),
+    }
+}
+
+/// Writes a PCD file. `organized` gives `(width, height)` for an organized cloud
+/// (`width * height` must equal the number of points); `None` writes `WIDTH n HEIGHT 1`.
+pub fn write_pcd(
+    path: impl AsRef<Path>,
+    cloud: &PointCloud,
+    encoding: PcdEncoding,
+    organized: Option<(usize, usize)>,
+) -> Result<()> {
+    let path = path.as_ref();
+    let bytes = encode_pcd(cloud, encoding, organized)?;
+    std::fs::write(path, bytes).map_err(|e| CloudError::io(path, e))
+}
+
+/// Encodes a cloud as PCD bytes (see [`write_pcd`]).
+pub fn encode_pcd(
+    cloud: &PointCloud,
+    encoding: PcdEncoding,
+    organized: Option<(usize, usize)>,
+) -> Result<Vec<u8>> {
+    cloud.validate()?;
+    let n = cloud.len();
+    let (w, h) = organized.unwrap_or((n, 1));
+    if w.checked_mul(h) != Some(n) {
+        return Err(CloudError::SizeMismatch {
+            what: "organized grid (width*height)",
+            expected: n,
+            got: w.saturating_mul(h),
+        });
+    }
+    // Columns: (name, TYPE, values as f32 bits or u32).
+    let mut names: Vec<&str> = vec!["x", "y", "z"];
+    let mut cols: Vec<Box<dyn Fn(usize) -> u32 + '_>> = vec![
+        Box::new(|i| cloud.points[i].x.to_bits()),
+        Box::new(|i| cloud.points[i].y.to_bits()),
+        Box::new(|i| cloud.points[i].z.to_bits()),
+    ];
+    let mut kinds: Vec<char> = vec!['F'; 3];
+    if let Some(nr) = &cloud.normals {
+        names.extend(["normal_x", "normal_y", "normal_z"]);
+        cols.push(Box::new(move |i| nr[i].x.to_bits()));
+        cols.push(Box::new(move |i| nr[i].y.to_bits()));
+        cols.push(Box::new(move |i| nr[i].z.to_bits()));
+        kinds.extend(['F'; 3]);
+    }
+    if let Some(c) = &cloud.curvature {
+        names.push("curvature");
+        cols.push(Box::new(move |i| c[i].to_bits()));
+        kinds.push('F');
+    }
+    if let Some(c) = &cloud.intensity {
+        names.push("intensity");
+        cols.push(Box::new(move |i| c[i].to_bits()));
+        kinds.push('F');
+    }
+    if let Some(c) = &cloud.colors {
+        names.push("rgb");
+        cols.push(Box::new(move |i| {
+            (c[i][0] as u32) << 16 | (c[i][1] as u32) << 8 | c[i][2] as u32
+        }));
+        kinds.push('U');
+    }
+    let nf = names.len();
+    let mut out = Vec::with_capacity(n * nf * 4 + 256);
+    let join = |v: Vec<String>| v.join(" ");
+    let enc = match encoding {
+        PcdEncoding::Ascii => "ascii",
+        PcdEncoding::Binary => "binary",
+        PcdEncoding::BinaryCompressed => "binary_compressed",
+    };
+    let header = format!(
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {}\nSIZE {}\nTYPE {}\nCOUNT {}\nWIDTH {w}\nHEIGHT {h}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {enc}\n",
+        names.join(" "),
+        join(vec!["4".to_string(); nf]),
+        join(kinds.iter().map(|k| k.to_string()).collect()),
+        join(vec!["1".to_string(); nf]),
+    );
+    out.extend_from_slice(header.as_bytes());
+    match encoding {
+        PcdEncoding::Ascii => {
+            let mut line = String::new();
+            for i in 0..n {
+                line.clear();
+                for (j, col) in cols.iter().enumerate() {
+                    if j > 0 {
+                        line.push(' ');
+                    }
+                    let bits = col(i);
+                    if kinds[j] == 'U' {
+                        line.push_str(&bits.to_string());
+                    } else {
+                        let v = f32::from_bits(bits);
+                        if v.is_nan() {
+                            line.push_str("nan")
+                        } else {
+                            line.push_str(&format!("{v}"))
+                        }
+                    }
+                }
+                line.push('\n');
+                out.extend_from_slice(line.as_bytes());
+            }
+        }
+        PcdEncoding::Binary => {
+            for i in 0..n {
+                for col in &cols {
+                    out.extend_from_slice(&col(i).to_le_bytes());
+                }
+            }
+        }
+        PcdEncoding::BinaryCompressed => {
+            let mut raw = Vec::with_capacity(n * nf * 4);
+            for col in &cols {
+                for i in 0..n {
+                    raw.extend_from_slice(&col(i).to_le_bytes());
+                }
+            }
+            let comp = super::lzf::compress(&raw);
+            let too_big = |v: usize| {
+                CloudError::param(
+                    "points",
+                    n,
+                    format!("binary_compressed data of {v} bytes exceeds the format's 4 GiB limit"),
+                )
+            };
+            let cs = u32::try_from(comp.len()).map_err(|_| too_big(comp.len()))?;
+            let us = u32::try_from(raw.len()).map_err(|_| too_big(raw.len()))?;
+            out.extend_from_slice(&cs.to_le_bytes());
+            out.extend_from_slice(&us.to_le_bytes());
+            out.extend_from_slice(&comp);
+        }
+    }
+    out.flush().ok();
+    Ok(out)
+}
