@@ -1,1 +1,123 @@
-fn main() {}
+//! Criterion benchmarks of the cloud stage: every filter and normal estimation at 100 k and
+//! 2 M points (synthetic organized bin scenes, 400x250 and 1920x1080), plus IO and sampling.
+//! Run: `cargo bench -p binpick-benches --bench cloud`.
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use binpick_benches::bin_scene;
+use binpick_cloud::filter::*;
+use binpick_cloud::io::{PcdEncoding, TriMesh, pcd};
+use binpick_cloud::normals::*;
+use binpick_cloud::sample::{sample_poisson_disk, sample_uniform};
+use binpick_cloud::{Axis, Point};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+
+fn filters(c: &mut Criterion) {
+    for (label, w, h) in [("100k", 400, 250), ("2M", 1920, 1080)] {
+        let org = bin_scene(w, h, 1);
+        let (cloud, _) = org.to_unorganized();
+        let mut g = c.benchmark_group(format!("cloud_{label}"));
+        g.sample_size(10);
+        g.bench_function(BenchmarkId::new("passthrough_z", label), |b| {
+            b.iter(|| {
+                passthrough_indices(
+                    &cloud,
+                    &PassThrough {
+                        axis: Axis::Z,
+                        min: 0.9,
+                        max: 0.99,
+                        negative: false,
+                    },
+                )
+                .unwrap()
+            })
+        });
+        for leaf in [0.002f32, 0.005] {
+            g.bench_function(
+                BenchmarkId::new(format!("voxel_{}mm", leaf * 1000.0), label),
+                |b| {
+                    b.iter(|| {
+                        voxel_grid(
+                            &cloud,
+                            &VoxelGrid {
+                                leaf,
+                                min_points: 1,
+                            },
+                        )
+                        .unwrap()
+                    })
+                },
+            );
+        }
+        g.bench_function(BenchmarkId::new("sor_k50", label), |b| {
+            b.iter(|| statistical_outlier_indices(&cloud, &StatisticalOutlier::default()).unwrap())
+        });
+        g.bench_function(BenchmarkId::new("radius_outlier_5mm_5", label), |b| {
+            b.iter(|| {
+                radius_outlier_indices(
+                    &cloud,
+                    &RadiusOutlier {
+                        radius: 0.005,
+                        min_neighbors: 5,
+                        negative: false,
+                    },
+                )
+                .unwrap()
+            })
+        });
+        g.bench_function(BenchmarkId::new("normals_knn30", label), |b| {
+            b.iter(|| {
+                estimate_normals(
+                    &cloud,
+                    &NormalEstimation {
+                        neighbourhood: Neighbourhood::Knn(30),
+                        ..Default::default()
+                    },
+                )
+                .unwrap()
+            })
+        });
+        g.bench_function(BenchmarkId::new("normals_organized_r3", label), |b| {
+            b.iter(|| {
+                estimate_normals_organized(&org, &OrganizedNormalEstimation::default()).unwrap()
+            })
+        });
+        g.finish();
+    }
+}
+
+fn io_and_sampling(c: &mut Criterion) {
+    let org = bin_scene(640, 480, 2);
+    let mut g = c.benchmark_group("cloud_io");
+    g.sample_size(10);
+    for enc in [PcdEncoding::Binary, PcdEncoding::BinaryCompressed] {
+        let bytes = pcd::encode_pcd(org.cloud(), enc, Some((640, 480))).unwrap();
+        g.bench_function(format!("parse_pcd_{enc:?}_640x480"), |b| {
+            b.iter(|| pcd::parse_pcd(&bytes, "<bench>".as_ref()).unwrap())
+        });
+        g.bench_function(format!("encode_pcd_{enc:?}_640x480"), |b| {
+            b.iter(|| pcd::encode_pcd(org.cloud(), enc, Some((640, 480))).unwrap())
+        });
+    }
+    g.finish();
+    let mesh = TriMesh {
+        vertices: vec![
+            Point::origin(),
+            Point::new(0.1, 0.0, 0.0),
+            Point::new(0.0, 0.1, 0.0),
+            Point::new(0.0, 0.0, 0.1),
+        ],
+        faces: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+    };
+    let mut g = c.benchmark_group("cloud_sampling");
+    g.sample_size(10);
+    g.bench_function("uniform_20k", |b| {
+        b.iter(|| sample_uniform(&mesh, 20_000, 1).unwrap())
+    });
+    g.bench_function("poisson_disk_5k", |b| {
+        b.iter(|| sample_poisson_disk(&mesh, 5_000, 1, 5).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, filters, io_and_sampling);
+criterion_main!(benches);

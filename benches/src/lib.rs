@@ -1,1 +1,80 @@
-//! placeholder
+//! Inputs shared by the criterion benchmarks and the peer-comparison tool: synthetic
+//! structured-light scenes of a bin of spheres, built in code so that no file is needed.
+
+use binpick_cloud::{OrganizedCloud, Point, PointCloud};
+
+/// A small deterministic generator (xorshift64*).
+pub struct Rng(pub u64);
+
+impl Rng {
+    /// Next value in `[0, 1)`.
+    pub fn next_f64(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// An organized `width` x `height` scan, camera frame (z forward, metres): a floor at 1 m with
+/// 40 spheres (3-8 cm) resting on it, seen by a pinhole camera with a 60 degree horizontal field
+/// of view; 0.3 mm range noise and 2 % dropouts (NaN).
+pub fn bin_scene(width: usize, height: usize, seed: u64) -> OrganizedCloud {
+    let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let f = width as f64 / (2.0 * (30f64).to_radians().tan());
+    let (cx, cy) = (width as f64 / 2.0, height as f64 / 2.0);
+    let spheres: Vec<([f64; 3], f64)> = (0..40)
+        .map(|_| {
+            let r = 0.03 + 0.05 * rng.next_f64();
+            let x = (rng.next_f64() - 0.5) * 0.9;
+            let y = (rng.next_f64() - 0.5) * 0.5;
+            ([x, y, 1.0 - r], r)
+        })
+        .collect();
+    let mut pts = Vec::with_capacity(width * height);
+    for v in 0..height {
+        for u in 0..width {
+            let d = [(u as f64 - cx) / f, (v as f64 - cy) / f, 1.0];
+            let mut t = 1.0; // floor z = 1
+            for (c, r) in &spheres {
+                let b = d[0] * c[0] + d[1] * c[1] + d[2] * c[2];
+                let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] - r * r;
+                let disc = b * b - dd * cc;
+                if disc >= 0.0 {
+                    let s = (b - disc.sqrt()) / dd;
+                    if s > 0.0 && s < t {
+                        t = s;
+                    }
+                }
+            }
+            if rng.next_f64() < 0.02 {
+                pts.push(Point::new(f32::NAN, f32::NAN, f32::NAN));
+                continue;
+            }
+            let noise = (rng.next_f64() + rng.next_f64() + rng.next_f64() - 1.5) * 0.0006;
+            let t = t * (1.0 + noise);
+            pts.push(Point::new(
+                (d[0] * t) as f32,
+                (d[1] * t) as f32,
+                (d[2] * t) as f32,
+            ));
+        }
+    }
+    // ok: the grid has exactly width * height points by construction.
+    OrganizedCloud::new(width, height, PointCloud::from_points(pts))
+        .unwrap_or_else(|_| unreachable!())
+}
+
+/// Median of a sample of durations in milliseconds.
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}

@@ -6,6 +6,7 @@
 use std::num::NonZeroUsize;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
 
 use crate::cloud::{Point, is_finite};
 use crate::error::{CloudError, Result};
@@ -23,6 +24,7 @@ pub struct Neighbour {
 /// A static 3-D kd-tree over a slice of finite points.
 pub struct KdTree {
     tree: ImmutableKdTree<f32, 3>,
+    points: Vec<[f32; 3]>,
     len: usize,
 }
 
@@ -71,6 +73,7 @@ impl KdTree {
         })?;
         Ok(KdTree {
             tree,
+            points: raw,
             len: points.len(),
         })
     }
@@ -161,6 +164,209 @@ impl KdTree {
     /// Number of points within `radius` metres of `q` (inclusive).
     pub fn count_within(&self, q: &Point, radius: f32) -> usize {
         self.within_radius_unsorted(q, radius).len()
+    }
+}
+
+/// Below this many queries [`KdTree::map_nearest_k`] queries one by one.
+const BATCH_MIN_QUERIES: usize = 4096;
+
+impl KdTree {
+    /// Calls `f(query_index, neighbours)` with the exact `k` nearest tree points of every query
+    /// (in no particular order) and collects the results in query order. Parallel, and identical
+    /// for any thread count.
+    ///
+    /// Faster than one [`KdTree::nearest_k_unsorted`] per query when the queries are many and
+    /// clustered (a cloud against its own tree): queries are grouped into grid cells about one
+    /// k-th-neighbour distance wide, one radius query per cell fetches a candidate set shared by
+    /// the cell's queries, and each query selects its `k` nearest candidates. A selection is
+    /// accepted only when its k-th distance ball lies inside the fetched ball (so no closer point
+    /// can be missing); otherwise that query falls back to a direct k-NN query. Among points tied
+    /// at the k-th distance the smaller indices are kept.
+    pub fn map_nearest_k<T: Send>(
+        &self,
+        queries: &[Point],
+        k: usize,
+        f: impl Fn(usize, &[Neighbour]) -> T + Sync,
+    ) -> Vec<T> {
+        let k = k.min(self.len);
+        let direct = |i: usize| f(i, &self.nearest_k_unsorted(&queries[i], k));
+        if k == 0 || queries.len() < BATCH_MIN_QUERIES || queries.iter().any(|q| !is_finite(q)) {
+            return (0..queries.len())
+                .into_par_iter()
+                .with_min_len(256)
+                .map(direct)
+                .collect();
+        }
+        // Typical k-th neighbour distance, from an evenly spaced sample of queries.
+        let step = (queries.len() / 256).max(1);
+        let mut dk: Vec<f32> = (0..queries.len())
+            .step_by(step)
+            .map(|i| {
+                self.nearest_k_unsorted(&queries[i], k)
+                    .iter()
+                    .map(|n| n.dist2)
+                    .fold(0.0f32, f32::max)
+                    .sqrt()
+            })
+            .collect();
+        dk.sort_by(f32::total_cmp);
+        let d = dk[dk.len() / 2];
+        let lo_hi = queries.iter().fold((f32::INFINITY, 0.0f32), |(lo, hi), q| {
+            (
+                lo.min(q.x.min(q.y).min(q.z)),
+                hi.max(q.x.abs().max(q.y.abs()).max(q.z.abs())),
+            )
+        });
+        if !(d.is_finite() && d > 0.0) || lo_hi.1 / d > 1e9 {
+            return (0..queries.len())
+                .into_par_iter()
+                .with_min_len(256)
+                .map(direct)
+                .collect();
+        }
+        let cell = d;
+        // Queries grouped by grid cell: packed (cell, query index) keys, radix-sorted.
+        let coords: Vec<[i64; 3]> = queries
+            .par_iter()
+            .with_min_len(4096)
+            .map(|q| [q.x, q.y, q.z].map(|v| crate::radix::floor_i64(v / cell)))
+            .collect();
+        let (lo, hi) = coords
+            .iter()
+            .fold(([i64::MAX; 3], [i64::MIN; 3]), |(mut lo, mut hi), c| {
+                for a in 0..3 {
+                    lo[a] = lo[a].min(c[a]);
+                    hi[a] = hi[a].max(c[a]);
+                }
+                (lo, hi)
+            });
+        let span: [u128; 3] = [0, 1, 2].map(|a| (hi[a] - lo[a]) as u128 + 1);
+        let idx_bits = crate::radix::bits_for(queries.len() as u128);
+        let key_bits = span[0]
+            .checked_mul(span[1])
+            .and_then(|v| v.checked_mul(span[2]))
+            .map(|c| crate::radix::bits_for(c) + idx_bits);
+        let Some(key_bits) = key_bits.filter(|&b| b <= 64) else {
+            return (0..queries.len())
+                .into_par_iter()
+                .with_min_len(256)
+                .map(direct)
+                .collect();
+        };
+        let (sx, sy) = (span[0] as u64, span[1] as u64);
+        let mut keys: Vec<u64> = coords
+            .par_iter()
+            .enumerate()
+            .with_min_len(4096)
+            .map(|(i, c)| {
+                let lin = (c[2] - lo[2]) as u64 * sy * sx
+                    + (c[1] - lo[1]) as u64 * sx
+                    + (c[0] - lo[0]) as u64;
+                (lin << idx_bits) | i as u64
+            })
+            .collect();
+        crate::radix::radix_sort_u64_range(&mut keys, idx_bits, key_bits);
+        let mask = (1u64 << idx_bits) - 1;
+        let mut groups = Vec::new();
+        let mut start = 0;
+        for j in 1..=keys.len() {
+            if j == keys.len() || keys[j - 1] >> idx_bits != keys[j] >> idx_bits {
+                groups.push((start, j));
+                start = j;
+            }
+        }
+        let half_diag = 0.5 * cell * 3f32.sqrt();
+        let per_group: Vec<Vec<(u32, T)>> = groups
+            .par_iter()
+            .with_min_len(16)
+            .map(|&(a, b)| {
+                let c0 = coords[(keys[a] & mask) as usize];
+                let centre = Point::new(
+                    (c0[0] as f32 + 0.5) * cell,
+                    (c0[1] as f32 + 0.5) * cell,
+                    (c0[2] as f32 + 0.5) * cell,
+                );
+                // The cell's first query is answered directly; its k-th distance sizes the
+                // candidate ball for the others (local density).
+                let q1 = (keys[a] & mask) as u32;
+                let first = self.nearest_k_unsorted(&queries[q1 as usize], k);
+                let r1 = first.iter().map(|n| n.dist2).fold(0.0f32, f32::max).sqrt();
+                let mut out = Vec::with_capacity(b - a);
+                out.push((q1, f(q1 as usize, &first)));
+                if b - a == 1 {
+                    return out;
+                }
+                let reach = half_diag + 1.4 * r1 + 1e-6;
+                let cand = self.within_radius_unsorted(&centre, reach);
+                let (mut xs, mut ys, mut zs) = (
+                    Vec::with_capacity(cand.len()),
+                    Vec::with_capacity(cand.len()),
+                    Vec::with_capacity(cand.len()),
+                );
+                for n in &cand {
+                    let p = self.points[n.index as usize];
+                    xs.push(p[0]);
+                    ys.push(p[1]);
+                    zs.push(p[2]);
+                }
+                let mut d2s = vec![0.0f32; cand.len()];
+                let mut sel: Vec<u64> = Vec::with_capacity(cand.len());
+                let mut found: Vec<Neighbour> = Vec::with_capacity(k);
+                let mut t2 = (1.2 * r1) * (1.2 * r1);
+                out.extend(keys[a + 1..b].iter().map(|&key| {
+                    let qi = (key & mask) as u32;
+                    let q = &queries[qi as usize];
+                    let slack = reach - (q - centre).norm();
+                    if cand.len() >= k && slack > 0.0 {
+                        for j in 0..d2s.len() {
+                            let (dx, dy, dz) = (xs[j] - q.x, ys[j] - q.y, zs[j] - q.z);
+                            d2s[j] = dx * dx + dy * dy + dz * dz;
+                        }
+                        // Keep the candidates under a threshold that adapts from query to
+                        // query; widen it until k survive.
+                        loop {
+                            sel.clear();
+                            // Keys (dist² bits, index): dist² >= 0, so its bits order like it.
+                            sel.extend(
+                                d2s.iter()
+                                    .zip(&cand)
+                                    .filter(|(d2, _)| **d2 <= t2)
+                                    .map(|(d2, n)| ((d2.to_bits() as u64) << 32) | n.index as u64),
+                            );
+                            if sel.len() >= k || t2 > reach * reach {
+                                break;
+                            }
+                            t2 *= 2.0;
+                        }
+                        if sel.len() >= k {
+                            sel.select_nth_unstable(k - 1);
+                            let kth2 = f32::from_bits((sel[k - 1] >> 32) as u32);
+                            t2 = (kth2 * 1.44).max(f32::MIN_POSITIVE);
+                            // Exact when the k-th ball lies inside the fetched ball (with a
+                            // margin for rounding).
+                            if kth2.sqrt() * (1.0 + 1e-5) + 1e-7 < slack {
+                                found.clear();
+                                found.extend(sel[..k].iter().map(|&s| Neighbour {
+                                    index: s as u32,
+                                    dist2: f32::from_bits((s >> 32) as u32),
+                                }));
+                                return (qi, f(qi as usize, &found));
+                            }
+                        }
+                    }
+                    (qi, direct(qi as usize))
+                }));
+                out
+            })
+            .collect();
+        let mut out: Vec<Option<T>> = (0..queries.len()).map(|_| None).collect();
+        for (qi, v) in per_group.into_iter().flatten() {
+            out[qi as usize] = Some(v);
+        }
+        // ok: every query index appears in exactly one group.
+        out.into_iter()
+            .map(|v| v.unwrap_or_else(|| unreachable!()))
+            .collect()
     }
 }
 

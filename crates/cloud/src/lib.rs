@@ -40,6 +40,7 @@ pub mod instance;
 pub mod io;
 pub mod kdtree;
 pub mod normals;
+mod radix;
 pub mod sample;
 
 pub use cloud::{Axis, OrganizedCloud, Point, PointCloud, is_finite};

@@ -99,10 +99,57 @@ impl NormalFit {
     };
 }
 
-/// Fits a plane to a covariance matrix (any scale): smallest eigenvector and curvature.
+/// Fits a plane to a covariance matrix (any scale): the unit eigenvector of the smallest
+/// eigenvalue, and the curvature `λ0 / (λ0 + λ1 + λ2)`. `None` for a non-finite matrix.
+///
+/// Closed form (trigonometric eigenvalues, eigenvector from the best-conditioned cross product of
+/// two rows of `A - λ0 I`), with nalgebra's iterative solver where the smallest eigenvalue is
+/// repeated (points on a line or a single point).
 pub fn fit_covariance(cov: &Matrix3<f64>) -> Option<(Vector3<f64>, f64)> {
     if !cov.iter().all(|v| v.is_finite()) {
         return None;
+    }
+    let (a00, a01, a02, a11, a12, a22) = (
+        cov[(0, 0)],
+        cov[(0, 1)],
+        cov[(0, 2)],
+        cov[(1, 1)],
+        cov[(1, 2)],
+        cov[(2, 2)],
+    );
+    let trace = a00 + a11 + a22;
+    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
+    let q = trace / 3.0;
+    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p > 0.0 {
+        let b = (cov - Matrix3::identity() * q) / p;
+        let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+        let phi = r.acos() / 3.0;
+        let lmin = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+        let m = cov - Matrix3::identity() * lmin;
+        let (r0, r1, r2) = (
+            m.row(0).transpose(),
+            m.row(1).transpose(),
+            m.row(2).transpose(),
+        );
+        let cands = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+        let best = cands
+            .iter()
+            .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))
+            .copied()
+            .unwrap_or_else(Vector3::zeros);
+        let len2 = best.norm_squared();
+        // Well conditioned when the two larger eigenvalues stand clear of the smallest.
+        let scale = (2.0 * p) * (2.0 * p);
+        if len2 > 1e-12 * scale * scale && len2.is_finite() {
+            let curvature = if trace > 0.0 {
+                (lmin.max(0.0) / trace).min(1.0 / 3.0)
+            } else {
+                0.0
+            };
+            return Some((best / len2.sqrt(), curvature));
+        }
     }
     let eig = cov.symmetric_eigen();
     let (mut imin, mut sum) = (0usize, 0.0f64);
@@ -117,6 +164,34 @@ pub fn fit_covariance(cov: &Matrix3<f64>) -> Option<(Vector3<f64>, f64)> {
     let curvature = if sum > 0.0 { lmin / sum } else { 0.0 };
     let len = n.norm();
     (len > 0.0).then(|| (n / len, curvature))
+}
+
+/// Covariance (divided by the count) of `points`, accumulated in one pass in f64 about `origin`
+/// (a point near them, for precision far from the frame's origin).
+pub fn covariance_about(
+    origin: &Point,
+    points: impl Iterator<Item = Point>,
+) -> Option<Matrix3<f64>> {
+    let o = origin.coords.cast::<f64>();
+    let (mut s, mut n) = (Vector3::<f64>::zeros(), 0usize);
+    let (mut xx, mut xy, mut xz, mut yy, mut yz, mut zz) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for p in points {
+        let d = p.coords.cast::<f64>() - o;
+        s += d;
+        xx += d.x * d.x;
+        xy += d.x * d.y;
+        xz += d.x * d.z;
+        yy += d.y * d.y;
+        yz += d.y * d.z;
+        zz += d.z * d.z;
+        n += 1;
+    }
+    if n == 0 {
+        return None;
+    }
+    let nf = n as f64;
+    let m = s / nf;
+    Some(Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz) / nf - m * m.transpose())
 }
 
 /// Mean-centred covariance of the given points (divided by their count).
@@ -153,29 +228,33 @@ pub fn normals_for_points(
     params: &NormalEstimation,
 ) -> Result<Vec<NormalFit>> {
     params.check()?;
-    Ok(points
-        .par_iter()
-        .with_min_len(512)
-        .map(|p| {
-            let nb = match params.neighbourhood {
-                Neighbourhood::Knn(k) => tree.nearest_k_unsorted(p, k),
-                Neighbourhood::Radius(r) => tree.within_radius_unsorted(p, r),
-                Neighbourhood::Hybrid { k, radius } => tree.nearest_k_within(p, k, radius),
-            };
-            if nb.len() < 3 {
-                return NormalFit::NAN;
-            }
-            match covariance(nb.iter().map(|n| points[n.index as usize]))
-                .and_then(|(_, c)| fit_covariance(&c))
-            {
-                Some((n, curvature)) => NormalFit {
-                    normal: orient(n, p, &params.viewpoint),
-                    curvature: curvature as f32,
-                },
-                None => NormalFit::NAN,
-            }
-        })
-        .collect())
+    let fit = |p: &Point, nb: &[crate::Neighbour]| {
+        if nb.len() < 3 {
+            return NormalFit::NAN;
+        }
+        match covariance_about(p, nb.iter().map(|n| points[n.index as usize]))
+            .and_then(|c| fit_covariance(&c))
+        {
+            Some((n, curvature)) => NormalFit {
+                normal: orient(n, p, &params.viewpoint),
+                curvature: curvature as f32,
+            },
+            None => NormalFit::NAN,
+        }
+    };
+    Ok(match params.neighbourhood {
+        Neighbourhood::Knn(k) => tree.map_nearest_k(points, k, |i, nb| fit(&points[i], nb)),
+        Neighbourhood::Radius(r) => points
+            .par_iter()
+            .with_min_len(512)
+            .map(|p| fit(p, &tree.within_radius_unsorted(p, r)))
+            .collect(),
+        Neighbourhood::Hybrid { k, radius } => points
+            .par_iter()
+            .with_min_len(512)
+            .map(|p| fit(p, &tree.nearest_k_within(p, k, radius)))
+            .collect(),
+    })
 }
 
 /// Estimates normals and curvature. Non-finite input points are dropped, so the output has one
@@ -336,4 +415,57 @@ pub fn estimate_normals_organized(
     out.normals = Some(fits.iter().map(|f| f.normal).collect());
     out.curvature = Some(fits.iter().map(|f| f.curvature).collect());
     OrganizedCloud::new(w, h, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference(cov: &Matrix3<f64>) -> (Vector3<f64>, f64) {
+        let eig = cov.symmetric_eigen();
+        let i = (0..3)
+            .min_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]))
+            .unwrap();
+        (
+            eig.eigenvectors.column(i).into_owned(),
+            eig.eigenvalues[i].max(0.0) / eig.eigenvalues.sum(),
+        )
+    }
+
+    #[test]
+    fn closed_form_matches_iterative_solver() {
+        let mut s = 99u64;
+        let mut r = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for t in 0..5000 {
+            // Random orthonormal frame and eigenvalues from flat (1e-6) to isotropic.
+            let q = nalgebra::Rotation3::from_scaled_axis(Vector3::new(r(), r(), r()) * 6.0);
+            let flat = [1e-6, 1e-3, 0.1, 0.5][t % 4];
+            let d = Matrix3::from_diagonal(&Vector3::new(flat * (1.0 + r()), 1.0 + r(), 2.0 + r()));
+            let cov = q.matrix() * d * q.matrix().transpose() * 1e-4;
+            let (n, c) = fit_covariance(&cov).unwrap();
+            let (rn, rc) = reference(&cov);
+            assert!(n.dot(&rn).abs() > 1.0 - 1e-6, "case {t}: {n:?} vs {rn:?}");
+            assert!((c - rc).abs() < 1e-9 + 1e-6 * rc, "case {t}: {c} vs {rc}");
+        }
+    }
+
+    #[test]
+    fn degenerate_covariances() {
+        // A line along x: any unit normal perpendicular to x.
+        let line = Matrix3::from_diagonal(&Vector3::new(1.0, 0.0, 0.0));
+        let (n, _) = fit_covariance(&line).unwrap();
+        assert!(n.x.abs() < 1e-9 && (n.norm() - 1.0).abs() < 1e-9);
+        let iso = Matrix3::identity();
+        let (n, c) = fit_covariance(&iso).unwrap();
+        assert!((n.norm() - 1.0).abs() < 1e-9 && (c - 1.0 / 3.0).abs() < 1e-12);
+        // All points equal: some unit normal, zero curvature.
+        let (n, c) = fit_covariance(&Matrix3::zeros()).unwrap();
+        assert!((n.norm() - 1.0).abs() < 1e-9 && c == 0.0);
+        assert!(fit_covariance(&Matrix3::from_element(f64::NAN)).is_none());
+    }
 }

@@ -4,7 +4,6 @@
 //! then the mean `μ` and sample standard deviation `σ` of those means over the cloud; a point
 //! is an inlier when its mean distance is at most `μ + std_mul · σ`.
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::finite_or_err;
@@ -39,20 +38,11 @@ impl Default for StatisticalOutlier {
 pub fn mean_neighbour_distances(points: &[crate::Point], tree: &KdTree, k: usize) -> Vec<f64> {
     let kk = (k + 1).min(points.len());
     let denom = (kk.saturating_sub(1)).max(1) as f64;
-    points
-        .par_iter()
-        .with_min_len(1024)
-        .map(|p| {
-            // The query point is among its own neighbours at distance 0 (or a duplicate of it
-            // is): summing all k+1 distances equals summing the k others.
-            let s: f64 = tree
-                .nearest_k_unsorted(p, kk)
-                .iter()
-                .map(|n| (n.dist2 as f64).sqrt())
-                .sum();
-            s / denom
-        })
-        .collect()
+    // The query point is among its own neighbours at distance 0 (or a duplicate of it is):
+    // summing all k+1 distances equals summing the k others.
+    tree.map_nearest_k(points, kk, |_, nb| {
+        nb.iter().map(|n| (n.dist2 as f64).sqrt()).sum::<f64>() / denom
+    })
 }
 
 /// Indices (ascending) of the points SOR keeps.

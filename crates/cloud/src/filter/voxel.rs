@@ -12,8 +12,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::finite_or_err;
-use crate::cloud::{Point, PointCloud};
+use crate::cloud::{Point, PointCloud, is_finite};
 use crate::error::{CloudError, Result};
 
 /// Voxel grid parameters.
@@ -36,6 +35,7 @@ impl Default for VoxelGrid {
 }
 
 const INDEX_LIMIT: f32 = 4.611_686e18; // 2^62
+const CHUNK: usize = 1 << 15;
 
 /// Down-samples `cloud`; see the module doc.
 pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> {
@@ -58,88 +58,119 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
             "is so small that 1/leaf is infinite",
         ));
     }
-    let (pts, idx) = finite_or_err(cloud, "voxel grid")?;
-    let n = pts.len();
-    // Per-axis integer voxel coordinates, exactly as PCL computes them (f32 product, floor).
-    let coords: Vec<[i64; 3]> = pts
-        .par_iter()
-        .with_min_len(8192)
-        .map(|p| {
-            let f = |v: f32| {
-                let s = (v * inv).floor();
-                if s.is_finite() && s.abs() < INDEX_LIMIT {
-                    Some(s as i64)
-                } else {
-                    None
-                }
-            };
-            match (f(p.x), f(p.y), f(p.z)) {
-                (Some(a), Some(b), Some(c)) => Ok([a, b, c]),
-                _ => Err(()),
-            }
-        })
-        .collect::<std::result::Result<_, ()>>()
-        .map_err(|_| {
-            let max_abs = pts
+    cloud.validate()?;
+    // Positions of the finite points: all of them when the cloud is dense (no copy).
+    let finite: Option<Vec<u32>> = if cloud.points.par_iter().with_min_len(CHUNK).all(is_finite) {
+        None
+    } else {
+        Some(
+            cloud
+                .points
                 .iter()
-                .flat_map(|p| [p.x.abs(), p.y.abs(), p.z.abs()])
-                .fold(0.0f32, f32::max);
-            CloudError::VoxelIndexOverflow { leaf, max_abs }
-        })?;
-    let (lo, hi) = coords
-        .iter()
-        .fold(([i64::MAX; 3], [i64::MIN; 3]), |(mut lo, mut hi), c| {
-            for a in 0..3 {
-                lo[a] = lo[a].min(c[a]);
-                hi[a] = hi[a].max(c[a]);
+                .enumerate()
+                .filter(|(_, p)| is_finite(p))
+                .map(|(i, _)| i as u32)
+                .collect(),
+        )
+    };
+    let n = finite.as_ref().map_or(cloud.len(), Vec::len);
+    if n == 0 {
+        return Err(CloudError::EmptyCloud {
+            op: "voxel grid",
+            total: cloud.len(),
+        });
+    }
+    if n > u32::MAX as usize {
+        return Err(CloudError::param("points", n, "at most 2^32-1 points"));
+    }
+    let orig = |i: usize| -> usize { finite.as_ref().map_or(i, |f| f[i] as usize) };
+    let pts = &cloud.points;
+    // Integer voxel coordinates exactly as PCL computes them: floor of the f32 product.
+    // Rounding and floor are monotonic, so the index bounds are those of the float bounds.
+    let (bmin, bmax) = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                let p = &pts[orig(i)];
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
             }
             (lo, hi)
-        });
+        })
+        .reduce(
+            || ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]),
+            |(la, ha), (lb, hb)| {
+                (
+                    [0, 1, 2].map(|k| la[k].min(lb[k])),
+                    [0, 1, 2].map(|k| ha[k].max(hb[k])),
+                )
+            },
+        );
+    let scaled_ok = |v: f32| {
+        let s = v * inv;
+        s.is_finite() && s.abs() < INDEX_LIMIT
+    };
+    if !(0..3).all(|k| scaled_ok(bmin[k]) && scaled_ok(bmax[k])) {
+        let max_abs = (0..3)
+            .map(|k| bmin[k].abs().max(bmax[k].abs()))
+            .fold(0.0f32, f32::max);
+        return Err(CloudError::VoxelIndexOverflow { leaf, max_abs });
+    }
+    let fl = crate::radix::floor_i64;
+    let cell = |p: &Point| -> [i64; 3] { [fl(p.x * inv), fl(p.y * inv), fl(p.z * inv)] };
+    let lo = [0, 1, 2].map(|k| fl(bmin[k] * inv));
+    let hi = [0, 1, 2].map(|k| fl(bmax[k] * inv));
     let span: [u128; 3] = [0, 1, 2].map(|a| (hi[a] - lo[a]) as u128 + 1);
-    let idx_bits = bits_for(n as u128);
+    let idx_bits = crate::radix::bits_for(n as u128);
     let cells = span[0]
         .checked_mul(span[1])
         .and_then(|v| v.checked_mul(span[2]));
-    // Groups of input positions (indices into `pts`), one group per voxel, in PCL's order.
-    let order: Vec<u32> = match cells.map(|c| bits_for(c) + idx_bits) {
-        Some(b) if b <= 64 => {
-            let (sx, sy) = (span[0] as u64, span[1] as u64);
-            let mut keys: Vec<u64> = coords
-                .par_iter()
-                .enumerate()
-                .with_min_len(8192)
-                .map(|(i, c)| {
-                    let lin = (c[2] - lo[2]) as u64 * sy * sx
-                        + (c[1] - lo[1]) as u64 * sx
-                        + (c[0] - lo[0]) as u64;
-                    (lin << idx_bits) | i as u64
-                })
-                .collect();
-            radix_sort_u64(&mut keys, b);
-            let mask = (1u64 << idx_bits) - 1;
-            keys.iter().map(|k| (k & mask) as u32).collect()
-        }
-        _ => {
-            let mut o: Vec<u32> = (0..n as u32).collect();
-            o.par_sort_unstable_by_key(|&i| {
-                let c = coords[i as usize];
-                (c[2], c[1], c[0], i)
-            });
-            o
-        }
-    };
-    // Run boundaries.
-    let mut starts = Vec::new();
-    for (j, w) in order.windows(2).enumerate() {
-        if coords[w[0] as usize] != coords[w[1] as usize] {
-            starts.push(j + 1);
-        }
-    }
-    starts.insert(0, 0);
-    starts.push(n);
-    let runs: Vec<(usize, usize)> = starts
-        .windows(2)
-        .map(|w| (w[0], w[1]))
+    // `order` lists input positions grouped by voxel in PCL's order (z, then y, then x index),
+    // input order within a voxel; `bounds` are the groups' [start, end).
+    let (order, bounds): (Vec<u32>, Vec<(usize, usize)>) =
+        match cells.map(|c| crate::radix::bits_for(c) + idx_bits) {
+            Some(b) if b <= 64 => {
+                let (sx, sy) = (span[0] as u64, span[1] as u64);
+                let mut keys: Vec<u64> = (0..n)
+                    .into_par_iter()
+                    .with_min_len(8192)
+                    .map(|i| {
+                        let c = cell(&pts[orig(i)]);
+                        let lin = (c[2] - lo[2]) as u64 * sy * sx
+                            + (c[1] - lo[1]) as u64 * sx
+                            + (c[0] - lo[0]) as u64;
+                        (lin << idx_bits) | i as u64
+                    })
+                    .collect();
+                crate::radix::radix_sort_u64_range(&mut keys, idx_bits, b);
+                let bounds = runs_of_par(keys.len(), |a, b| {
+                    keys[a] >> idx_bits == keys[b] >> idx_bits
+                });
+                let mask = (1u64 << idx_bits) - 1;
+                (
+                    keys.par_iter()
+                        .with_min_len(CHUNK)
+                        .map(|k| (k & mask) as u32)
+                        .collect(),
+                    bounds,
+                )
+            }
+            _ => {
+                let key = |i: u32| {
+                    let c = cell(&pts[orig(i as usize)]);
+                    (c[2], c[1], c[0])
+                };
+                let mut o: Vec<u32> = (0..n as u32).collect();
+                o.par_sort_unstable_by_key(|&i| (key(i), i));
+                let bounds = runs_of(o.len(), |a, b| key(o[a]) == key(o[b]));
+                (o, bounds)
+            }
+        };
+    let runs: Vec<(usize, usize)> = bounds
+        .into_iter()
         .filter(|(a, b)| b - a >= params.min_points)
         .collect();
     let out_points: Vec<Point> = runs
@@ -147,12 +178,12 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
         .with_min_len(256)
         .map(|&(a, b)| {
             let s = order[a..b].iter().fold(Vector3::<f64>::zeros(), |s, &i| {
-                s + pts[i as usize].coords.cast::<f64>()
+                s + pts[orig(i as usize)].coords.cast::<f64>()
             });
             Point::from((s / (b - a) as f64).cast::<f32>())
         })
         .collect();
-    let orig = |i: u32| idx[i as usize];
+    let orig = |i: u32| orig(i as usize);
     let avg_f32 = |v: &Vec<f32>| -> Vec<f32> {
         runs.iter()
             .map(|&(a, b)| {
@@ -199,74 +230,28 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
     })
 }
 
-/// Bits needed to represent values `0..count`.
-fn bits_for(count: u128) -> u32 {
-    if count <= 1 {
-        0
-    } else {
-        128 - (count - 1).leading_zeros()
-    }
+/// [`runs_of`] with the boundaries found in parallel (same result).
+fn runs_of_par(n: usize, same: impl Fn(usize, usize) -> bool + Sync) -> Vec<(usize, usize)> {
+    let mut cuts: Vec<usize> = (1..n)
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .filter(|&j| !same(j - 1, j))
+        .collect();
+    cuts.insert(0, 0);
+    cuts.push(n);
+    cuts.windows(2).map(|w| (w[0], w[1])).collect()
 }
 
-/// LSD radix sort of `v`, whose values use at most `bits` low bits; 11-bit digits, passes over
-/// constant digits skipped.
-fn radix_sort_u64(v: &mut Vec<u64>, bits: u32) {
-    const D: u32 = 11;
-    const B: usize = 1 << D;
-    let passes = bits.div_ceil(D);
-    let mut hist = vec![[0usize; B]; passes as usize];
-    for &x in v.iter() {
-        for p in 0..passes as usize {
-            hist[p][((x >> (p as u32 * D)) as usize) & (B - 1)] += 1;
+/// `[start, end)` of the runs of equal neighbours in `0..n`, where `same(a, b)` compares
+/// positions `a` and `b`.
+fn runs_of(n: usize, same: impl Fn(usize, usize) -> bool) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for j in 1..=n {
+        if j == n || !same(j - 1, j) {
+            out.push((start, j));
+            start = j;
         }
     }
-    let mut buf = vec![0u64; v.len()];
-    for (p, h) in hist.iter().enumerate() {
-        if h.iter().any(|&c| c == v.len()) {
-            continue; // every value has the same digit here
-        }
-        let mut off = [0usize; B];
-        let mut acc = 0;
-        for d in 0..B {
-            off[d] = acc;
-            acc += h[d];
-        }
-        let shift = p as u32 * D;
-        for &x in v.iter() {
-            let d = ((x >> shift) as usize) & (B - 1);
-            buf[off[d]] = x;
-            off[d] += 1;
-        }
-        std::mem::swap(v, &mut buf);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn radix_sort_matches_std() {
-        let mut s = 12345u64;
-        let mut v: Vec<u64> = (0..50_000)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                s & ((1 << 40) - 1)
-            })
-            .collect();
-        let mut w = v.clone();
-        w.sort_unstable();
-        radix_sort_u64(&mut v, 40);
-        assert_eq!(v, w);
-    }
-
-    #[test]
-    fn bits() {
-        assert_eq!(bits_for(1), 0);
-        assert_eq!(bits_for(2), 1);
-        assert_eq!(bits_for(1024), 10);
-        assert_eq!(bits_for(1025), 11);
-    }
+    out
 }

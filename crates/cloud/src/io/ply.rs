@@ -191,7 +191,19 @@ pub(crate) fn read_ply_contents(path: &Path) -> Result<PlyContents> {
     let mut verts: Option<Vec<Vertex>> = None;
     let mut faces = Vec::new();
     let mut fields = Vec::new();
-    for (name, def) in header.elements.iter() {
+    if header.encoding == Encoding::Ascii {
+        // ply-rs-bw writes NaN as `NaN` but cannot read it back: ascii bodies are parsed here.
+        let mut rest = String::new();
+        std::io::Read::read_to_string(reader.get_mut(), &mut rest)
+            .map_err(|e| ferr(format!("ascii body: {e}")))?;
+        let (v, f, fl) = parse_ascii_body(&rest, &header, path)?;
+        (verts, faces, fields) = (Some(v), f, fl);
+    }
+    for (name, def) in header
+        .elements
+        .iter()
+        .filter(|_| header.encoding != Encoding::Ascii)
+    {
         match name.as_str() {
             "vertex" => {
                 fields = def.properties.keys().cloned().collect();
@@ -265,6 +277,112 @@ pub(crate) fn read_ply_contents(path: &Path) -> Result<PlyContents> {
         organized,
         fields,
     })
+}
+
+type AsciiBody = (Vec<Vertex>, Vec<Vec<i64>>, Vec<String>);
+
+fn parse_ascii_body(text: &str, header: &ply_rs_bw::ply::Header, path: &Path) -> Result<AsciiBody> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (mut verts, mut faces, mut fields) = (None, Vec::new(), Vec::new());
+    let header_lines = 0; // line numbers below count from the end of the header
+    for (name, def) in header.elements.iter() {
+        let is_vertex = name == "vertex";
+        if is_vertex {
+            fields = def.properties.keys().cloned().collect();
+            for k in ["x", "y", "z"] {
+                if !def.properties.contains_key(k) {
+                    return Err(CloudError::format(
+                        path,
+                        None,
+                        format!("vertex element has no `{k}` property"),
+                    ));
+                }
+            }
+        }
+        let mut vs = Vec::with_capacity(if is_vertex { def.count.min(1 << 24) } else { 0 });
+        for i in 0..def.count {
+            let Some((li, line)) = lines.next() else {
+                return Err(CloudError::format(
+                    path,
+                    None,
+                    format!(
+                        "ascii body is truncated: element `{name}` declares {} entries, only {i} present",
+                        def.count
+                    ),
+                ));
+            };
+            let lineno = Some(header_lines + li + 1);
+            let mut toks = line.split_whitespace();
+            let mut next = |what: &str| -> Result<f64> {
+                let t = toks.next().ok_or_else(|| {
+                    CloudError::format(
+                        path,
+                        lineno,
+                        format!(
+                            "element `{name}` {i}: missing value for `{what}` (body line {})",
+                            li + 1
+                        ),
+                    )
+                })?;
+                t.parse::<f64>().map_err(|_| {
+                    CloudError::format(
+                        path,
+                        lineno,
+                        format!(
+                            "element `{name}` {i}: `{t}` is not a number (body line {})",
+                            li + 1
+                        ),
+                    )
+                })
+            };
+            let mut v = Vertex::new();
+            for (pname, pdef) in def.properties.iter() {
+                match pdef.data_type {
+                    PropertyType::Scalar(_) => {
+                        let x = next(pname)?;
+                        if is_vertex {
+                            v.set(pname, x);
+                        }
+                    }
+                    PropertyType::List(_, _) => {
+                        let n = next(pname)?;
+                        if !(0.0..=1e6).contains(&n) || n.fract() != 0.0 {
+                            return Err(CloudError::format(
+                                path,
+                                lineno,
+                                format!("element `{name}` {i}: bad list length {n}"),
+                            ));
+                        }
+                        let items: Vec<f64> = (0..n as usize)
+                            .map(|_| next(pname))
+                            .collect::<Result<_>>()?;
+                        if name == "face" && (pname == "vertex_indices" || pname == "vertex_index")
+                        {
+                            if items.iter().any(|x| x.fract() != 0.0) {
+                                return Err(CloudError::format(
+                                    path,
+                                    lineno,
+                                    format!("face {i}: vertex indices must be integers"),
+                                ));
+                            }
+                            faces.push(items.iter().map(|&x| x as i64).collect());
+                        }
+                    }
+                }
+            }
+            if is_vertex {
+                vs.push(v);
+            }
+        }
+        if is_vertex {
+            verts = Some(vs);
+        }
+    }
+    let verts = verts.ok_or_else(|| CloudError::format(path, None, "no `vertex` element"))?;
+    Ok((verts, faces, fields))
 }
 
 /// Writes a cloud as PLY. `organized` is recorded as a comment (see the module doc).

@@ -1,0 +1,157 @@
+//! Timing tool for the side-by-side runs against PCL and Open3D (`benches/peers/compare.sh`):
+//! the same operations as `pcl_bench.cpp` and `bench_open3d.py`, on the same file, JSON lines
+//! out with median/min/max ms (file IO excluded).
+//!
+//! ```text
+//! peer_ops gen-scene OUT.pcd WIDTH HEIGHT [SEED]     dense synthetic bin scene (NaN dropped)
+//! peer_ops dense IN OUT.pcd                          IN without its NaN points, xyz only
+//! peer_ops filters FILE LEAF REPS [skip_full_sor,voxel_only]  voxel, SOR (full, voxelized), normals k30
+//! peer_ops voxel-rss FILE LEAF                       peak RSS of one voxel pass vs the cloud
+//! ```
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Instant;
+
+use binpick_benches::{bin_scene, median};
+use binpick_cloud::filter::{StatisticalOutlier, VoxelGrid, statistical_outlier, voxel_grid};
+use binpick_cloud::io::{self, PcdEncoding};
+use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
+use binpick_cloud::{PointCloud, filter};
+use serde_json::json;
+
+fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (Vec<f64>, T) {
+    let mut ts = Vec::new();
+    let mut out = None;
+    for _ in 0..reps {
+        let t = Instant::now();
+        out = Some(f());
+        ts.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    (ts, out.unwrap())
+}
+
+fn emit(op: &str, ts: &[f64], extra: serde_json::Value) {
+    let mut v = json!({"lib": "binpick", "op": op, "median_ms": median(ts.to_vec()),
+        "min_ms": ts.iter().cloned().fold(f64::INFINITY, f64::min), "max_ms": ts.iter().cloned().fold(0.0, f64::max),
+        "reps": ts.len(), "threads": rayon_threads()});
+    v.as_object_mut()
+        .unwrap()
+        .extend(extra.as_object().unwrap().clone());
+    println!("{v}");
+}
+
+fn rayon_threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+fn xyz_only(c: &PointCloud) -> PointCloud {
+    PointCloud::from_points(
+        c.points
+            .iter()
+            .filter(|p| binpick_cloud::is_finite(p))
+            .copied()
+            .collect(),
+    )
+}
+
+fn status_kib(key: &str) -> u64 {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    s.lines()
+        .find(|l| l.starts_with(key))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    match a.get(1).map(String::as_str) {
+        Some("gen-scene") => {
+            let (w, h) = (a[3].parse().unwrap(), a[4].parse().unwrap());
+            let seed = a.get(5).map_or(1, |s| s.parse().unwrap());
+            let c = xyz_only(bin_scene(w, h, seed).cloud());
+            io::write_pcd(&a[2], &c, PcdEncoding::Binary, None).unwrap();
+            eprintln!("wrote {} points to {}", c.len(), a[2]);
+        }
+        Some("dense") => {
+            let c = xyz_only(&io::read_cloud(&a[2]).unwrap().cloud);
+            io::write_pcd(&a[3], &c, PcdEncoding::Binary, None).unwrap();
+            eprintln!("wrote {} points to {}", c.len(), a[3]);
+        }
+        Some("filters") => {
+            let c = xyz_only(&io::read_cloud(&a[2]).unwrap().cloud);
+            let leaf: f32 = a[3].parse().unwrap();
+            let reps: usize = a[4].parse().unwrap();
+            let full_sor = !a.get(5).is_some_and(|o| o.contains("skip_full_sor"));
+            let vg = VoxelGrid {
+                leaf,
+                min_points: 1,
+            };
+            let (ts, ds) = time(reps, || voxel_grid(&c, &vg).unwrap());
+            emit(
+                "voxel_grid",
+                &ts,
+                json!({"in": c.len(), "out": ds.len(), "leaf": leaf}),
+            );
+            if a.get(5).is_some_and(|o| o.contains("voxel_only")) {
+                return;
+            }
+            let sor = StatisticalOutlier {
+                k: 50,
+                std_mul: 1.0,
+                negative: false,
+            };
+            if full_sor {
+                let (ts, o) = time(reps, || {
+                    filter::statistical_outlier_indices(&c, &sor).unwrap()
+                });
+                emit(
+                    "sor_full",
+                    &ts,
+                    json!({"in": c.len(), "out": o.len(), "k": 50, "std": 1.0}),
+                );
+            }
+            let (ts, o) = time(reps, || statistical_outlier(&ds, &sor).unwrap());
+            emit(
+                "sor_voxelized",
+                &ts,
+                json!({"in": ds.len(), "out": o.len(), "k": 50, "std": 1.0}),
+            );
+            let ne = NormalEstimation {
+                neighbourhood: Neighbourhood::Knn(30),
+                ..Default::default()
+            };
+            let (ts, _) = time(reps, || estimate_normals(&ds, &ne).unwrap());
+            emit("normals_k30", &ts, json!({"in": ds.len(), "k": 30}));
+        }
+        Some("voxel-rss") => {
+            let c = xyz_only(&io::read_cloud(&a[2]).unwrap().cloud);
+            let leaf: f32 = a[3].parse().unwrap();
+            let cloud_bytes = c.len() * std::mem::size_of::<binpick_cloud::Point>();
+            // Reset the peak-RSS mark so that only the resident cloud and the pass count.
+            std::fs::write("/proc/self/clear_refs", "5").ok();
+            let before = status_kib("VmHWM:");
+            let out = voxel_grid(
+                &c,
+                &VoxelGrid {
+                    leaf,
+                    min_points: 1,
+                },
+            )
+            .unwrap();
+            let peak = status_kib("VmHWM:") * 1024;
+            println!(
+                "{}",
+                json!({"lib": "binpick", "op": "voxel_peak_rss", "in": c.len(), "out": out.len(), "leaf": leaf, "cloud_bytes": cloud_bytes,
+                       "rss_before_bytes": before * 1024, "peak_rss_bytes": peak, "peak_over_cloud": peak as f64 / cloud_bytes as f64})
+            );
+        }
+        _ => {
+            eprintln!("usage: see the doc comment at the top of benches/src/bin/peer_ops.rs");
+            std::process::exit(2);
+        }
+    }
+}

@@ -1,0 +1,178 @@
+//! Radix sort of packed `u64` keys, shared by the voxel grid and the batched k-NN.
+
+use rayon::prelude::*;
+
+/// Bits needed to represent values `0..count`.
+pub(crate) fn bits_for(count: u128) -> u32 {
+    if count <= 1 {
+        0
+    } else {
+        128 - (count - 1).leading_zeros()
+    }
+}
+
+/// `v.floor()` as an integer for finite `v` with `|v| < 2^62`, inline (baseline x86-64 has no
+/// SSE4.1 `roundss`, so `f32::floor` is a libm call).
+#[inline]
+pub(crate) fn floor_i64(v: f32) -> i64 {
+    let t = v as i64; // truncates toward zero
+    if (t as f32) > v { t - 1 } else { t }
+}
+
+/// LSD radix sort of `v`, whose values use at most `bits` low bits; 11-bit digits, passes over
+/// constant digits skipped.
+#[cfg(test)]
+pub(crate) fn radix_sort_u64(v: &mut Vec<u64>, bits: u32) {
+    radix_sort_u64_range(v, 0, bits);
+}
+
+/// Stable radix sort of `v` by bits `lo..hi` only. Values already ordered by their bits below
+/// `lo` (e.g. an index packed there, generated in order) come out fully sorted. Large inputs
+/// take one stable MSD pass on the top digit, then sort the buckets in parallel; the result does
+/// not depend on the thread count.
+pub(crate) fn radix_sort_u64_range(v: &mut Vec<u64>, lo: u32, hi: u32) {
+    const PAR_MIN: usize = 1 << 16;
+    if v.len() < PAR_MIN || hi.saturating_sub(lo) <= D {
+        lsd(v, lo, hi);
+        return;
+    }
+    let top = 8.min(hi - lo);
+    let shift = hi - top;
+    let nb = 1usize << top;
+    let digit = |x: u64| ((x >> shift) as usize) & (nb - 1);
+    let hist = v
+        .par_chunks(PAR_MIN)
+        .map(|c| {
+            let mut h = vec![0usize; nb];
+            for &x in c {
+                h[digit(x)] += 1;
+            }
+            h
+        })
+        .reduce(
+            || vec![0usize; nb],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+                a
+            },
+        );
+    let mut off = vec![0usize; nb];
+    let mut acc = 0;
+    for d in 0..nb {
+        off[d] = acc;
+        acc += hist[d];
+    }
+    let mut buf = vec![0u64; v.len()];
+    for &x in v.iter() {
+        let d = digit(x);
+        buf[off[d]] = x;
+        off[d] += 1;
+    }
+    let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(nb);
+    let mut rest: &mut [u64] = &mut buf;
+    for &h in &hist {
+        let (a, b) = rest.split_at_mut(h);
+        buckets.push(a);
+        rest = b;
+    }
+    buckets.into_par_iter().for_each(|b| lsd(b, lo, shift));
+    *v = buf;
+}
+
+const D: u32 = 11;
+
+/// Stable LSD radix sort of a slice by bits `lo..hi`, 11-bit digits, constant digits skipped.
+fn lsd(v: &mut [u64], lo: u32, hi: u32) {
+    const B: usize = 1 << D;
+    let passes = hi.saturating_sub(lo).div_ceil(D) as usize;
+    if v.len() < 2 || passes == 0 {
+        return;
+    }
+    let mut hist = vec![[0usize; B]; passes];
+    for &x in v.iter() {
+        for (p, h) in hist.iter_mut().enumerate() {
+            h[((x >> (lo + p as u32 * D)) as usize) & (B - 1)] += 1;
+        }
+    }
+    let mut buf = vec![0u64; v.len()];
+    let mut in_buf = false;
+    for (p, h) in hist.iter().enumerate() {
+        if h.contains(&v.len()) {
+            continue; // every value has the same digit here
+        }
+        let mut off = [0usize; B];
+        let mut acc = 0;
+        for d in 0..B {
+            off[d] = acc;
+            acc += h[d];
+        }
+        let shift = lo + p as u32 * D;
+        let (src, dst): (&[u64], &mut [u64]) = if in_buf {
+            (&buf, &mut *v)
+        } else {
+            (&*v, &mut buf)
+        };
+        for &x in src {
+            let d = ((x >> shift) as usize) & (B - 1);
+            dst[off[d]] = x;
+            off[d] += 1;
+        }
+        in_buf = !in_buf;
+    }
+    if in_buf {
+        v.copy_from_slice(&buf);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn radix_sort_matches_std() {
+        let mut s = 12345u64;
+        let mut v: Vec<u64> = (0..50_000)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                s & ((1 << 40) - 1)
+            })
+            .collect();
+        let mut w = v.clone();
+        w.sort_unstable();
+        radix_sort_u64(&mut v, 40);
+        assert_eq!(v, w);
+    }
+
+    #[test]
+    fn range_sort_keeps_low_bits_order() {
+        let mut v: Vec<u64> = (0..20_000u64)
+            .map(|i| ((i * 7919 % 1000) << 16) | i)
+            .collect();
+        let mut w = v.clone();
+        w.sort_unstable();
+        radix_sort_u64_range(&mut v, 16, 26);
+        assert_eq!(v, w);
+    }
+
+    #[test]
+    fn floor_matches_std() {
+        for v in [
+            0.0f32, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999, -2.999, 1e10, -1e10, 123456.7, -0.000001,
+            8388607.5, -8388609.0,
+        ] {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+        }
+    }
+
+    #[test]
+    fn bits() {
+        assert_eq!(bits_for(1), 0);
+        assert_eq!(bits_for(2), 1);
+        assert_eq!(bits_for(1024), 10);
+        assert_eq!(bits_for(1025), 11);
+    }
+}

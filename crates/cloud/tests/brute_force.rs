@@ -1,0 +1,199 @@
+//! Differential tests against brute force on seeded random clouds (kiddo's kd_tree_fuzz style):
+//! set BINPICK_TEST_SEED to replay a failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+use std::collections::HashMap;
+
+use binpick_cloud::filter::*;
+use binpick_cloud::{KdTree, Point, PointCloud};
+use common::*;
+
+fn brute_knn(pts: &[Point], q: &Point, k: usize) -> Vec<(f32, u32)> {
+    let mut d: Vec<(f32, u32)> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| ((p - q).norm_squared(), i as u32))
+        .collect();
+    d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    d.truncate(k);
+    d
+}
+
+#[test]
+fn kdtree_knn_and_radius_match_brute_force() {
+    let s = seed();
+    let mut rng = Rng(s | 1);
+    for round in 0..4 {
+        let n = [50, 500, 3000, 8000][round];
+        let pts = random_cloud(&mut rng, n);
+        let tree = KdTree::build(&pts).unwrap();
+        for qi in 0..200 {
+            let q = if qi % 2 == 0 {
+                pts[qi * 7 % n]
+            } else {
+                Point::new(
+                    rng.f32() * 2.0 - 1.0,
+                    rng.f32() * 2.0 - 1.0,
+                    rng.f32() * 2.0 - 1.0,
+                )
+            };
+            for k in [1, 7, 31, 51] {
+                let got = tree.nearest_k(&q, k);
+                let want = brute_knn(&pts, &q, k);
+                assert_eq!(got.len(), want.len(), "seed {s} n {n} k {k}");
+                for (g, w) in got.iter().zip(&want) {
+                    // Distances agree exactly; indices may differ only between equidistant points.
+                    assert_eq!(g.dist2, w.0, "seed {s} n {n} k {k} q {q:?}");
+                }
+            }
+            let r = 0.05 + rng.f32() * 0.1;
+            let mut got: Vec<u32> = tree.within_radius(&q, r).iter().map(|n| n.index).collect();
+            let mut want: Vec<u32> = pts
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| (*p - q).norm_squared() <= r * r)
+                .map(|(i, _)| i as u32)
+                .collect();
+            got.sort_unstable();
+            want.sort_unstable();
+            assert_eq!(got, want, "seed {s} n {n} r {r}");
+            assert_eq!(tree.count_within(&q, r), want.len());
+        }
+    }
+}
+
+fn brute_voxel(pts: &[Point], leaf: f32, min_points: usize) -> Vec<[f64; 3]> {
+    let inv = 1.0f32 / leaf;
+    let mut m: HashMap<(i64, i64, i64), (usize, [f64; 3])> = HashMap::new();
+    for p in pts {
+        let key = (
+            (p.x * inv).floor() as i64,
+            (p.y * inv).floor() as i64,
+            (p.z * inv).floor() as i64,
+        );
+        let e = m.entry(key).or_insert((0, [0.0; 3]));
+        e.0 += 1;
+        for k in 0..3 {
+            e.1[k] += p[k] as f64;
+        }
+    }
+    let mut v: Vec<((i64, i64, i64), [f64; 3])> = m
+        .into_iter()
+        .filter(|(_, (c, _))| *c >= min_points)
+        .map(|(k, (c, s))| ((k.2, k.1, k.0), s.map(|x| x / c as f64)))
+        .collect();
+    v.sort_by_key(|e| e.0);
+    v.into_iter().map(|e| e.1).collect()
+}
+
+#[test]
+fn voxel_grid_matches_brute_force_hash_map() {
+    let s = seed();
+    let mut rng = Rng(s ^ 0xabcdef);
+    for (n, leaf, minp) in [
+        (2000, 0.1f32, 1),
+        (20000, 0.013, 1),
+        (20000, 0.05, 3),
+        (5000, 0.0007, 1),
+    ] {
+        let pts = random_cloud(&mut rng, n);
+        let got = voxel_grid(
+            &PointCloud::from_points(pts.clone()),
+            &VoxelGrid {
+                leaf,
+                min_points: minp,
+            },
+        )
+        .unwrap();
+        let want = brute_voxel(&pts, leaf, minp);
+        assert_eq!(got.len(), want.len(), "seed {s} leaf {leaf}");
+        for (g, w) in got.points.iter().zip(&want) {
+            for k in 0..3 {
+                assert!(
+                    (g[k] as f64 - w[k]).abs() < 1e-6,
+                    "seed {s} leaf {leaf}: {g:?} vs {w:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn sor_matches_brute_force() {
+    let s = seed();
+    let mut rng = Rng(s ^ 0x5eed);
+    for (n, k, std) in [
+        (1500, 10, 1.0f32),
+        (3000, 50, 1.0),
+        (3000, 8, 0.3),
+        (800, 30, -0.5),
+    ] {
+        let pts = random_cloud(&mut rng, n);
+        let mean: Vec<f64> = pts
+            .iter()
+            .map(|q| {
+                let nb = brute_knn(&pts, q, k + 1);
+                nb.iter().map(|(d, _)| (*d as f64).sqrt()).sum::<f64>() / k as f64
+            })
+            .collect();
+        let m = mean.iter().map(|&v| v as f32 as f64).sum::<f64>() / n as f64;
+        let var = mean
+            .iter()
+            .map(|&v| (v as f32 as f64 - m).powi(2))
+            .sum::<f64>()
+            / (n as f64 - 1.0);
+        let thr = m + std as f64 * var.sqrt();
+        let want: Vec<usize> = (0..n).filter(|&i| mean[i] as f32 as f64 <= thr).collect();
+        let got = statistical_outlier_indices(
+            &PointCloud::from_points(pts.clone()),
+            &StatisticalOutlier {
+                k,
+                std_mul: std,
+                negative: false,
+            },
+        )
+        .unwrap();
+        // Points within float rounding of the threshold may fall either way; none else may differ.
+        let diff: Vec<usize> = got
+            .iter()
+            .filter(|i| !want.contains(i))
+            .chain(want.iter().filter(|i| !got.contains(i)))
+            .copied()
+            .collect();
+        for i in &diff {
+            assert!(
+                (mean[*i] - thr).abs() < 1e-6,
+                "seed {s} k {k}: point {i} mean {} thr {thr}",
+                mean[*i]
+            );
+        }
+    }
+}
+
+#[test]
+fn radius_outlier_matches_brute_force() {
+    let s = seed();
+    let mut rng = Rng(s ^ 0x7777);
+    let pts = random_cloud(&mut rng, 4000);
+    for (r, m) in [(0.02f32, 3usize), (0.05, 10), (0.1, 40)] {
+        let want: Vec<usize> = (0..pts.len())
+            .filter(|&i| {
+                pts.iter()
+                    .filter(|p| (*p - pts[i]).norm_squared() <= r * r)
+                    .count()
+                    > m
+            })
+            .collect();
+        let got = radius_outlier_indices(
+            &PointCloud::from_points(pts.clone()),
+            &RadiusOutlier {
+                radius: r,
+                min_neighbors: m,
+                negative: false,
+            },
+        )
+        .unwrap();
+        assert_eq!(got, want, "seed {s} r {r} m {m}");
+    }
+}

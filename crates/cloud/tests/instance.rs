@@ -1,0 +1,171 @@
+//! Paper 2's Algorithm 2: the instance closest to the sensor, ties, empty windows, and the crop.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use binpick_cloud::instance::*;
+use binpick_cloud::{OrganizedCloud, Point, PointCloud};
+
+/// A w x h organized cloud at depth `z(col,row)` (NaN allowed).
+fn grid(w: usize, h: usize, z: impl Fn(usize, usize) -> f32) -> OrganizedCloud {
+    let pts = (0..w * h)
+        .map(|i| {
+            Point::new(
+                (i % w) as f32 * 0.001,
+                (i / w) as f32 * 0.001,
+                z(i % w, i / w),
+            )
+        })
+        .collect();
+    OrganizedCloud::new(w, h, PointCloud::from_points(pts)).unwrap()
+}
+
+fn rect_ids(w: usize, h: usize, rects: &[(u32, usize, usize, usize, usize)]) -> InstanceImage {
+    let mut ids = vec![0u32; w * h];
+    for &(id, c0, r0, c1, r1) in rects {
+        for r in r0..=r1 {
+            for c in c0..=c1 {
+                ids[r * w + c] = id;
+            }
+        }
+    }
+    InstanceImage::new(w, h, ids).unwrap()
+}
+
+#[test]
+fn closest_is_smallest_mean_window_z() {
+    // Instance 1 on the left at 0.9 m, instance 2 on the right at 0.7 m.
+    let cloud = grid(60, 40, |c, _| if c < 30 { 0.9 } else { 0.7 });
+    let ids = rect_ids(60, 40, &[(1, 2, 2, 25, 37), (2, 35, 2, 57, 37)]);
+    let best = closest_instance(&cloud, &ids, &ClosestInstance::default())
+        .unwrap()
+        .unwrap();
+    assert_eq!(best.id, 2);
+    assert!((best.mean_z.unwrap() - 0.7).abs() < 1e-6);
+    assert_eq!(best.valid, 17 * 17);
+    assert_eq!(best.centre, (46, 19));
+}
+
+#[test]
+fn ties_go_to_the_smaller_id() {
+    let cloud = grid(60, 40, |_, _| 0.8);
+    let ids = rect_ids(60, 40, &[(5, 35, 2, 57, 37), (3, 2, 2, 25, 37)]);
+    assert_eq!(
+        closest_instance(&cloud, &ids, &ClosestInstance::default())
+            .unwrap()
+            .unwrap()
+            .id,
+        3
+    );
+}
+
+#[test]
+fn empty_window_is_never_chosen_and_all_empty_is_none() {
+    // Instance 1's window is all NaN; instance 2 is farther but measurable.
+    let cloud = grid(60, 40, |c, _| if c < 30 { f32::NAN } else { 1.5 });
+    let ids = rect_ids(60, 40, &[(1, 2, 2, 25, 37), (2, 35, 2, 57, 37)]);
+    let d = instance_depths(&cloud, &ids, &ClosestInstance::default()).unwrap();
+    assert_eq!(d[0].mean_z, None);
+    assert_eq!(d[0].valid, 0);
+    assert_eq!(
+        closest_instance(&cloud, &ids, &ClosestInstance::default())
+            .unwrap()
+            .unwrap()
+            .id,
+        2
+    );
+    let dark = grid(60, 40, |_, _| f32::NAN);
+    assert!(
+        closest_instance(&dark, &ids, &ClosestInstance::default())
+            .unwrap()
+            .is_none()
+    );
+    let none = rect_ids(60, 40, &[]);
+    assert!(
+        closest_instance(&cloud, &none, &ClosestInstance::default())
+            .unwrap()
+            .is_none()
+    );
+}
+
+#[test]
+fn window_is_clipped_at_the_border_and_ignores_nonpositive_z() {
+    let cloud = grid(20, 20, |c, r| if c == 0 && r == 0 { -1.0 } else { 0.5 });
+    let ids = rect_ids(20, 20, &[(1, 0, 0, 1, 1)]);
+    let d = instance_depths(
+        &cloud,
+        &ids,
+        &ClosestInstance {
+            window_radius: 8,
+            same_instance_only: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(d[0].centre, (0, 0));
+    assert_eq!(d[0].valid, 9 * 9 - 1); // clipped 9x9 window, minus the z <= 0 pixel
+}
+
+#[test]
+fn same_instance_only_ignores_background_in_the_window() {
+    // An L-shaped instance whose box centre falls on the background (far floor at 2 m).
+    let cloud = grid(40, 40, |c, r| if c < 6 || r > 33 { 0.6 } else { 2.0 });
+    let mut ids = rect_ids(40, 40, &[(1, 0, 0, 5, 39)]);
+    let mut raw = ids.ids().to_vec();
+    for r in 34..40 {
+        for c in 0..40 {
+            raw[r * 40 + c] = 1;
+        }
+    }
+    ids = InstanceImage::new(40, 40, raw).unwrap();
+    let paper = instance_depths(
+        &cloud,
+        &ids,
+        &ClosestInstance {
+            window_radius: 3,
+            same_instance_only: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        paper[0].mean_z,
+        Some(2.0),
+        "the paper's window sees only floor at the centre (19, 19)"
+    );
+    let own = instance_depths(
+        &cloud,
+        &ids,
+        &ClosestInstance {
+            window_radius: 16,
+            same_instance_only: true,
+        },
+    )
+    .unwrap();
+    assert!((own[0].mean_z.unwrap() - 0.6).abs() < 1e-6);
+}
+
+#[test]
+fn crop_takes_the_instance_valid_points_in_pixel_order() {
+    let cloud = grid(10, 10, |c, r| if (c + r) % 4 == 0 { f32::NAN } else { 0.5 });
+    let ids = rect_ids(10, 10, &[(7, 2, 2, 5, 5)]);
+    let (crop, pix) = crop_instance(&cloud, &ids, 7).unwrap();
+    let want: Vec<usize> = (0..100)
+        .filter(|&i| {
+            (2..=5).contains(&(i % 10)) && (2..=5).contains(&(i / 10)) && (i % 10 + i / 10) % 4 != 0
+        })
+        .collect();
+    assert_eq!(pix, want);
+    assert!(crop.is_dense());
+    assert_eq!(crop_instance(&cloud, &ids, 99).unwrap().0.len(), 0);
+}
+
+#[test]
+fn masks_build_an_id_image_earlier_mask_wins() {
+    let a: Vec<bool> = (0..16).map(|i| i < 8).collect();
+    let b: Vec<bool> = (0..16).map(|i| i >= 4).collect();
+    let img = InstanceImage::from_masks(4, 4, &[&a, &b]).unwrap();
+    assert_eq!(img.ids(), &[1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2, 2]);
+    assert!(InstanceImage::from_masks(4, 4, &[&a[..5]]).is_err());
+    let cloud = grid(5, 5, |_, _| 1.0);
+    assert!(
+        closest_instance(&cloud, &img, &ClosestInstance::default()).is_err(),
+        "shape mismatch is an error"
+    );
+}
