@@ -176,12 +176,13 @@ impl KdTree {
     /// for any thread count.
     ///
     /// Faster than one [`KdTree::nearest_k_unsorted`] per query when the queries are many and
-    /// clustered (a cloud against its own tree): queries are grouped into grid cells about one
-    /// k-th-neighbour distance wide, one radius query per cell fetches a candidate set shared by
-    /// the cell's queries, and each query selects its `k` nearest candidates. A selection is
-    /// accepted only when its k-th distance ball lies inside the fetched ball (so no closer point
-    /// can be missing); otherwise that query falls back to a direct k-NN query. Among points tied
-    /// at the k-th distance the smaller indices are kept.
+    /// clustered (a cloud against its own tree, as SOR and normals do). The tree's points are
+    /// bucketed into a grid of cells 1.5 typical k-th-neighbour distances wide (a radix sort);
+    /// each query takes its candidates from the 3x3x3 cells around its own and selects the `k`
+    /// nearest. The selection is accepted only when the k-th distance is smaller than the
+    /// distance from the query to the block's faces, so no closer point can lie outside it;
+    /// otherwise (sparse regions) the query goes to the kd-tree directly. Among points tied at
+    /// the k-th distance the smaller indices are kept on the grid path.
     pub fn map_nearest_k<T: Send>(
         &self,
         queries: &[Point],
@@ -190,12 +191,15 @@ impl KdTree {
     ) -> Vec<T> {
         let k = k.min(self.len);
         let direct = |i: usize| f(i, &self.nearest_k_unsorted(&queries[i], k));
-        if k == 0 || queries.len() < BATCH_MIN_QUERIES || queries.iter().any(|q| !is_finite(q)) {
-            return (0..queries.len())
+        let all_direct = || {
+            (0..queries.len())
                 .into_par_iter()
                 .with_min_len(256)
                 .map(direct)
-                .collect();
+                .collect()
+        };
+        if k == 0 || queries.len() < BATCH_MIN_QUERIES || !queries.par_iter().all(is_finite) {
+            return all_direct();
         }
         // Typical k-th neighbour distance, from an evenly spaced sample of queries.
         let step = (queries.len() / 256).max(1);
@@ -210,153 +214,112 @@ impl KdTree {
             })
             .collect();
         dk.sort_by(f32::total_cmp);
-        let d = dk[dk.len() / 2];
-        let lo_hi = queries.iter().fold((f32::INFINITY, 0.0f32), |(lo, hi), q| {
-            (
-                lo.min(q.x.min(q.y).min(q.z)),
-                hi.max(q.x.abs().max(q.y.abs()).max(q.z.abs())),
-            )
-        });
-        if !(d.is_finite() && d > 0.0) || lo_hi.1 / d > 1e9 {
-            return (0..queries.len())
-                .into_par_iter()
-                .with_min_len(256)
-                .map(direct)
-                .collect();
-        }
-        let cell = d;
-        // Queries grouped by grid cell: packed (cell, query index) keys, radix-sorted.
-        let coords: Vec<[i64; 3]> = queries
-            .par_iter()
-            .with_min_len(4096)
-            .map(|q| [q.x, q.y, q.z].map(|v| crate::radix::floor_i64(v / cell)))
-            .collect();
-        let (lo, hi) = coords
-            .iter()
-            .fold(([i64::MAX; 3], [i64::MIN; 3]), |(mut lo, mut hi), c| {
-                for a in 0..3 {
-                    lo[a] = lo[a].min(c[a]);
-                    hi[a] = hi[a].max(c[a]);
-                }
-                (lo, hi)
-            });
-        let span: [u128; 3] = [0, 1, 2].map(|a| (hi[a] - lo[a]) as u128 + 1);
-        let idx_bits = crate::radix::bits_for(queries.len() as u128);
-        let key_bits = span[0]
-            .checked_mul(span[1])
-            .and_then(|v| v.checked_mul(span[2]))
-            .map(|c| crate::radix::bits_for(c) + idx_bits);
-        let Some(key_bits) = key_bits.filter(|&b| b <= 64) else {
-            return (0..queries.len())
-                .into_par_iter()
-                .with_min_len(256)
-                .map(direct)
-                .collect();
+        let cell = 1.5 * dk[dk.len() / 2];
+        let Some(grid) = Grid::new(&self.points, queries, cell) else {
+            return all_direct();
         };
-        let (sx, sy) = (span[0] as u64, span[1] as u64);
-        let mut keys: Vec<u64> = coords
-            .par_iter()
-            .enumerate()
-            .with_min_len(4096)
-            .map(|(i, c)| {
-                let lin = (c[2] - lo[2]) as u64 * sy * sx
-                    + (c[1] - lo[1]) as u64 * sx
-                    + (c[0] - lo[0]) as u64;
-                (lin << idx_bits) | i as u64
-            })
-            .collect();
-        crate::radix::radix_sort_u64_range(&mut keys, idx_bits, key_bits);
-        let mask = (1u64 << idx_bits) - 1;
+        // Queries grouped by cell.
+        let qkeys = grid.sorted_keys(queries.par_iter().map(|q| [q.x, q.y, q.z]));
+        let qmask = (1u64 << grid.qbits) - 1;
         let mut groups = Vec::new();
         let mut start = 0;
-        for j in 1..=keys.len() {
-            if j == keys.len() || keys[j - 1] >> idx_bits != keys[j] >> idx_bits {
+        for j in 1..=qkeys.len() {
+            if j == qkeys.len() || qkeys[j - 1] >> grid.qbits != qkeys[j] >> grid.qbits {
                 groups.push((start, j));
                 start = j;
             }
         }
-        let half_diag = 0.5 * cell * 3f32.sqrt();
         let per_group: Vec<Vec<(u32, T)>> = groups
             .par_iter()
             .with_min_len(16)
             .map(|&(a, b)| {
-                let c0 = coords[(keys[a] & mask) as usize];
-                let centre = Point::new(
-                    (c0[0] as f32 + 0.5) * cell,
-                    (c0[1] as f32 + 0.5) * cell,
-                    (c0[2] as f32 + 0.5) * cell,
-                );
-                // The cell's first query is answered directly; its k-th distance sizes the
-                // candidate ball for the others (local density).
-                let q1 = (keys[a] & mask) as u32;
-                let first = self.nearest_k_unsorted(&queries[q1 as usize], k);
-                let r1 = first.iter().map(|n| n.dist2).fold(0.0f32, f32::max).sqrt();
-                let mut out = Vec::with_capacity(b - a);
-                out.push((q1, f(q1 as usize, &first)));
-                if b - a == 1 {
-                    return out;
-                }
-                let reach = half_diag + 1.4 * r1 + 1e-6;
-                let cand = self.within_radius_unsorted(&centre, reach);
-                let (mut xs, mut ys, mut zs) = (
-                    Vec::with_capacity(cand.len()),
-                    Vec::with_capacity(cand.len()),
-                    Vec::with_capacity(cand.len()),
-                );
-                for n in &cand {
-                    let p = self.points[n.index as usize];
-                    xs.push(p[0]);
-                    ys.push(p[1]);
-                    zs.push(p[2]);
-                }
-                let mut d2s = vec![0.0f32; cand.len()];
-                let mut sel: Vec<u64> = Vec::with_capacity(cand.len());
-                let mut found: Vec<Neighbour> = Vec::with_capacity(k);
-                let mut t2 = (1.2 * r1) * (1.2 * r1);
-                out.extend(keys[a + 1..b].iter().map(|&key| {
-                    let qi = (key & mask) as u32;
-                    let q = &queries[qi as usize];
-                    let slack = reach - (q - centre).norm();
-                    if cand.len() >= k && slack > 0.0 {
-                        for j in 0..d2s.len() {
-                            let (dx, dy, dz) = (xs[j] - q.x, ys[j] - q.y, zs[j] - q.z);
-                            d2s[j] = dx * dx + dy * dy + dz * dz;
+                let lin = qkeys[a] >> grid.qbits;
+                let c = grid.coords_of(lin);
+                // Candidate runs: for each (dy, dz), cells x-1..=x+1 are contiguous.
+                let mut runs: Vec<(usize, usize)> = Vec::with_capacity(9);
+                for dz in -1i64..=1 {
+                    for dy in -1i64..=1 {
+                        let (y, z) = (c[1] + dy, c[2] + dz);
+                        if y < 0 || z < 0 || y >= grid.span[1] || z >= grid.span[2] {
+                            continue;
                         }
-                        // Keep the candidates under a threshold that adapts from query to
-                        // query; widen it until k survive.
-                        loop {
-                            sel.clear();
-                            // Keys (dist² bits, index): dist² >= 0, so its bits order like it.
-                            sel.extend(
-                                d2s.iter()
-                                    .zip(&cand)
-                                    .filter(|(d2, _)| **d2 <= t2)
-                                    .map(|(d2, n)| ((d2.to_bits() as u64) << 32) | n.index as u64),
-                            );
-                            if sel.len() >= k || t2 > reach * reach {
-                                break;
-                            }
-                            t2 *= 2.0;
-                        }
-                        if sel.len() >= k {
-                            sel.select_nth_unstable(k - 1);
-                            let kth2 = f32::from_bits((sel[k - 1] >> 32) as u32);
-                            t2 = (kth2 * 1.44).max(f32::MIN_POSITIVE);
-                            // Exact when the k-th ball lies inside the fetched ball (with a
-                            // margin for rounding).
-                            if kth2.sqrt() * (1.0 + 1e-5) + 1e-7 < slack {
-                                found.clear();
-                                found.extend(sel[..k].iter().map(|&s| Neighbour {
-                                    index: s as u32,
-                                    dist2: f32::from_bits((s >> 32) as u32),
-                                }));
-                                return (qi, f(qi as usize, &found));
-                            }
+                        let x0 = (c[0] - 1).max(0);
+                        let x1 = (c[0] + 1).min(grid.span[0] - 1);
+                        let r = grid.range(grid.lin([x0, y, z]), grid.lin([x1, y, z]));
+                        if r.0 < r.1 {
+                            runs.push(r);
                         }
                     }
-                    (qi, direct(qi as usize))
-                }));
-                out
+                }
+                let total: usize = runs.iter().map(|r| r.1 - r.0).sum();
+                // Faces of the 3x3x3 block, metres.
+                let blo = [0, 1, 2].map(|i| ((c[i] + grid.lo[i] - 1) as f32) * cell);
+                let bhi = [0, 1, 2].map(|i| ((c[i] + grid.lo[i] + 2) as f32) * cell);
+                let mut d2s: Vec<f32> = Vec::with_capacity(total);
+                let mut sel: Vec<u64> = Vec::with_capacity(total);
+                let mut found: Vec<Neighbour> = Vec::with_capacity(k);
+                let mut t2 = f32::INFINITY;
+                qkeys[a..b]
+                    .iter()
+                    .map(|&key| {
+                        let qi = (key & qmask) as u32;
+                        let q = &queries[qi as usize];
+                        let margin = (0..3)
+                            .map(|i| (q[i] - blo[i]).min(bhi[i] - q[i]))
+                            .fold(f32::INFINITY, f32::min);
+                        if total >= k && margin > 0.0 {
+                            d2s.clear();
+                            for &(r0, r1) in &runs {
+                                let (xs, ys, zs) =
+                                    (&grid.xs[r0..r1], &grid.ys[r0..r1], &grid.zs[r0..r1]);
+                                d2s.extend(xs.iter().zip(ys).zip(zs).map(|((x, y), z)| {
+                                    let (dx, dy, dz) = (x - q.x, y - q.y, z - q.z);
+                                    dx * dx + dy * dy + dz * dz
+                                }));
+                            }
+                            if !t2.is_finite() {
+                                t2 = margin * margin;
+                            }
+                            loop {
+                                // Branch-free compaction of keys (dist² bits, position) under
+                                // the threshold: dist² >= 0, so its bits order like it.
+                                sel.resize(total, 0);
+                                let (mut m, mut j) = (0usize, 0usize);
+                                for &(r0, r1) in &runs {
+                                    for pos in r0..r1 {
+                                        let d2 = d2s[j];
+                                        sel[m] = ((d2.to_bits() as u64) << 32) | pos as u64;
+                                        m += (d2 <= t2) as usize;
+                                        j += 1;
+                                    }
+                                }
+                                sel.truncate(m);
+                                if m >= k || t2 >= margin * margin {
+                                    break;
+                                }
+                                t2 = (t2 * 2.0).min(margin * margin);
+                            }
+                            if sel.len() >= k {
+                                sel.select_nth_unstable(k - 1);
+                                let kth2 = f32::from_bits((sel[k - 1] >> 32) as u32);
+                                t2 = (kth2 * 1.44).max(f32::MIN_POSITIVE);
+                                // Exact when the k-th ball stays inside the block (with a margin
+                                // for rounding).
+                                if kth2.sqrt() * (1.0 + 1e-5) + 1e-7 < margin {
+                                    found.clear();
+                                    found.extend(sel[..k].iter().map(|&s| Neighbour {
+                                        index: grid.ids[(s & 0xffff_ffff) as usize],
+                                        dist2: f32::from_bits((s >> 32) as u32),
+                                    }));
+                                    return (qi, f(qi as usize, &found));
+                                }
+                            } else {
+                                t2 = f32::INFINITY;
+                            }
+                        }
+                        (qi, direct(qi as usize))
+                    })
+                    .collect()
             })
             .collect();
         let mut out: Vec<Option<T>> = (0..queries.len()).map(|_| None).collect();
@@ -367,6 +330,116 @@ impl KdTree {
         out.into_iter()
             .map(|v| v.unwrap_or_else(|| unreachable!()))
             .collect()
+    }
+}
+
+/// A uniform grid over the tree's points, sorted by cell, as structure of arrays.
+struct Grid {
+    cell: f32,
+    lo: [i64; 3],
+    span: [i64; 3],
+    /// Bits of the query index packed below a query's cell key.
+    qbits: u32,
+    key_bits: u32,
+    /// Sorted cell keys of the tree points, one per point.
+    cells: Vec<u64>,
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    zs: Vec<f32>,
+    ids: Vec<u32>,
+}
+
+impl Grid {
+    /// `None` when the grid would not fit 64-bit keys (then the tree answers directly).
+    fn new(points: &[[f32; 3]], queries: &[Point], cell: f32) -> Option<Grid> {
+        if !(cell.is_finite() && cell > 0.0) {
+            return None;
+        }
+        let fl = |v: f32| {
+            let s = v / cell;
+            (s.is_finite() && s.abs() < 1e15).then(|| crate::radix::floor_i64(s))
+        };
+        let mut lo = [i64::MAX; 3];
+        let mut hi = [i64::MIN; 3];
+        for p in points
+            .iter()
+            .copied()
+            .chain(queries.iter().map(|q| [q.x, q.y, q.z]))
+        {
+            for i in 0..3 {
+                let c = fl(p[i])?;
+                lo[i] = lo[i].min(c);
+                hi[i] = hi[i].max(c);
+            }
+        }
+        let span = [0, 1, 2].map(|i| hi[i] - lo[i] + 1);
+        let cells = (span[0] as u128)
+            .checked_mul(span[1] as u128)?
+            .checked_mul(span[2] as u128)?;
+        let pbits = crate::radix::bits_for(points.len() as u128);
+        let qbits = crate::radix::bits_for(queries.len() as u128);
+        let key_bits = crate::radix::bits_for(cells);
+        if key_bits + pbits.max(qbits) > 64 {
+            return None;
+        }
+        let mut g = Grid {
+            cell,
+            lo,
+            span,
+            qbits: pbits,
+            key_bits,
+            cells: Vec::new(),
+            xs: Vec::new(),
+            ys: Vec::new(),
+            zs: Vec::new(),
+            ids: Vec::new(),
+        };
+        let keys = g.sorted_keys(points.par_iter().copied());
+        let mask = (1u64 << pbits) - 1;
+        g.cells = keys.par_iter().map(|k| k >> pbits).collect();
+        g.ids = keys.par_iter().map(|k| (k & mask) as u32).collect();
+        g.xs = g.ids.par_iter().map(|&i| points[i as usize][0]).collect();
+        g.ys = g.ids.par_iter().map(|&i| points[i as usize][1]).collect();
+        g.zs = g.ids.par_iter().map(|&i| points[i as usize][2]).collect();
+        g.qbits = qbits;
+        Some(g)
+    }
+
+    fn lin(&self, c: [i64; 3]) -> u64 {
+        ((c[2] * self.span[1] + c[1]) * self.span[0] + c[0]) as u64
+    }
+
+    fn coords_of(&self, lin: u64) -> [i64; 3] {
+        let l = lin as i64;
+        [
+            l % self.span[0],
+            (l / self.span[0]) % self.span[1],
+            l / (self.span[0] * self.span[1]),
+        ]
+    }
+
+    /// Keys `(cell << bits) | position`, sorted, for points given in order (`bits` is the
+    /// current `qbits`).
+    fn sorted_keys(&self, pts: impl IndexedParallelIterator<Item = [f32; 3]>) -> Vec<u64> {
+        let bits = self.qbits;
+        let mut keys: Vec<u64> = pts
+            .enumerate()
+            .with_min_len(4096)
+            .map(|(i, p)| {
+                let c = [0, 1, 2].map(|a| crate::radix::floor_i64(p[a] / self.cell) - self.lo[a]);
+                (self.lin(c) << bits) | i as u64
+            })
+            .collect();
+        crate::radix::radix_sort_u64_range(&mut keys, bits, bits + self.key_bits);
+        keys
+    }
+
+    /// Positions `[start, end)` of the points in cells `first..=last` (linear keys).
+    fn range(&self, first: u64, last: u64) -> (usize, usize) {
+        (
+            self.cells.partition_point(|&c| c < first),
+            self.cells.partition_point(|&c| c <= last),
+        )
     }
 }
 

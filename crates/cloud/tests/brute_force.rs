@@ -197,3 +197,38 @@ fn radius_outlier_matches_brute_force() {
         assert_eq!(got, want, "seed {s} r {r} m {m}");
     }
 }
+
+#[test]
+fn batched_knn_matches_brute_force_on_and_off_the_tree_points() {
+    let s = seed();
+    let mut rng = Rng(s ^ 0xbadc0de);
+    // Clustered points plus 10 % uniform noise: dense cells take the grid path, sparse ones the
+    // kd-tree fallback.
+    let pts = random_cloud(&mut rng, 12_000);
+    let tree = KdTree::build(&pts).unwrap();
+    let off: Vec<Point> = pts
+        .iter()
+        .map(|p| Point::new(p.x + 0.003, p.y - 0.002, p.z + 0.001))
+        .collect();
+    for queries in [&pts, &off] {
+        for k in [5usize, 30, 51] {
+            let got = tree.map_nearest_k(queries, k, |i, nb| {
+                let mut d: Vec<f32> = nb.iter().map(|n| n.dist2).collect();
+                d.sort_by(f32::total_cmp);
+                // Every reported neighbour's distance is its true distance.
+                for n in nb {
+                    assert_eq!(
+                        n.dist2,
+                        (pts[n.index as usize] - queries[i]).norm_squared(),
+                        "seed {s}"
+                    );
+                }
+                d
+            });
+            for (i, q) in queries.iter().enumerate().step_by(7) {
+                let want: Vec<f32> = brute_knn(&pts, q, k).iter().map(|w| w.0).collect();
+                assert_eq!(got[i], want, "seed {s} k {k} query {i}");
+            }
+        }
+    }
+}
