@@ -233,91 +233,37 @@ impl KdTree {
             .par_iter()
             .with_min_len(16)
             .map(|&(a, b)| {
-                let lin = qkeys[a] >> grid.qbits;
-                let c = grid.coords_of(lin);
-                // Candidate runs: for each (dy, dz), cells x-1..=x+1 are contiguous.
-                let mut runs: Vec<(usize, usize)> = Vec::with_capacity(9);
-                for dz in -1i64..=1 {
-                    for dy in -1i64..=1 {
-                        let (y, z) = (c[1] + dy, c[2] + dz);
-                        if y < 0 || z < 0 || y >= grid.span[1] || z >= grid.span[2] {
-                            continue;
-                        }
-                        let x0 = (c[0] - 1).max(0);
-                        let x1 = (c[0] + 1).min(grid.span[0] - 1);
-                        let r = grid.range(grid.lin([x0, y, z]), grid.lin([x1, y, z]));
-                        if r.0 < r.1 {
-                            runs.push(r);
-                        }
-                    }
-                }
-                let total: usize = runs.iter().map(|r| r.1 - r.0).sum();
-                // Faces of the 3x3x3 block, metres.
-                let blo = [0, 1, 2].map(|i| ((c[i] + grid.lo[i] - 1) as f32) * cell);
-                let bhi = [0, 1, 2].map(|i| ((c[i] + grid.lo[i] + 2) as f32) * cell);
-                let mut d2s: Vec<f32> = Vec::with_capacity(total);
-                let mut sel: Vec<u64> = Vec::with_capacity(total);
+                let c = grid.coords_of(qkeys[a] >> grid.qbits);
+                let near = grid.block(c, 1);
+                let mut far: Option<Block> = None; // 5x5x5, built when a query needs it
+                let mut scratch = Scratch {
+                    d2s: Vec::new(),
+                    sel: Vec::new(),
+                    t2: f32::INFINITY,
+                };
                 let mut found: Vec<Neighbour> = Vec::with_capacity(k);
-                let mut t2 = f32::INFINITY;
                 qkeys[a..b]
                     .iter()
                     .map(|&key| {
                         let qi = (key & qmask) as u32;
                         let q = &queries[qi as usize];
-                        let margin = (0..3)
-                            .map(|i| (q[i] - blo[i]).min(bhi[i] - q[i]))
-                            .fold(f32::INFINITY, f32::min);
-                        if total >= k && margin > 0.0 {
-                            d2s.clear();
-                            for &(r0, r1) in &runs {
-                                let (xs, ys, zs) =
-                                    (&grid.xs[r0..r1], &grid.ys[r0..r1], &grid.zs[r0..r1]);
-                                d2s.extend(xs.iter().zip(ys).zip(zs).map(|((x, y), z)| {
-                                    let (dx, dy, dz) = (x - q.x, y - q.y, z - q.z);
-                                    dx * dx + dy * dy + dz * dz
-                                }));
-                            }
-                            if !t2.is_finite() {
-                                t2 = margin * margin;
-                            }
-                            loop {
-                                // Branch-free compaction of keys (dist² bits, position) under
-                                // the threshold: dist² >= 0, so its bits order like it.
-                                sel.resize(total, 0);
-                                let (mut m, mut j) = (0usize, 0usize);
-                                for &(r0, r1) in &runs {
-                                    for pos in r0..r1 {
-                                        let d2 = d2s[j];
-                                        sel[m] = ((d2.to_bits() as u64) << 32) | pos as u64;
-                                        m += (d2 <= t2) as usize;
-                                        j += 1;
-                                    }
-                                }
-                                sel.truncate(m);
-                                if m >= k || t2 >= margin * margin {
-                                    break;
-                                }
-                                t2 = (t2 * 2.0).min(margin * margin);
-                            }
-                            if sel.len() >= k {
-                                sel.select_nth_unstable(k - 1);
-                                let kth2 = f32::from_bits((sel[k - 1] >> 32) as u32);
-                                t2 = (kth2 * 1.44).max(f32::MIN_POSITIVE);
-                                // Exact when the k-th ball stays inside the block (with a margin
-                                // for rounding).
-                                if kth2.sqrt() * (1.0 + 1e-5) + 1e-7 < margin {
-                                    found.clear();
-                                    found.extend(sel[..k].iter().map(|&s| Neighbour {
-                                        index: grid.ids[(s & 0xffff_ffff) as usize],
-                                        dist2: f32::from_bits((s >> 32) as u32),
-                                    }));
-                                    return (qi, f(qi as usize, &found));
-                                }
-                            } else {
-                                t2 = f32::INFINITY;
-                            }
+                        let mut ok = grid.select(&near, q, k, &mut scratch);
+                        if !ok {
+                            let far = far.get_or_insert_with(|| grid.block(c, 2));
+                            let saved = scratch.t2;
+                            ok = grid.select(far, q, k, &mut scratch);
+                            scratch.t2 = saved;
                         }
-                        (qi, direct(qi as usize))
+                        if ok {
+                            found.clear();
+                            found.extend(scratch.sel[..k].iter().map(|&s| Neighbour {
+                                index: grid.ids[(s & 0xffff_ffff) as usize],
+                                dist2: f32::from_bits((s >> 32) as u32),
+                            }));
+                            (qi, f(qi as usize, &found))
+                        } else {
+                            (qi, direct(qi as usize))
+                        }
                     })
                     .collect()
             })
@@ -333,6 +279,21 @@ impl KdTree {
     }
 }
 
+/// The cells within `r` of a query's cell: runs of sorted positions and the block's faces.
+struct Block {
+    runs: Vec<(usize, usize)>,
+    total: usize,
+    lo: [f32; 3],
+    hi: [f32; 3],
+}
+
+/// Per-thread buffers of the grid selection; `t2` is the adaptive distance² threshold.
+struct Scratch {
+    d2s: Vec<f32>,
+    sel: Vec<u64>,
+    t2: f32,
+}
+
 /// A uniform grid over the tree's points, sorted by cell, as structure of arrays.
 struct Grid {
     cell: f32,
@@ -341,8 +302,10 @@ struct Grid {
     /// Bits of the query index packed below a query's cell key.
     qbits: u32,
     key_bits: u32,
-    /// Sorted cell keys of the tree points, one per point.
+    /// Distinct occupied cell keys, ascending, and where each cell's points start (one more
+    /// entry than cells: the end).
     cells: Vec<u64>,
+    starts: Vec<usize>,
     xs: Vec<f32>,
     ys: Vec<f32>,
     zs: Vec<f32>,
@@ -389,6 +352,7 @@ impl Grid {
             qbits: pbits,
             key_bits,
             cells: Vec::new(),
+            starts: Vec::new(),
             xs: Vec::new(),
             ys: Vec::new(),
             zs: Vec::new(),
@@ -396,7 +360,14 @@ impl Grid {
         };
         let keys = g.sorted_keys(points.par_iter().copied());
         let mask = (1u64 << pbits) - 1;
-        g.cells = keys.par_iter().map(|k| k >> pbits).collect();
+        for (i, k) in keys.iter().enumerate() {
+            let c = k >> pbits;
+            if g.cells.last() != Some(&c) {
+                g.cells.push(c);
+                g.starts.push(i);
+            }
+        }
+        g.starts.push(keys.len());
         g.ids = keys.par_iter().map(|k| (k & mask) as u32).collect();
         g.xs = g.ids.par_iter().map(|&i| points[i as usize][0]).collect();
         g.ys = g.ids.par_iter().map(|&i| points[i as usize][1]).collect();
@@ -434,12 +405,92 @@ impl Grid {
         keys
     }
 
+    /// The `(2r+1)^3` cells around cell `c` (grid coordinates). For each `(dy, dz)` the cells
+    /// `x-r..=x+r` are contiguous in sorted order, so the block is `(2r+1)^2` runs.
+    fn block(&self, c: [i64; 3], r: i64) -> Block {
+        let mut runs = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+        for dz in -r..=r {
+            for dy in -r..=r {
+                let (y, z) = (c[1] + dy, c[2] + dz);
+                if y < 0 || z < 0 || y >= self.span[1] || z >= self.span[2] {
+                    continue;
+                }
+                let x0 = (c[0] - r).max(0);
+                let x1 = (c[0] + r).min(self.span[0] - 1);
+                let run = self.range(self.lin([x0, y, z]), self.lin([x1, y, z]));
+                if run.0 < run.1 {
+                    runs.push(run);
+                }
+            }
+        }
+        let total = runs.iter().map(|r| r.1 - r.0).sum();
+        let lo = [0, 1, 2].map(|i| ((c[i] + self.lo[i] - r) as f32) * self.cell);
+        let hi = [0, 1, 2].map(|i| ((c[i] + self.lo[i] + r + 1) as f32) * self.cell);
+        Block {
+            runs,
+            total,
+            lo,
+            hi,
+        }
+    }
+
+    /// Selects the `k` nearest block points of `q` into `s.sel[..k]` as keys
+    /// `(dist² bits << 32) | position`; `false` when the block cannot certify them (the k-th
+    /// ball would reach past its faces).
+    fn select(&self, b: &Block, q: &Point, k: usize, s: &mut Scratch) -> bool {
+        let margin = (0..3)
+            .map(|i| (q[i] - b.lo[i]).min(b.hi[i] - q[i]))
+            .fold(f32::INFINITY, f32::min);
+        if b.total < k || margin <= 0.0 {
+            return false;
+        }
+        s.d2s.clear();
+        for &(r0, r1) in &b.runs {
+            let (xs, ys, zs) = (&self.xs[r0..r1], &self.ys[r0..r1], &self.zs[r0..r1]);
+            s.d2s.extend(xs.iter().zip(ys).zip(zs).map(|((x, y), z)| {
+                let (dx, dy, dz) = (x - q.x, y - q.y, z - q.z);
+                dx * dx + dy * dy + dz * dz
+            }));
+        }
+        let m2 = margin * margin;
+        if !s.t2.is_finite() || s.t2 > m2 {
+            s.t2 = m2;
+        }
+        loop {
+            // Branch-free compaction of keys under the threshold: dist² >= 0, so its bits
+            // order like it.
+            s.sel.resize(b.total, 0);
+            let (mut m, mut j) = (0usize, 0usize);
+            for &(r0, r1) in &b.runs {
+                for pos in r0..r1 {
+                    let d2 = s.d2s[j];
+                    s.sel[m] = ((d2.to_bits() as u64) << 32) | pos as u64;
+                    m += (d2 <= s.t2) as usize;
+                    j += 1;
+                }
+            }
+            s.sel.truncate(m);
+            if m >= k || s.t2 >= m2 {
+                break;
+            }
+            s.t2 = (s.t2 * 2.0).min(m2);
+        }
+        if s.sel.len() < k {
+            s.t2 = f32::INFINITY;
+            return false;
+        }
+        s.sel.select_nth_unstable(k - 1);
+        let kth2 = f32::from_bits((s.sel[k - 1] >> 32) as u32);
+        s.t2 = (kth2 * 1.44).max(f32::MIN_POSITIVE);
+        // Exact when the k-th ball stays inside the block (with a margin for rounding).
+        kth2.sqrt() * (1.0 + 1e-5) + 1e-7 < margin
+    }
+
     /// Positions `[start, end)` of the points in cells `first..=last` (linear keys).
     fn range(&self, first: u64, last: u64) -> (usize, usize) {
-        (
-            self.cells.partition_point(|&c| c < first),
-            self.cells.partition_point(|&c| c <= last),
-        )
+        let a = self.cells.partition_point(|&c| c < first);
+        let b = self.cells.partition_point(|&c| c <= last);
+        (self.starts[a], self.starts[b])
     }
 }
 
