@@ -81,6 +81,77 @@ pub(crate) fn radix_sort_u64_range(v: &mut Vec<u64>, lo: u32, hi: u32) {
     *v = buf;
 }
 
+/// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable, without
+/// materialising them unsorted: a counting pass, then a parallel scatter straight into the
+/// buckets of the top digit (each fixed chunk of indices owns disjoint slices of every bucket,
+/// so the scatter is stable and independent of the thread count), then the buckets sorted by
+/// LSD radix in parallel. Peak memory is the one output array.
+pub(crate) fn sorted_keys(
+    n: usize,
+    key_of: impl Fn(usize) -> u64 + Sync,
+    lo: u32,
+    hi: u32,
+) -> Vec<u64> {
+    const CH: usize = 1 << 16;
+    if n < CH || hi.saturating_sub(lo) <= D {
+        let mut v: Vec<u64> = (0..n)
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(&key_of)
+            .collect();
+        lsd(&mut v, lo, hi);
+        return v;
+    }
+    let top = 8.min(hi - lo);
+    let shift = hi - top;
+    let nb = 1usize << top;
+    let digit = |x: u64| ((x >> shift) as usize) & (nb - 1);
+    let nchunks = n.div_ceil(CH);
+    let chunk = |c: usize| c * CH..((c + 1) * CH).min(n);
+    let hists: Vec<Vec<usize>> = (0..nchunks)
+        .into_par_iter()
+        .map(|c| {
+            let mut h = vec![0usize; nb];
+            for i in chunk(c) {
+                h[digit(key_of(i))] += 1;
+            }
+            h
+        })
+        .collect();
+    let mut buf = vec![0u64; n];
+    let mut slots: Vec<Vec<&mut [u64]>> = (0..nchunks).map(|_| Vec::with_capacity(nb)).collect();
+    let mut totals = vec![0usize; nb];
+    {
+        let mut rest: &mut [u64] = &mut buf;
+        for d in 0..nb {
+            for c in 0..nchunks {
+                let (a, b) = std::mem::take(&mut rest).split_at_mut(hists[c][d]);
+                slots[c].push(a);
+                rest = b;
+                totals[d] += hists[c][d];
+            }
+        }
+        slots.into_par_iter().enumerate().for_each(|(c, mut s)| {
+            let mut cur = vec![0usize; nb];
+            for i in chunk(c) {
+                let k = key_of(i);
+                let d = digit(k);
+                s[d][cur[d]] = k;
+                cur[d] += 1;
+            }
+        });
+    }
+    let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(nb);
+    let mut rest: &mut [u64] = &mut buf;
+    for &t in &totals {
+        let (a, b) = std::mem::take(&mut rest).split_at_mut(t);
+        buckets.push(a);
+        rest = b;
+    }
+    buckets.into_par_iter().for_each(|b| lsd(b, lo, shift));
+    buf
+}
+
 const D: u32 = 11;
 
 /// Stable LSD radix sort of a slice by bits `lo..hi`, 11-bit digits, constant digits skipped.
@@ -166,6 +237,22 @@ mod tests {
         ] {
             assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
         }
+    }
+
+    #[test]
+    fn sorted_keys_matches_std_and_is_stable() {
+        let n = 300_000usize;
+        let key = |i: usize| (((i as u64).wrapping_mul(2654435761) % 5000) << 20) | i as u64;
+        let mut want: Vec<u64> = (0..n).map(key).collect();
+        want.sort_unstable();
+        assert_eq!(sorted_keys(n, key, 20, 33), want);
+        assert_eq!(
+            sorted_keys(1000, key, 20, 33),
+            want.iter()
+                .copied()
+                .filter(|&k| ((k & 0xfffff) as usize) < 1000)
+                .collect::<Vec<_>>()
+        );
     }
 
     #[test]

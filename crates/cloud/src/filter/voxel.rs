@@ -130,33 +130,31 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
         .and_then(|v| v.checked_mul(span[2]));
     // `order` lists input positions grouped by voxel in PCL's order (z, then y, then x index),
     // input order within a voxel; `bounds` are the groups' [start, end).
-    let (order, bounds): (Vec<u32>, Vec<(usize, usize)>) =
+    let (order, bounds): (Vec<u64>, Vec<(usize, usize)>) =
         match cells.map(|c| crate::radix::bits_for(c) + idx_bits) {
             Some(b) if b <= 64 => {
                 let (sx, sy) = (span[0] as u64, span[1] as u64);
-                let mut keys: Vec<u64> = (0..n)
-                    .into_par_iter()
-                    .with_min_len(8192)
-                    .map(|i| {
+                let mut keys = crate::radix::sorted_keys(
+                    n,
+                    |i| {
                         let c = cell(&pts[orig(i)]);
                         let lin = (c[2] - lo[2]) as u64 * sy * sx
                             + (c[1] - lo[1]) as u64 * sx
                             + (c[0] - lo[0]) as u64;
                         (lin << idx_bits) | i as u64
-                    })
-                    .collect();
-                crate::radix::radix_sort_u64_range(&mut keys, idx_bits, b);
+                    },
+                    idx_bits,
+                    b,
+                );
                 let bounds = runs_of_par(keys.len(), |a, b| {
                     keys[a] >> idx_bits == keys[b] >> idx_bits
                 });
                 let mask = (1u64 << idx_bits) - 1;
-                (
-                    keys.par_iter()
-                        .with_min_len(CHUNK)
-                        .map(|k| (k & mask) as u32)
-                        .collect(),
-                    bounds,
-                )
+                // The keys become the positions (no second array).
+                keys.par_iter_mut()
+                    .with_min_len(CHUNK)
+                    .for_each(|k| *k &= mask);
+                (keys, bounds)
             }
             _ => {
                 let key = |i: u32| {
@@ -166,7 +164,7 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 let mut o: Vec<u32> = (0..n as u32).collect();
                 o.par_sort_unstable_by_key(|&i| (key(i), i));
                 let bounds = runs_of(o.len(), |a, b| key(o[a]) == key(o[b]));
-                (o, bounds)
+                (o.into_iter().map(u64::from).collect(), bounds)
             }
         };
     let runs: Vec<(usize, usize)> = bounds
@@ -183,7 +181,7 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
             Point::from((s / (b - a) as f64).cast::<f32>())
         })
         .collect();
-    let orig = |i: u32| orig(i as usize);
+    let orig = |i: u64| orig(i as usize);
     let avg_f32 = |v: &Vec<f32>| -> Vec<f32> {
         runs.iter()
             .map(|&(a, b)| {
