@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The main job on data that ships with the repository: clean an organized 640x480 Kinect scan
+# (PCL's milk_cartoon_all_small_clorox.pcd) as a bin-picking cell would before pose estimation:
+# pass-through on depth, voxel grid, statistical outlier removal, normals. Writes out/demo/ and
+# prints one JSON line per stage.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release -q -p binpick
+B=target/release/binpick
+IN=fixtures/pcl/milk_cartoon_all_small_clorox.pcd
+OUT=out/demo
+mkdir -p "$OUT"
+echo "input:       $($B info "$IN" --json)"
+echo "passthrough: $($B passthrough "$IN" "$OUT/near.pcd" --axis z --min 0.5 --max 1.2 --json)"
+echo "voxel 3 mm:  $($B voxel "$OUT/near.pcd" "$OUT/voxel.pcd" --leaf 0.003 --json)"
+echo "sor 50/1.0:  $($B sor "$OUT/voxel.pcd" "$OUT/clean.pcd" --k 50 --std 1.0 --json)"
+echo "normals k30: $($B normals "$OUT/clean.pcd" "$OUT/clean_normals.ply" --k 30 --json)"
+echo "wrote $OUT/clean_normals.ply"
