@@ -10,7 +10,11 @@ fn bin() -> Command {
 }
 
 fn fixture(rel: &str) -> String {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures").join(rel).display().to_string()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures")
+        .join(rel)
+        .display()
+        .to_string()
 }
 
 fn tmp(name: &str) -> String {
@@ -25,35 +29,111 @@ fn run(args: &[&str]) -> Output {
 
 fn json(args: &[&str]) -> serde_json::Value {
     let o = run(args);
-    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let s = String::from_utf8(o.stdout).unwrap();
-    assert_eq!(s.trim().lines().count(), 1, "exactly one JSON object on stdout: {s}");
+    assert_eq!(
+        s.trim().lines().count(),
+        1,
+        "exactly one JSON object on stdout: {s}"
+    );
     serde_json::from_str(s.trim()).unwrap()
 }
 
 fn filter_counts(args: &[&str]) -> (u64, u64) {
     let v = json(args);
     assert!(v["compute_ms"].as_f64().unwrap() >= 0.0);
-    (v["input_points"].as_u64().unwrap(), v["output_points"].as_u64().unwrap())
+    (
+        v["input_points"].as_u64().unwrap(),
+        v["output_points"].as_u64().unwrap(),
+    )
 }
 
 #[test]
 fn cloud_subcommands_give_pcl_answers_on_bun0() {
     let b = fixture("pcl/bun0.pcd");
     let b = b.as_str();
-    assert_eq!(filter_counts(&["passthrough", b, "-", "--axis", "z", "--min", "0.05", "--max", "0.1", "--json"]), (397, 42));
-    assert_eq!(filter_counts(&["passthrough", b, "-", "--axis", "z", "--min", "0.05", "--max", "0.1", "--negative", "--json"]), (397, 355));
-    assert_eq!(filter_counts(&["voxel", b, "-", "--leaf", "0.02", "--json"]), (397, 103));
-    assert_eq!(filter_counts(&["sor", b, "-", "--k", "50", "--std", "1.0", "--json"]), (397, 352));
-    assert_eq!(filter_counts(&["radius-outlier", b, "-", "--radius", "0.02", "--min-neighbors", "14", "--json"]), (397, 307));
+    assert_eq!(
+        filter_counts(&[
+            "passthrough",
+            b,
+            "-",
+            "--axis",
+            "z",
+            "--min",
+            "0.05",
+            "--max",
+            "0.1",
+            "--json"
+        ]),
+        (397, 42)
+    );
+    assert_eq!(
+        filter_counts(&[
+            "passthrough",
+            b,
+            "-",
+            "--axis",
+            "z",
+            "--min",
+            "0.05",
+            "--max",
+            "0.1",
+            "--negative",
+            "--json"
+        ]),
+        (397, 355)
+    );
+    assert_eq!(
+        filter_counts(&["voxel", b, "-", "--leaf", "0.02", "--json"]),
+        (397, 103)
+    );
+    assert_eq!(
+        filter_counts(&["sor", b, "-", "--k", "50", "--std", "1.0", "--json"]),
+        (397, 352)
+    );
+    assert_eq!(
+        filter_counts(&[
+            "radius-outlier",
+            b,
+            "-",
+            "--radius",
+            "0.02",
+            "--min-neighbors",
+            "14",
+            "--json"
+        ]),
+        (397, 307)
+    );
 }
 
 #[test]
 fn sor_output_file_ends_with_pcl_last_point() {
     let out = tmp("sor.pcd");
-    json(&["sor", &fixture("pcl/bun0.pcd"), &out, "--k", "50", "--std", "1.0", "--json", "--encoding", "ascii"]);
+    json(&[
+        "sor",
+        &fixture("pcl/bun0.pcd"),
+        &out,
+        "--k",
+        "50",
+        "--std",
+        "1.0",
+        "--json",
+        "--encoding",
+        "ascii",
+    ]);
     let text = std::fs::read_to_string(&out).unwrap();
-    let last: Vec<f32> = text.lines().last().unwrap().split_whitespace().take(3).map(|t| t.parse().unwrap()).collect();
+    let last: Vec<f32> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split_whitespace()
+        .take(3)
+        .map(|t| t.parse().unwrap())
+        .collect();
     for (a, b) in last.iter().zip([-0.034667f32, 0.15131, -0.00071029]) {
         assert!((a - b).abs() < 1e-4, "{last:?}");
     }
@@ -67,9 +147,20 @@ fn info_reads_compressed_and_organized_files() {
     assert_eq!(v["points"], 13704);
     assert_eq!(v["organized"], false);
     assert_eq!(v["fields"], serde_json::json!(["x", "y", "z"]));
-    for f in ["pcl/milk_cartoon_all_small_clorox.pcd", "pcl/table_scene_mug_stereo_textured.pcd"] {
+    for f in [
+        "pcl/milk_cartoon_all_small_clorox.pcd",
+        "pcl/table_scene_mug_stereo_textured.pcd",
+    ] {
         let v = json(&["info", &fixture(f), "--json"]);
-        assert_eq!((v["width"].as_u64(), v["height"].as_u64(), v["organized"].as_bool()), (Some(640), Some(480), Some(true)), "{f}");
+        assert_eq!(
+            (
+                v["width"].as_u64(),
+                v["height"].as_u64(),
+                v["organized"].as_bool()
+            ),
+            (Some(640), Some(480), Some(true)),
+            "{f}"
+        );
         assert_eq!(v["points"], 307200);
     }
 }
@@ -77,16 +168,33 @@ fn info_reads_compressed_and_organized_files() {
 #[test]
 fn normals_and_organized_normals_and_ply_output_keep_the_grid() {
     let out = tmp("n.ply");
-    let v = json(&["normals", &fixture("pcl/bun0.pcd"), &out, "--k", "30", "--json"]);
+    let v = json(&[
+        "normals",
+        &fixture("pcl/bun0.pcd"),
+        &out,
+        "--k",
+        "30",
+        "--json",
+    ]);
     assert_eq!(v["valid_normals"], 397);
     let v = json(&["info", &out, "--json"]);
     assert!(v["fields"].as_array().unwrap().iter().any(|f| f == "nx"));
     let out = tmp("org.pcd");
-    let v = json(&["normals", &fixture("pcl/milk_cartoon_all_small_clorox.pcd"), &out, "--window", "3", "--json"]);
+    let v = json(&[
+        "normals",
+        &fixture("pcl/milk_cartoon_all_small_clorox.pcd"),
+        &out,
+        "--window",
+        "3",
+        "--json",
+    ]);
     assert_eq!(v["output_points"], 307200);
     assert!(v["valid_normals"].as_u64().unwrap() > 230_000);
     let i = json(&["info", &out, "--json"]);
-    assert_eq!((i["width"].as_u64(), i["height"].as_u64()), (Some(640), Some(480)));
+    assert_eq!(
+        (i["width"].as_u64(), i["height"].as_u64()),
+        (Some(640), Some(480))
+    );
     // --window needs an organized cloud.
     let o = run(&["normals", &fixture("pcl/bun0.pcd"), "-", "--window", "3"]);
     assert!(!o.status.success());
@@ -97,15 +205,50 @@ fn sample_mesh_is_seeded_and_scaled() {
     let a = tmp("a.pcd");
     let b = tmp("b.pcd");
     let cube = fixture("pcl/cube.ply");
-    let v = json(&["sample-mesh", &cube, &a, "--points", "5000", "--seed", "3", "--json"]);
+    let v = json(&[
+        "sample-mesh",
+        &cube,
+        &a,
+        "--points",
+        "5000",
+        "--seed",
+        "3",
+        "--json",
+    ]);
     assert_eq!(v["output_points"], 5000);
-    json(&["sample-mesh", &cube, &b, "--points", "5000", "--seed", "3", "--json"]);
-    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "same seed, same bytes");
-    json(&["sample-mesh", &cube, &b, "--points", "800", "--poisson", "--mesh-unit", "mm", "--json"]);
+    json(&[
+        "sample-mesh",
+        &cube,
+        &b,
+        "--points",
+        "5000",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    assert_eq!(
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        "same seed, same bytes"
+    );
+    json(&[
+        "sample-mesh",
+        &cube,
+        &b,
+        "--points",
+        "800",
+        "--poisson",
+        "--mesh-unit",
+        "mm",
+        "--json",
+    ]);
     let i = json(&["info", &b, "--json"]);
     assert_eq!(i["points"], 800);
     let max = i["bounds"]["max"].as_array().unwrap()[0].as_f64().unwrap();
-    assert!((max - 0.001).abs() < 1e-5, "a 2-unit cube read as millimetres spans 2 mm: {max}");
+    assert!(
+        (max - 0.001).abs() < 1e-5,
+        "a 2-unit cube read as millimetres spans 2 mm: {max}"
+    );
 }
 
 fn fails_with(args: &[&str], needle: &str) {
@@ -113,21 +256,41 @@ fn fails_with(args: &[&str], needle: &str) {
     assert!(!o.status.success(), "{args:?} should fail");
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
-    assert!(err.contains(needle), "{args:?}: `{err}` should mention `{needle}`");
+    assert!(
+        err.contains(needle),
+        "{args:?}: `{err}` should mention `{needle}`"
+    );
     assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
 fn bad_input_gives_one_line_errors() {
     let b = fixture("pcl/bun0.pcd");
-    fails_with(&["info", "/nonexistent/cloud.pcd"], "/nonexistent/cloud.pcd");
+    fails_with(
+        &["info", "/nonexistent/cloud.pcd"],
+        "/nonexistent/cloud.pcd",
+    );
     fails_with(&["voxel", &b, "-", "--leaf", "0"], "leaf");
     fails_with(&["voxel", &b, "-", "--leaf", "-0.01"], "leaf");
     fails_with(&["voxel", &b, "-", "--leaf", "1e-30"], "too small");
     fails_with(&["sor", &b, "-", "--k", "0"], "k");
-    fails_with(&["radius-outlier", &b, "-", "--radius", "-1", "--min-neighbors", "3"], "radius");
+    fails_with(
+        &[
+            "radius-outlier",
+            &b,
+            "-",
+            "--radius",
+            "-1",
+            "--min-neighbors",
+            "3",
+        ],
+        "radius",
+    );
     fails_with(&["normals", &b, "-"], "--k");
-    fails_with(&["normals", &b, "-", "--k", "30", "--viewpoint", "1,2"], "viewpoint");
+    fails_with(
+        &["normals", &b, "-", "--k", "30", "--viewpoint", "1,2"],
+        "viewpoint",
+    );
     fails_with(&["info", &fixture("README.md")], "unsupported");
     let trunc = tmp("trunc.pcd");
     let bytes = std::fs::read(fixture("pcl/milk.pcd")).unwrap();
@@ -135,7 +298,10 @@ fn bad_input_gives_one_line_errors() {
     fails_with(&["voxel", &trunc, "-", "--leaf", "0.01"], "trunc.pcd");
     let bad_mesh = tmp("bad.obj");
     std::fs::write(&bad_mesh, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n").unwrap();
-    fails_with(&["sample-mesh", &bad_mesh, "-", "--points", "10"], "bad.obj");
+    fails_with(
+        &["sample-mesh", &bad_mesh, "-", "--points", "10"],
+        "bad.obj",
+    );
     let nan = tmp("nan.pcd");
     std::fs::write(&nan, "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\nnan 0 0\n0 nan 0\n").unwrap();
     fails_with(&["voxel", &nan, "-", "--leaf", "0.01"], "no finite points");
