@@ -268,11 +268,13 @@ mod tests {
             nan,
             Point::new(2.0, 0.0, 0.0),
         ]);
-        let o = OrganizedCloud::new(2, 2, c).unwrap();
+        let Ok(o) = OrganizedCloud::new(2, 2, c) else {
+            panic!("2x2 grid of 4 points")
+        };
         let (u, idx) = o.to_unorganized();
         assert_eq!(u.len(), 2);
         assert_eq!(idx, vec![0, 3]);
-        assert_eq!(o.get(1, 1).unwrap().x, 2.0);
+        assert_eq!(o.get(1, 1).map(|p| p.x), Some(2.0));
         assert!(o.get(2, 0).is_none());
     }
 

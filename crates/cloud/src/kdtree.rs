@@ -21,6 +21,15 @@ pub struct Neighbour {
     pub dist2: f32,
 }
 
+impl From<kiddo::QueryResultItem<(), u32, f32>> for Neighbour {
+    fn from(r: kiddo::QueryResultItem<(), u32, f32>) -> Self {
+        Neighbour {
+            index: r.item,
+            dist2: r.distance,
+        }
+    }
+}
+
 /// A static 3-D kd-tree over a slice of finite points.
 pub struct KdTree {
     tree: ImmutableKdTree<f32, 3>,
@@ -109,10 +118,7 @@ impl KdTree {
             .unsorted()
             .execute()
             .into_iter()
-            .map(|r| Neighbour {
-                index: r.item,
-                dist2: r.distance,
-            })
+            .map(Neighbour::from)
             .collect()
     }
 
@@ -131,10 +137,7 @@ impl KdTree {
             .unsorted()
             .execute()
             .into_iter()
-            .map(|r| Neighbour {
-                index: r.item,
-                dist2: r.distance,
-            })
+            .map(Neighbour::from)
             .collect()
     }
 
@@ -152,10 +155,7 @@ impl KdTree {
             .unsorted()
             .execute()
             .into_iter()
-            .map(|r| Neighbour {
-                index: r.item,
-                dist2: r.distance,
-            })
+            .map(Neighbour::from)
             .collect();
         sort_neighbours(&mut v);
         v
@@ -501,7 +501,9 @@ mod tests {
     #[test]
     fn duplicates_do_not_break_construction() {
         let pts = vec![Point::new(0.5, 0.5, 0.5); 1000];
-        let t = KdTree::build(&pts).unwrap();
+        let Ok(t) = KdTree::build(&pts) else {
+            panic!("build failed")
+        };
         assert_eq!(t.nearest_k(&Point::origin(), 10).len(), 10);
         assert_eq!(t.count_within(&Point::new(0.5, 0.5, 0.5), 0.0), 1000);
     }
@@ -515,7 +517,9 @@ mod tests {
     #[test]
     fn k_larger_than_tree_returns_all() {
         let pts: Vec<Point> = (0..5).map(|i| Point::new(i as f32, 0.0, 0.0)).collect();
-        let t = KdTree::build(&pts).unwrap();
+        let Ok(t) = KdTree::build(&pts) else {
+            panic!("build failed")
+        };
         let r = t.nearest_k(&Point::origin(), 50);
         assert_eq!(
             r.iter().map(|n| n.index).collect::<Vec<_>>(),

@@ -425,7 +425,7 @@ mod tests {
         let eig = cov.symmetric_eigen();
         let i = (0..3)
             .min_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]))
-            .unwrap();
+            .unwrap_or(0);
         (
             eig.eigenvectors.column(i).into_owned(),
             eig.eigenvalues[i].max(0.0) / eig.eigenvalues.sum(),
@@ -447,7 +447,9 @@ mod tests {
             let flat = [1e-6, 1e-3, 0.1, 0.5][t % 4];
             let d = Matrix3::from_diagonal(&Vector3::new(flat * (1.0 + r()), 1.0 + r(), 2.0 + r()));
             let cov = q.matrix() * d * q.matrix().transpose() * 1e-4;
-            let (n, c) = fit_covariance(&cov).unwrap();
+            let Some((n, c)) = fit_covariance(&cov) else {
+                panic!("case {t}: no fit")
+            };
             let (rn, rc) = reference(&cov);
             assert!(n.dot(&rn).abs() > 1.0 - 1e-6, "case {t}: {n:?} vs {rn:?}");
             assert!((c - rc).abs() < 1e-9 + 1e-6 * rc, "case {t}: {c} vs {rc}");
@@ -458,13 +460,19 @@ mod tests {
     fn degenerate_covariances() {
         // A line along x: any unit normal perpendicular to x.
         let line = Matrix3::from_diagonal(&Vector3::new(1.0, 0.0, 0.0));
-        let (n, _) = fit_covariance(&line).unwrap();
+        let Some((n, _)) = fit_covariance(&line) else {
+            panic!("line: no fit")
+        };
         assert!(n.x.abs() < 1e-9 && (n.norm() - 1.0).abs() < 1e-9);
         let iso = Matrix3::identity();
-        let (n, c) = fit_covariance(&iso).unwrap();
+        let Some((n, c)) = fit_covariance(&iso) else {
+            panic!("isotropic: no fit")
+        };
         assert!((n.norm() - 1.0).abs() < 1e-9 && (c - 1.0 / 3.0).abs() < 1e-12);
         // All points equal: some unit normal, zero curvature.
-        let (n, c) = fit_covariance(&Matrix3::zeros()).unwrap();
+        let Some((n, c)) = fit_covariance(&Matrix3::zeros()) else {
+            panic!("zeros: no fit")
+        };
         assert!((n.norm() - 1.0).abs() < 1e-9 && c == 0.0);
         assert!(fit_covariance(&Matrix3::from_element(f64::NAN)).is_none());
     }

@@ -132,7 +132,7 @@ mod tests {
         data.extend((0..3000u32).map(|i| (i.wrapping_mul(2654435761) >> 24) as u8));
         for d in [&data[..], &data[..1], &data[..0], &data[..3], &data[..300]] {
             let c = compress(d);
-            assert_eq!(decompress(&c, d.len()).unwrap(), d);
+            assert_eq!(decompress(&c, d.len()).as_deref(), Ok(d));
         }
     }
 
