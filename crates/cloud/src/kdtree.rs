@@ -409,6 +409,7 @@ impl Grid {
     /// `x-r..=x+r` are contiguous in sorted order, so the block is `(2r+1)^2` runs.
     fn block(&self, c: [i64; 3], r: i64) -> Block {
         let mut runs = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+        let mut from = 0usize; // runs come in ascending key order: search onward from the last
         for dz in -r..=r {
             for dy in -r..=r {
                 let (y, z) = (c[1] + dy, c[2] + dz);
@@ -417,7 +418,8 @@ impl Grid {
                 }
                 let x0 = (c[0] - r).max(0);
                 let x1 = (c[0] + r).min(self.span[0] - 1);
-                let run = self.range(self.lin([x0, y, z]), self.lin([x1, y, z]));
+                let (run, next) = self.range_from(from, self.lin([x0, y, z]), self.lin([x1, y, z]));
+                from = next;
                 if run.0 < run.1 {
                     runs.push(run);
                 }
@@ -486,11 +488,22 @@ impl Grid {
         kth2.sqrt() * (1.0 + 1e-5) + 1e-7 < margin
     }
 
-    /// Positions `[start, end)` of the points in cells `first..=last` (linear keys).
-    fn range(&self, first: u64, last: u64) -> (usize, usize) {
-        let a = self.cells.partition_point(|&c| c < first);
-        let b = self.cells.partition_point(|&c| c <= last);
-        (self.starts[a], self.starts[b])
+    /// Positions `[start, end)` of the points in cells `first..=last` (linear keys), searching
+    /// the cell index from entry `from` on (galloping); also the entry to continue from.
+    fn range_from(&self, from: usize, first: u64, last: u64) -> ((usize, usize), usize) {
+        let gallop = |from: usize, pred: &dyn Fn(u64) -> bool| -> usize {
+            // First index >= from where pred fails (cells are sorted, pred is monotone).
+            let (mut lo, mut step) = (from, 1usize);
+            while lo + step <= self.cells.len() && pred(self.cells[lo + step - 1]) {
+                lo += step;
+                step *= 2;
+            }
+            let hi = (lo + step).min(self.cells.len());
+            lo + self.cells[lo..hi].partition_point(|&c| pred(c))
+        };
+        let a = gallop(from, &|c| c < first);
+        let b = gallop(a, &|c| c <= last);
+        ((self.starts[a], self.starts[b]), b)
     }
 }
 

@@ -123,10 +123,12 @@ pub fn fit_covariance(cov: &Matrix3<f64>) -> Option<(Vector3<f64>, f64)> {
     let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
     let p = (p2 / 6.0).sqrt();
     if p > 0.0 {
-        let b = (cov - Matrix3::identity() * q) / p;
-        let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
-        let phi = r.acos() / 3.0;
-        let lmin = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+        let lmin = smallest_eigenvalue(cov, trace).unwrap_or_else(|| {
+            let b = (cov - Matrix3::identity() * q) / p;
+            let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+            let phi = r.acos() / 3.0;
+            q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos()
+        });
         let m = cov - Matrix3::identity() * lmin;
         let (r0, r1, r2) = (
             m.row(0).transpose(),
@@ -164,6 +166,42 @@ pub fn fit_covariance(cov: &Matrix3<f64>) -> Option<(Vector3<f64>, f64)> {
     let curvature = if sum > 0.0 { lmin / sum } else { 0.0 };
     let len = n.norm();
     (len > 0.0).then(|| (n / len, curvature))
+}
+
+/// The smallest eigenvalue of a symmetric positive semi-definite 3x3 matrix by Newton's method
+/// on its characteristic polynomial from 0: `det(A - λI)` is convex and decreasing left of the
+/// smallest root, so the iteration climbs to it monotonically. `None` when it does not settle
+/// quickly (nearly repeated smallest eigenvalues); the caller then uses the closed form.
+fn smallest_eigenvalue(a: &Matrix3<f64>, trace: f64) -> Option<f64> {
+    let (a00, a01, a02, a11, a12, a22) = (
+        a[(0, 0)],
+        a[(0, 1)],
+        a[(0, 2)],
+        a[(1, 1)],
+        a[(1, 2)],
+        a[(2, 2)],
+    );
+    // det(A - λI) = -λ³ + c2 λ² - c1 λ + c0
+    let c2 = trace;
+    let c1 = a00 * a11 + a00 * a22 + a11 * a22 - a01 * a01 - a02 * a02 - a12 * a12;
+    let c0 = a.determinant();
+    let mut l = 0.0f64;
+    for _ in 0..12 {
+        let f = ((-l + c2) * l - c1) * l + c0;
+        let df = (-3.0 * l + 2.0 * c2) * l - c1;
+        if df >= 0.0 {
+            return None;
+        }
+        let next = l - f / df;
+        if !next.is_finite() {
+            return None;
+        }
+        if (next - l).abs() <= 1e-12 * trace.abs().max(f64::MIN_POSITIVE) {
+            return Some(next);
+        }
+        l = next;
+    }
+    None
 }
 
 /// Covariance (divided by the count) of `points`, accumulated in one pass in f64 about `origin`
