@@ -3,8 +3,8 @@
 //! the filter keeps points, and a function that returns the filtered cloud with its attributes.
 //!
 //! Every filter drops non-finite points (also with `negative`), refuses an input with no finite
-//! point ([`CloudError::EmptyCloud`](crate::CloudError::EmptyCloud)) and validates its
-//! parameters ([`CloudError::InvalidParameter`](crate::CloudError::InvalidParameter)).
+//! point ([`crate::CloudError::EmptyCloud`]) and validates its
+//! parameters ([`crate::CloudError::InvalidParameter`]).
 //! File names follow the filter: `passthrough.rs`, `voxel.rs`, `sor.rs`, `radius.rs`.
 
 pub mod passthrough;

@@ -41,7 +41,7 @@ pub fn mean_neighbour_distances(points: &[crate::Point], tree: &KdTree, k: usize
     // The query point is among its own neighbours at distance 0 (or a duplicate of it is):
     // summing all k+1 distances equals summing the k others.
     tree.map_nearest_k(points, kk, |_, nb| {
-        nb.iter().map(|n| (n.dist2 as f64).sqrt()).sum::<f64>() / denom
+        nb.iter().map(|n| n.dist2.sqrt() as f64).sum::<f64>() / denom
     })
 }
 
