@@ -174,7 +174,12 @@ struct OutOpts {
 fn main() {
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
-        eprintln!("binpick: {e:#}");
+        // One line, whatever a dependency's message looks like.
+        let msg = format!("{e:#}");
+        eprintln!(
+            "binpick: {}",
+            msg.split_whitespace().collect::<Vec<_>>().join(" ")
+        );
         std::process::exit(1);
     }
 }

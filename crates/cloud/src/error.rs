@@ -105,10 +105,13 @@ impl CloudError {
         line: Option<usize>,
         msg: impl Into<String>,
     ) -> Self {
+        // Messages from dependencies can span lines; errors are one line.
+        let msg: String = msg.into();
+        let msg = msg.split_whitespace().collect::<Vec<_>>().join(" ");
         CloudError::Format {
             path: path.into(),
             line,
-            msg: msg.into(),
+            msg,
         }
     }
 

@@ -323,6 +323,16 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<(PointCloud, PcdHeader)> {
                     ),
                 ));
             }
+            // LZF expands at most ~132x (a 3-byte back-reference covers 264 bytes): a larger
+            // declared size is a lying header, refused before allocating for it.
+            if need > csize.saturating_mul(140).saturating_add(64) {
+                return Err(ferr(
+                    None,
+                    format!(
+                        "binary_compressed: {csize} compressed bytes cannot expand to the {need} bytes the header declares"
+                    ),
+                ));
+            }
             if body.len() - 8 < csize {
                 return Err(ferr(
                     None,
