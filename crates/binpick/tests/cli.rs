@@ -302,6 +302,10 @@ fn bad_input_gives_one_line_errors() {
         &["sample-mesh", &bad_mesh, "-", "--points", "10"],
         "bad.obj",
     );
+    // A lying PLY header (a billion vertices, no data): ply-rs-bw's two-line message, one line here.
+    let huge = tmp("huge.ply");
+    std::fs::write(&huge, b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0").unwrap();
+    fails_with(&["info", &huge], "huge.ply");
     let nan = tmp("nan.pcd");
     std::fs::write(&nan, "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\nnan 0 0\n0 nan 0\n").unwrap();
     fails_with(&["voxel", &nan, "-", "--leaf", "0.01"], "no finite points");

@@ -81,6 +81,15 @@ fn lying_headers() {
             .to_string()
             .contains("uncompressed size")
     );
+    // compressed: 8 bytes cannot expand to the 12 MB a lying header declares
+    let lie = HDR
+        .replace("WIDTH 3", "WIDTH 1000000")
+        .replace("POINTS 3", "POINTS 1000000");
+    let mut b = format!("{lie}DATA binary_compressed\n").into_bytes();
+    b.extend_from_slice(&8u32.to_le_bytes());
+    b.extend_from_slice(&12_000_000u32.to_le_bytes());
+    b.extend_from_slice(&[0u8; 8]);
+    assert!(parse(&b).unwrap_err().to_string().contains("cannot expand"));
 }
 
 #[test]
