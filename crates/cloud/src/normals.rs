@@ -232,27 +232,6 @@ pub fn covariance_about(
     Some(Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz) / nf - m * m.transpose())
 }
 
-/// Mean-centred covariance of the given points (divided by their count).
-pub fn covariance(
-    points: impl Iterator<Item = Point> + Clone,
-) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-    let (mut s, mut n) = (Vector3::<f64>::zeros(), 0usize);
-    for p in points.clone() {
-        s += p.coords.cast::<f64>();
-        n += 1;
-    }
-    if n == 0 {
-        return None;
-    }
-    let mean = s / n as f64;
-    let mut c = Matrix3::<f64>::zeros();
-    for p in points {
-        let d = p.coords.cast::<f64>() - mean;
-        c += d * d.transpose();
-    }
-    Some((mean, c / n as f64))
-}
-
 fn orient(n: Vector3<f64>, p: &Point, vp: &Point3<f32>) -> Vector3<f32> {
     let to_vp = (vp - p).cast::<f64>();
     let n = if to_vp.dot(&n) < 0.0 { -n } else { n };
