@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use binpick_cloud::{Point, PointCloud, io};
+use binpick_cloud::{Point, PointCloud, io, io::TriMesh};
 
 pub fn fixture(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -80,4 +80,26 @@ pub fn assert_close(p: &Point, q: [f32; 3], tol: f32) {
             q
         );
     }
+}
+
+/// The unit cube as 12 outward-wound triangles.
+pub fn unit_cube() -> TriMesh {
+    let v: Vec<Point> = (0..8)
+        .map(|i| Point::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32))
+        .collect();
+    let faces = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    TriMesh { vertices: v, faces }
 }

@@ -125,27 +125,6 @@ fn pcl_cube_ply_reads_as_mesh_and_cloud() {
     );
 }
 
-fn unit_cube() -> TriMesh {
-    let v: Vec<Point> = (0..8)
-        .map(|i| Point::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32))
-        .collect();
-    let faces = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    TriMesh { vertices: v, faces }
-}
-
 #[test]
 fn obj_ply_stl_read_the_same_cube_and_scale() {
     let dir = std::env::temp_dir().join(format!("binpick-mesh-{}", std::process::id()));

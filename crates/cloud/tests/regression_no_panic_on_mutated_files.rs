@@ -4,8 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use binpick_cloud::io::{self, MeshOptions, TriMesh, mesh::encode_stl_binary};
-use binpick_cloud::{Point, io::pcd::parse_pcd};
+use binpick_cloud::io::pcd::parse_pcd;
+use binpick_cloud::io::{self, MeshOptions, mesh::encode_stl_binary};
 use common::*;
 
 fn mutate(rng: &mut Rng, src: &[u8]) -> Vec<u8> {
@@ -66,19 +66,7 @@ fn readers_never_panic_on_mutated_files() {
     let mut rng = Rng(s | 1);
     let dir = std::env::temp_dir().join(format!("binpick-mut-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let cube = TriMesh {
-        vertices: (0..8)
-            .map(|i| Point::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32))
-            .collect(),
-        faces: vec![
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-        ],
-    };
+    let cube = unit_cube();
     let obj = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 2 3 4\nvn 0 0 1\n".to_vec();
     let ascii_ply =
         io::ply::encode_ply(&load("pcl/bun4.pcd"), io::PlyEncoding::Ascii, None).unwrap();
