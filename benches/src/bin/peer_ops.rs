@@ -5,7 +5,7 @@
 //! ```text
 //! peer_ops gen-scene OUT.pcd WIDTH HEIGHT [SEED]     dense synthetic bin scene (NaN dropped)
 //! peer_ops dense IN OUT.pcd                          IN without its NaN points, xyz only
-//! peer_ops filters FILE LEAF REPS [skip_full_sor,voxel_only]  voxel, SOR (full, voxelized), normals k30
+//! peer_ops filters FILE LEAF REPS [skip_full_sor,skip_fpfh,voxel_only]  voxel, SOR, normals k30, FPFH r 5 leaf
 //! peer_ops voxel-rss FILE LEAF                       peak RSS of one voxel pass vs the cloud
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -126,6 +126,18 @@ fn main() {
             };
             let (ts, _) = time(reps, || estimate_normals(&ds, &ne).unwrap());
             emit("normals_k30", &ts, json!({"in": ds.len(), "k": 30}));
+            if !a.get(5).is_some_and(|o| o.contains("skip_fpfh")) {
+                let with_n = estimate_normals(&ds, &ne).unwrap();
+                let fp = binpick_pose::features::FpfhParams { radius: 5.0 * leaf };
+                let (ts, _) = time(reps, || {
+                    binpick_pose::features::compute_fpfh(&with_n, &fp).unwrap()
+                });
+                emit(
+                    "fpfh_r5v",
+                    &ts,
+                    json!({"in": ds.len(), "radius": 5.0 * leaf}),
+                );
+            }
         }
         Some("voxel-rss") => {
             let c = xyz_only(&io::read_cloud(&a[2]).unwrap().cloud);

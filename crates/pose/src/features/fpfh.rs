@@ -1,0 +1,187 @@
+//! Fast Point Feature Histograms (Rusu et al. 2009) with PCL's definition (`FPFHEstimation`):
+//! 33 bins, three sub-histograms of 11 (angle f1 = atan2, f2 and f3 = cosines), each summing to
+//! 100; a point's FPFH is the sum of its neighbours' SPFHs weighted by 1 / squared distance and
+//! normalised, its own SPFH left out.
+//!
+//! Open3D's `compute_fpfh_feature` differs: it adds the point's own SPFH to the normalised sum,
+//! so its sub-histograms sum to 200, and it normalises each SPFH differently. Features from the
+//! two libraries are not interchangeable; these match PCL 1.13 (tested on bunny.pcd).
+
+use binpick_cloud::{KdTree, Point, PointCloud, is_finite};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PoseError, Result};
+
+/// Bins per sub-histogram.
+pub const BINS: usize = 11;
+
+/// One 33-bin FPFH descriptor: `[f1 (11), f2 (11), f3 (11)]`, each part summing to 100 (or all
+/// NaN for a point whose neighbourhood gives no feature).
+pub type Fpfh = [f32; 3 * BINS];
+
+/// FPFH parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FpfhParams {
+    /// Neighbourhood radius, metres (PCL's `setRadiusSearch`), positive. Typically 5 x voxel.
+    pub radius: f32,
+}
+
+impl Default for FpfhParams {
+    fn default() -> Self {
+        FpfhParams { radius: 0.025 }
+    }
+}
+
+/// PCL's `computePairFeatures`: `(f1, f2, f3, f4)` of the pair `(p1, n1)`, `(p2, n2)`, or `None`
+/// for coincident points or a degenerate frame. f1 in `[-π, π]`, f2 and f3 in `[-1, 1]`, f4 the
+/// distance.
+pub fn pair_features(
+    p1: &Vector3<f32>,
+    n1: &Vector3<f32>,
+    p2: &Vector3<f32>,
+    n2: &Vector3<f32>,
+) -> Option<[f32; 4]> {
+    let mut dp = p2 - p1;
+    let f4 = dp.norm();
+    if f4 == 0.0 {
+        return None;
+    }
+    let (mut a, mut b) = (*n1, *n2);
+    let angle1 = a.dot(&dp) / f4;
+    let angle2 = b.dot(&dp) / f4;
+    // As PCL, with acos: it can round nearly equal cosines to one angle, where PCL keeps the order.
+    let f3 = if angle1.abs().acos() > angle2.abs().acos() {
+        std::mem::swap(&mut a, &mut b);
+        dp = -dp;
+        -angle2
+    } else {
+        angle1
+    };
+    let v = dp.cross(&a);
+    let vn = v.norm();
+    if vn == 0.0 {
+        return None;
+    }
+    let v = v / vn;
+    let w = a.cross(&v);
+    let f2 = v.dot(&b);
+    let f1 = w.dot(&b).atan2(a.dot(&b));
+    Some([f1, f2, f3, f4])
+}
+
+fn bin(v: f32, lo: f32, span: f32) -> usize {
+    let h = (BINS as f32 * ((v - lo) / span)).floor();
+    if h.is_nan() {
+        0
+    } else {
+        (h.max(0.0) as usize).min(BINS - 1)
+    }
+}
+
+/// FPFH of every point of `cloud` (which needs normals), in input order. Points that are not
+/// finite, have a non-finite normal, or have no usable neighbour get an all-NaN descriptor.
+/// Parallel and identical for any thread count.
+pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<Vec<Fpfh>> {
+    if !(params.radius.is_finite() && params.radius > 0.0) {
+        return Err(PoseError::InvalidParameter {
+            name: "radius",
+            value: params.radius.to_string(),
+            reason: "must be a positive finite number of metres".into(),
+        });
+    }
+    cloud.validate()?;
+    let Some(normals) = cloud.normals.as_ref() else {
+        return Err(PoseError::BadInput {
+            op: "FPFH",
+            msg: "the cloud has no normals; estimate them first".into(),
+        });
+    };
+    let (pts, idx) = cloud.without_non_finite();
+    let nrm: Vec<Vector3<f32>> = idx.iter().map(|&i| normals[i]).collect();
+    if pts.is_empty() {
+        return Err(PoseError::BadInput {
+            op: "FPFH",
+            msg: format!("no finite points among {}", cloud.len()),
+        });
+    }
+    let p: &[Point] = &pts.points;
+    let tree = KdTree::build(p)?;
+    let valid = |i: usize| nrm[i].iter().all(|v| v.is_finite());
+    // Neighbourhoods (the point itself included, as PCL's radius search returns it).
+    let nbrs: Vec<Vec<binpick_cloud::Neighbour>> = p
+        .par_iter()
+        .with_min_len(256)
+        .map(|q| tree.within_radius_unsorted(q, params.radius))
+        .collect();
+    // SPFH of every point: its pair features with each neighbour, each pair adding 100/(n-1).
+    let spfh: Vec<Option<Fpfh>> = (0..p.len())
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|i| {
+            let nb = &nbrs[i];
+            if !valid(i) || nb.len() < 2 {
+                return None;
+            }
+            let incr = 100.0 / (nb.len() - 1) as f32;
+            let mut h = [0.0f32; 3 * BINS];
+            for n in nb {
+                let j = n.index as usize;
+                if j == i || !valid(j) {
+                    continue;
+                }
+                if let Some([f1, f2, f3, _]) =
+                    pair_features(&p[i].coords, &nrm[i], &p[j].coords, &nrm[j])
+                {
+                    h[bin(f1, -std::f32::consts::PI, 2.0 * std::f32::consts::PI)] += incr;
+                    h[BINS + bin(f2, -1.0, 2.0)] += incr;
+                    h[2 * BINS + bin(f3, -1.0, 2.0)] += incr;
+                }
+            }
+            Some(h)
+        })
+        .collect();
+    let fpfh: Vec<Fpfh> = (0..p.len())
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|i| {
+            let mut out = [0.0f32; 3 * BINS];
+            if !is_finite(&p[i]) || !valid(i) {
+                return [f32::NAN; 3 * BINS];
+            }
+            let mut sums = [0.0f32; 3];
+            for n in &nbrs[i] {
+                if n.dist2 == 0.0 {
+                    continue; // the point itself (and exact duplicates), as in PCL
+                }
+                let Some(h) = &spfh[n.index as usize] else {
+                    continue;
+                };
+                let w = 1.0 / n.dist2;
+                for b in 0..3 * BINS {
+                    let v = h[b] * w;
+                    sums[b / BINS] += v;
+                    out[b] += v;
+                }
+            }
+            if sums.iter().all(|&s| s == 0.0) {
+                return [f32::NAN; 3 * BINS];
+            }
+            for b in 0..3 * BINS {
+                let s = sums[b / BINS];
+                if s != 0.0 {
+                    out[b] *= 100.0 / s;
+                }
+            }
+            out
+        })
+        .collect();
+    // Back to input positions: non-finite input points get NaN.
+    let mut all = vec![[f32::NAN; 3 * BINS]; cloud.len()];
+    for (k, &i) in idx.iter().enumerate() {
+        all[i] = fpfh[k];
+    }
+    Ok(all)
+}

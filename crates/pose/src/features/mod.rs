@@ -1,0 +1,5 @@
+//! Local shape descriptors. One file per descriptor (`fpfh.rs`).
+
+pub mod fpfh;
+
+pub use fpfh::{Fpfh, FpfhParams, compute_fpfh, pair_features};

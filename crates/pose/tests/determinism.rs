@@ -1,0 +1,44 @@
+//! FPFH is bit-identical on 1 and 3 threads.
+#![allow(clippy::unwrap_used)]
+
+use binpick_cloud::filter::{VoxelGrid, voxel_grid};
+use binpick_cloud::io;
+use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
+use binpick_pose::features::{FpfhParams, compute_fpfh};
+
+#[test]
+fn fpfh_identical_on_1_and_3_threads() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../fixtures/pcl/milk_cartoon_all_small_clorox.pcd"
+    );
+    let c = voxel_grid(
+        &io::read_cloud(path).unwrap().cloud,
+        &VoxelGrid {
+            leaf: 0.01,
+            min_points: 1,
+        },
+    )
+    .unwrap();
+    let c = estimate_normals(
+        &c,
+        &NormalEstimation {
+            neighbourhood: Neighbourhood::Radius(0.02),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let run = |t| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .unwrap()
+            .install(|| compute_fpfh(&c, &FpfhParams { radius: 0.05 }).unwrap())
+    };
+    let bits = |f: Vec<[f32; 33]>| {
+        f.iter()
+            .flat_map(|h| h.map(f32::to_bits))
+            .collect::<Vec<u32>>()
+    };
+    assert_eq!(bits(run(1)), bits(run(3)));
+}
