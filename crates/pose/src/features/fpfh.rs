@@ -52,8 +52,16 @@ pub fn pair_features(
     let (mut a, mut b) = (*n1, *n2);
     let angle1 = a.dot(&dp) / f4;
     let angle2 = b.dot(&dp) / f4;
-    // As PCL, with acos: it can round nearly equal cosines to one angle, where PCL keeps the order.
-    let f3 = if angle1.abs().acos() > angle2.abs().acos() {
+    // PCL swaps when acos(|angle1|) > acos(|angle2|). acos is decreasing with slope <= -1, so
+    // cosines further apart than 1e-4 give angles that differ after rounding and the magnitudes
+    // decide; only near-equal cosines (where rounding may tie the angles) need the acos.
+    let (c1, c2) = (angle1.abs(), angle2.abs());
+    let swap = if (c1 - c2).abs() > 1e-4 {
+        c1 < c2
+    } else {
+        c1.acos() > c2.acos()
+    };
+    let f3 = if swap {
         std::mem::swap(&mut a, &mut b);
         dp = -dp;
         -angle2
@@ -73,7 +81,8 @@ pub fn pair_features(
 }
 
 fn bin(v: f32, lo: f32, span: f32) -> usize {
-    let h = (BINS as f32 * ((v - lo) / span)).floor();
+    // floor, then clamped to [0, BINS-1] as PCL does: after max(0) the cast truncates, which is floor.
+    let h = BINS as f32 * ((v - lo) / span);
     if h.is_nan() {
         0
     } else {
