@@ -1,8 +1,9 @@
 //! # binpick-pose
 //!
 //! The 6-DoF pose of a cropped instance against a reference cloud sampled from its CAD mesh
-//! (paper 2, section 4.3). So far: FPFH features with PCL's definition ([`features`]). RANSAC on
-//! feature correspondences and ICP refinement follow.
+//! (paper 2, section 4.3). So far: FPFH features with PCL's definition ([`features`]), and
+//! closed-form alignment and ICP refinement ([`register`]). RANSAC on feature correspondences
+//! follows.
 //!
 //! ```
 //! use binpick_cloud::{PointCloud, Point, normals::{estimate_normals, NormalEstimation, Neighbourhood}};
@@ -23,5 +24,6 @@
 
 pub mod error;
 pub mod features;
+pub mod register;
 
 pub use error::{PoseError, Result};
