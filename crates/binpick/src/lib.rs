@@ -1,8 +1,8 @@
 //! # binpick
 //!
 //! The pipeline that turns what a bin-picking cell sees into the next pick, and the `binpick`
-//! command line. So far it exposes the cloud stage; segmentation, pose and grasp stages join as
-//! their crates land.
+//! command line. So far it exposes the cloud stage and the pose stage's features and
+//! registration; segmentation and grasp stages join as their crates land.
 //!
 //! ```
 //! use binpick::cloud::{PointCloud, Point, filter::{passthrough, PassThrough}, Axis};
@@ -13,3 +13,4 @@
 //! ```
 
 pub use binpick_cloud as cloud;
+pub use binpick_pose as pose;

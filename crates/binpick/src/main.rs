@@ -127,6 +127,53 @@ enum Cmd {
         #[command(flatten)]
         out_opts: OutOpts,
     },
+    /// FPFH features (PCL's definition), one row of 33 values per finite point.
+    Features {
+        /// Input cloud (.pcd or .ply).
+        input: PathBuf,
+        /// Output CSV, or - for none.
+        out: PathBuf,
+        /// Normal estimation radius, metres.
+        #[arg(long, allow_negative_numbers = true)]
+        normal_radius: f32,
+        /// FPFH radius, metres.
+        #[arg(long, allow_negative_numbers = true)]
+        fpfh_radius: f32,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Register a model (cloud or mesh) to a scene: voxel, normals, FPFH, RANSAC, ICP.
+    Register {
+        /// Model: a cloud (.pcd, .ply) or a mesh (.obj, .stl, .ply with faces), sampled first.
+        #[arg(long)]
+        model: PathBuf,
+        /// Scene cloud.
+        #[arg(long)]
+        scene: PathBuf,
+        /// Voxel size, metres (normals 2v, FPFH 5v, RANSAC gate 1.5v, ICP gate v).
+        #[arg(long, allow_negative_numbers = true)]
+        voxel: f32,
+        /// RANSAC seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// ICP metric.
+        #[arg(long, value_enum, default_value = "point-to-plane")]
+        icp: IcpArg,
+        /// Start ICP here instead of running RANSAC: JSON with "transform" (4x4, row-major), e.g.
+        /// an earlier `register --json` output.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Points sampled from a mesh model.
+        #[arg(long, default_value_t = 20000)]
+        model_points: usize,
+        /// Multiply a mesh model's coordinates by this (0.001 for millimetres).
+        #[arg(long, default_value_t = 1.0)]
+        mesh_scale: f32,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Describe a cloud file.
     Info {
         /// Cloud (.pcd or .ply).
@@ -135,6 +182,12 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum IcpArg {
+    PointToPlane,
+    PointToPoint,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -281,6 +334,45 @@ fn parse_point(s: &str) -> Result<Point3<f32>> {
         [x, y, z] => Ok(Point3::new(*x, *y, *z)),
         _ => bail!("--viewpoint `{s}`: expected three comma-separated numbers"),
     }
+}
+
+/// A 4x4 row-major transform from JSON: `{"transform": [[...], ...]}` or the bare array.
+fn read_transform(path: &Path) -> Result<nalgebra::Isometry3<f64>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let m = v.get("transform").unwrap_or(&v);
+    let rows: Vec<Vec<f64>> = serde_json::from_value(m.clone()).with_context(|| {
+        format!(
+            "{}: expected a 4x4 array under \"transform\"",
+            path.display()
+        )
+    })?;
+    if rows.len() != 4
+        || rows.iter().any(|r| r.len() != 4)
+        || rows.iter().flatten().any(|x| !x.is_finite())
+    {
+        bail!(
+            "{}: the transform must be 4 rows of 4 finite numbers",
+            path.display()
+        );
+    }
+    let r = nalgebra::Matrix3::from_fn(|i, j| rows[i][j]);
+    let svd = r.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        bail!("{}: the rotation part is degenerate", path.display())
+    };
+    if (r.transpose() * r - nalgebra::Matrix3::identity()).norm() > 1e-3 || r.determinant() <= 0.0 {
+        bail!(
+            "{}: the upper-left 3x3 block is not a rotation",
+            path.display()
+        );
+    }
+    let rot = nalgebra::UnitQuaternion::from_matrix(&(u * vt));
+    Ok(nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(rows[0][3], rows[1][3], rows[2][3]),
+        rot,
+    ))
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -444,6 +536,116 @@ fn run(cli: Cli) -> Result<()> {
                     m.faces.len(),
                     c.len()
                 );
+            }
+            Ok(())
+        }
+        Cmd::Features {
+            input,
+            out,
+            normal_radius,
+            fpfh_radius,
+            json,
+        } => {
+            let src = read(&input)?;
+            let t = Instant::now();
+            let n = normals::estimate_normals(
+                &src.cloud,
+                &NormalEstimation {
+                    neighbourhood: Neighbourhood::Radius(normal_radius),
+                    ..Default::default()
+                },
+            )
+            .with_context(|| format!("{}", input.display()))?;
+            let f = binpick::pose::features::compute_fpfh(
+                &n,
+                &binpick::pose::features::FpfhParams {
+                    radius: fpfh_radius,
+                },
+            )
+            .with_context(|| format!("{}", input.display()))?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            if out.as_os_str() != "-" {
+                let mut text = String::with_capacity(f.len() * 33 * 8);
+                for h in &f {
+                    let row: Vec<String> = h.iter().map(|v| format!("{v}")).collect();
+                    text.push_str(&row.join(","));
+                    text.push('\n');
+                }
+                std::fs::write(&out, text).with_context(|| format!("{}", out.display()))?;
+            }
+            report(json, "features", src.cloud.len(), f.len(), ms, json!({}));
+            Ok(())
+        }
+        Cmd::Register {
+            model,
+            scene,
+            voxel,
+            seed,
+            icp,
+            init,
+            model_points,
+            mesh_scale,
+            json,
+        } => {
+            let ext = model
+                .extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_ascii_lowercase)
+                .unwrap_or_default();
+            let mesh = match ext.as_str() {
+                "obj" | "stl" => Some(io::read_mesh(&model, &MeshOptions { scale: mesh_scale })?),
+                "ply" => io::read_mesh(&model, &MeshOptions { scale: mesh_scale }).ok(),
+                _ => None,
+            };
+            let model_cloud = match &mesh {
+                Some(m) => cloud::sample::sample_mesh(
+                    m,
+                    &MeshSampling {
+                        points: model_points,
+                        seed,
+                        ..Default::default()
+                    },
+                )?,
+                None => read(&model)?.cloud,
+            };
+            let scene_cloud = read(&scene)?.cloud;
+            let init = match init {
+                None => None,
+                Some(p) => Some(read_transform(&p)?),
+            };
+            let params = binpick::pose::register::RegisterParams {
+                voxel,
+                seed,
+                icp: match icp {
+                    IcpArg::PointToPlane => binpick::pose::register::IcpMethod::PointToPlane,
+                    IcpArg::PointToPoint => binpick::pose::register::IcpMethod::PointToPoint,
+                },
+                ..Default::default()
+            };
+            let t = Instant::now();
+            let r = binpick::pose::register::register(&model_cloud, &scene_cloud, &params, init)
+                .with_context(|| format!("{} -> {}", model.display(), scene.display()))?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let m = r.transform.to_homogeneous();
+            let rows: Vec<Vec<f64>> = (0..4)
+                .map(|i| (0..4).map(|j| m[(i, j)]).collect())
+                .collect();
+            let v = json!({
+                "transform": rows, "fitness": r.icp.fitness, "inlier_rmse": r.icp.inlier_rmse,
+                "ransac": match r.ransac { Some(x) => json!({"iterations": x.iterations, "inliers": x.inliers}), None => json!({"iterations": 0, "inliers": 0, "skipped": true}) },
+                "icp": {"iterations": r.icp.iterations, "converged": r.icp.converged},
+                "compute_ms": ms, "stages_ms": r.stages_ms,
+            });
+            if json {
+                println!("{v}");
+            } else {
+                eprintln!(
+                    "register: fitness {:.3}, rmse {:.5} m, {ms:.1} ms",
+                    r.icp.fitness, r.icp.inlier_rmse
+                );
+                for row in &rows {
+                    println!("{:.6} {:.6} {:.6} {:.6}", row[0], row[1], row[2], row[3]);
+                }
             }
             Ok(())
         }

@@ -5,8 +5,10 @@
 
 pub mod icp;
 pub mod kabsch;
+pub mod pipeline;
 pub mod ransac;
 
 pub use icp::{Icp, IcpMethod, IcpResult, icp};
 pub use kabsch::kabsch;
+pub use pipeline::{RegisterParams, Registration, StagesMs, register};
 pub use ransac::{Ransac, RansacResult, correspondences, ransac};
