@@ -97,6 +97,19 @@ impl KdTree {
         self.len == 0
     }
 
+    /// The nearest point to `q` (no allocation; for per-point loops such as ICP).
+    pub fn nearest_one(&self, q: &Point) -> Neighbour {
+        let r = self
+            .tree
+            .query(&[q.x, q.y, q.z])
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
+        Neighbour {
+            index: r.item,
+            dist2: r.distance,
+        }
+    }
+
     /// The `k` nearest points to `q` (fewer if the tree is smaller), nearest first, ties by index.
     /// A point of the tree queried at itself is its own first neighbour (distance 0).
     pub fn nearest_k(&self, q: &Point, k: usize) -> Vec<Neighbour> {
@@ -219,7 +232,10 @@ impl KdTree {
             return all_direct();
         };
         // Queries grouped by cell.
-        let qkeys = grid.sorted_keys(queries.par_iter().map(|q| [q.x, q.y, q.z]));
+        let qkeys = grid.sorted_keys(queries.len(), |i| {
+            let q = queries[i];
+            [q.x, q.y, q.z]
+        });
         let qmask = (1u64 << grid.qbits) - 1;
         let mut groups = Vec::new();
         let mut start = 0;
@@ -358,7 +374,7 @@ impl Grid {
             zs: Vec::new(),
             ids: Vec::new(),
         };
-        let keys = g.sorted_keys(points.par_iter().copied());
+        let keys = g.sorted_keys(points.len(), |i| points[i]);
         let mask = (1u64 << pbits) - 1;
         for (i, k) in keys.iter().enumerate() {
             let c = k >> pbits;
@@ -389,20 +405,16 @@ impl Grid {
         ]
     }
 
-    /// Keys `(cell << bits) | position`, sorted, for points given in order (`bits` is the
-    /// current `qbits`).
-    fn sorted_keys(&self, pts: impl IndexedParallelIterator<Item = [f32; 3]>) -> Vec<u64> {
+    /// Keys `(cell << bits) | position` of points `point(0..n)`, sorted (`bits` is the current
+    /// `qbits`).
+    fn sorted_keys(&self, n: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Vec<u64> {
         let bits = self.qbits;
-        let mut keys: Vec<u64> = pts
-            .enumerate()
-            .with_min_len(4096)
-            .map(|(i, p)| {
-                let c = [0, 1, 2].map(|a| crate::radix::floor_i64(p[a] / self.cell) - self.lo[a]);
-                (self.lin(c) << bits) | i as u64
-            })
-            .collect();
-        crate::radix::radix_sort_u64_range(&mut keys, bits, bits + self.key_bits);
-        keys
+        let key = |i: usize| {
+            let p = point(i);
+            let c = [0, 1, 2].map(|a| crate::radix::floor_i64(p[a] / self.cell) - self.lo[a]);
+            (self.lin(c) << bits) | i as u64
+        };
+        crate::radix::sorted_keys(n, key, bits, bits + self.key_bits)
     }
 
     /// The `(2r+1)^3` cells around cell `c` (grid coordinates). For each `(dy, dz)` the cells
@@ -519,6 +531,20 @@ mod tests {
         };
         assert_eq!(t.nearest_k(&Point::origin(), 10).len(), 10);
         assert_eq!(t.count_within(&Point::new(0.5, 0.5, 0.5), 0.0), 1000);
+    }
+
+    #[test]
+    fn nearest_one_agrees_with_nearest_k() {
+        let pts: Vec<Point> = (0..500)
+            .map(|i| Point::new((i * 37 % 101) as f32, (i * 53 % 97) as f32, (i % 7) as f32))
+            .collect();
+        let Ok(t) = KdTree::build(&pts) else {
+            panic!("build failed")
+        };
+        for i in 0..200 {
+            let q = Point::new(i as f32 * 0.37, i as f32 * 0.41, (i % 5) as f32 + 0.2);
+            assert_eq!(t.nearest_one(&q).dist2, t.nearest_k(&q, 1)[0].dist2);
+        }
     }
 
     #[test]

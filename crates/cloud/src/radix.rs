@@ -19,68 +19,6 @@ pub(crate) fn floor_i64(v: f32) -> i64 {
     if (t as f32) > v { t - 1 } else { t }
 }
 
-/// LSD radix sort of `v`, whose values use at most `bits` low bits; 11-bit digits, passes over
-/// constant digits skipped.
-#[cfg(test)]
-pub(crate) fn radix_sort_u64(v: &mut Vec<u64>, bits: u32) {
-    radix_sort_u64_range(v, 0, bits);
-}
-
-/// Stable radix sort of `v` by bits `lo..hi` only. Values already ordered by their bits below
-/// `lo` (e.g. an index packed there, generated in order) come out fully sorted. Large inputs
-/// take one stable MSD pass on the top digit, then sort the buckets in parallel; the result does
-/// not depend on the thread count.
-pub(crate) fn radix_sort_u64_range(v: &mut Vec<u64>, lo: u32, hi: u32) {
-    const PAR_MIN: usize = 1 << 16;
-    if v.len() < PAR_MIN || hi.saturating_sub(lo) <= D {
-        lsd(v, lo, hi);
-        return;
-    }
-    let top = 8.min(hi - lo);
-    let shift = hi - top;
-    let nb = 1usize << top;
-    let digit = |x: u64| ((x >> shift) as usize) & (nb - 1);
-    let hist = v
-        .par_chunks(PAR_MIN)
-        .map(|c| {
-            let mut h = vec![0usize; nb];
-            for &x in c {
-                h[digit(x)] += 1;
-            }
-            h
-        })
-        .reduce(
-            || vec![0usize; nb],
-            |mut a, b| {
-                for (x, y) in a.iter_mut().zip(b) {
-                    *x += y;
-                }
-                a
-            },
-        );
-    let mut off = vec![0usize; nb];
-    let mut acc = 0;
-    for d in 0..nb {
-        off[d] = acc;
-        acc += hist[d];
-    }
-    let mut buf = vec![0u64; v.len()];
-    for &x in v.iter() {
-        let d = digit(x);
-        buf[off[d]] = x;
-        off[d] += 1;
-    }
-    let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(nb);
-    let mut rest: &mut [u64] = &mut buf;
-    for &h in &hist {
-        let (a, b) = rest.split_at_mut(h);
-        buckets.push(a);
-        rest = b;
-    }
-    buckets.into_par_iter().for_each(|b| lsd(b, lo, shift));
-    *v = buf;
-}
-
 /// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable, without
 /// materialising them unsorted: a counting pass, then a parallel scatter straight into the
 /// buckets of the top digit (each fixed chunk of indices owns disjoint slices of every bucket,
@@ -212,10 +150,9 @@ mod tests {
                 s & ((1 << 40) - 1)
             })
             .collect();
-        let mut w = v.clone();
-        w.sort_unstable();
-        radix_sort_u64(&mut v, 40);
-        assert_eq!(v, w);
+        let got = sorted_keys(v.len(), |i| v[i], 0, 40);
+        v.sort_unstable();
+        assert_eq!(got, v);
     }
 
     #[test]
@@ -223,10 +160,9 @@ mod tests {
         let mut v: Vec<u64> = (0..20_000u64)
             .map(|i| ((i * 7919 % 1000) << 16) | i)
             .collect();
-        let mut w = v.clone();
-        w.sort_unstable();
-        radix_sort_u64_range(&mut v, 16, 26);
-        assert_eq!(v, w);
+        let got = sorted_keys(v.len(), |i| v[i], 16, 26);
+        v.sort_unstable();
+        assert_eq!(got, v);
     }
 
     #[test]

@@ -7,7 +7,6 @@
 //! 2, 4, 8 bytes and `F` of 4 or 8 bytes; `COUNT` > 1 is read past for unknown fields and
 //! refused for known ones.
 
-use std::io::Write;
 use std::path::Path;
 
 use nalgebra::Vector3;
@@ -692,6 +691,5 @@ pub fn encode_pcd(
             out.extend_from_slice(&comp);
         }
     }
-    out.flush().ok();
     Ok(out)
 }

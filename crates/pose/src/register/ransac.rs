@@ -163,12 +163,11 @@ pub fn ransac(
         let (mut k, mut s2) = (0usize, 0.0f64);
         for p in &sp {
             let q = t * p;
-            if let Some(nb) = tree.nearest_k(&q.cast::<f32>(), 1).first() {
-                let d2 = (tp[nb.index as usize] - q).norm_squared();
-                if d2 <= d * d {
-                    k += 1;
-                    s2 += d2;
-                }
+            let nb = tree.nearest_one(&q.cast::<f32>());
+            let d2 = (tp[nb.index as usize] - q).norm_squared();
+            if d2 <= d * d {
+                k += 1;
+                s2 += d2;
             }
         }
         (k, if k > 0 { (s2 / k as f64).sqrt() } else { 0.0 })

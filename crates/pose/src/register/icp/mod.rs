@@ -121,9 +121,7 @@ pub fn icp(
             .enumerate()
             .filter_map(|(i, p)| {
                 let q = t * p;
-                let nb = tree.nearest_k(&q.cast::<f32>(), 1);
-                let n = nb.first()?;
-                let j = n.index as usize;
+                let j = tree.nearest_one(&q.cast::<f32>()).index as usize;
                 let d2 = (tp[j] - q).norm_squared();
                 (d2 <= maxd2).then_some((i, j, d2))
             })
