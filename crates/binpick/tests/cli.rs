@@ -2,46 +2,8 @@
 //! cloud subcommands, the JSON keys, and one-line errors with a non-zero exit.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_binpick"))
-}
-
-fn fixture(rel: &str) -> String {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-        .display()
-        .to_string()
-}
-
-fn tmp(name: &str) -> String {
-    let d = std::env::temp_dir().join(format!("binpick-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name).display().to_string()
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().unwrap()
-}
-
-fn json(args: &[&str]) -> serde_json::Value {
-    let o = run(args);
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let s = String::from_utf8(o.stdout).unwrap();
-    assert_eq!(
-        s.trim().lines().count(),
-        1,
-        "exactly one JSON object on stdout: {s}"
-    );
-    serde_json::from_str(s.trim()).unwrap()
-}
+mod common;
+use common::{fixture, json, run, tmp};
 
 fn filter_counts(args: &[&str]) -> (u64, u64) {
     let v = json(args);

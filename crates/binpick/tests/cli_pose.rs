@@ -1,35 +1,8 @@
 //! `binpick features` and `binpick register` against PCL's data and ground truth.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
-use std::process::Command;
-
-fn fixture(rel: &str) -> String {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-        .display()
-        .to_string()
-}
-
-fn tmp(name: &str) -> String {
-    let d = std::env::temp_dir().join(format!("binpick-clipose-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name).display().to_string()
-}
-
-fn json(args: &[&str]) -> serde_json::Value {
-    let o = Command::new(env!("CARGO_BIN_EXE_binpick"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    serde_json::from_slice(&o.stdout).unwrap()
-}
+mod common;
+use common::{bin, fixture, json, tmp};
 
 fn transform(v: &serde_json::Value) -> Vec<Vec<f64>> {
     serde_json::from_value(v["transform"].clone()).unwrap()
@@ -141,7 +114,7 @@ fn features_csv_matches_pcl() {
 
 #[test]
 fn register_bad_input() {
-    let o = Command::new(env!("CARGO_BIN_EXE_binpick"))
+    let o = bin()
         .args([
             "register",
             "--model",
@@ -160,7 +133,7 @@ fn register_bad_input() {
         r#"{"transform": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#,
     )
     .unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_binpick"))
+    let o = bin()
         .args([
             "register",
             "--model",

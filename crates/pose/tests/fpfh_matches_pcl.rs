@@ -3,18 +3,13 @@
 //! the file's normals, every point a neighbour).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
+mod common;
+use common::fixture;
 
 use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
 use binpick_cloud::{PointCloud, io};
 use binpick_pose::features::{Fpfh, FpfhParams, compute_fpfh};
 use nalgebra::Vector3;
-
-fn fixture(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-}
 
 fn oracle() -> Vec<Fpfh> {
     let v: Vec<f32> = std::fs::read_to_string(fixture("oracles/pcl113_bunny_fpfh_n003_f005.csv"))

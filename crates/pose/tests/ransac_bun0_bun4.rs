@@ -3,33 +3,14 @@
 //! RANSAC, then point-to-plane ICP at full resolution, within 2.5 degrees and 5 mm.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
+mod common;
+use common::fixture;
 
 use binpick_cloud::filter::{VoxelGrid, voxel_grid};
 use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
 use binpick_cloud::{PointCloud, io};
 use binpick_pose::features::{FpfhParams, compute_fpfh};
 use binpick_pose::register::{Icp, IcpMethod, Ransac, correspondences, icp, ransac};
-use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion};
-
-fn fixture(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-}
-
-fn gt() -> Isometry3<f64> {
-    let v: Vec<f64> = std::fs::read_to_string(fixture("pcl/gt_bun0_to_bun4_pcl.txt"))
-        .unwrap()
-        .split_whitespace()
-        .map(|t| t.parse().unwrap())
-        .collect();
-    let m = Matrix4::from_row_slice(&v[..16]);
-    Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        UnitQuaternion::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned()),
-    )
-}
 
 fn prep(c: &PointCloud, v: f32) -> PointCloud {
     let d = voxel_grid(
@@ -70,7 +51,7 @@ fn bun0_to_bun4_every_seed_within_2_5_deg_and_5_mm() {
         },
     )
     .unwrap();
-    let g = gt();
+    let g = common::gt_bun0_to_bun4();
     let mut worst = (0.0f64, 0.0f64);
     for seed in 1..=10u64 {
         let r = ransac(

@@ -2,18 +2,13 @@
 //! test, bun0 -> bun4 from a perturbed ground truth, and bad input.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
+mod common;
+use common::fixture;
 
 use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
 use binpick_cloud::{Point, PointCloud, io};
 use binpick_pose::register::{Icp, IcpMethod, icp, kabsch};
-use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
-
-fn fixture(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-}
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 struct Rng(u64);
 impl Rng {
@@ -23,13 +18,6 @@ impl Rng {
         self.0 ^= self.0 << 17;
         (self.0 >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     }
-}
-
-fn errors(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    (
-        (a.rotation.inverse() * b.rotation).angle().to_degrees(),
-        (a.translation.vector - b.translation.vector).norm(),
-    )
 }
 
 fn moved(c: &PointCloud, t: &Isometry3<f64>) -> PointCloud {
@@ -58,7 +46,7 @@ fn kabsch_recovers_random_motions_exactly() {
         let src: Vec<Point3<f64>> = (0..20).map(|_| Point3::new(r.f(), r.f(), r.f())).collect();
         let dst: Vec<Point3<f64>> = src.iter().map(|p| t * p).collect();
         let est = kabsch(&src, &dst, None).unwrap();
-        let (dr, dt) = errors(&est, &t);
+        let (dr, dt) = common::errors(&est, &t);
         assert!(dr < 1e-6 && dt < 1e-9, "{dr} deg {dt} m");
     }
     let p = [Point3::origin(); 2];
@@ -113,7 +101,7 @@ fn point_to_plane_recovers_a_5_deg_1_cm_perturbation() {
             ..Default::default()
         };
         let r = icp(&c, &target, &(gt * perturb), &p).unwrap();
-        let (dr, dt) = errors(&r.transform, &gt);
+        let (dr, dt) = common::errors(&r.transform, &gt);
         eprintln!(
             "{method:?}: {dr:.5} deg, {dt:.6} m, {} iterations, converged {}",
             r.iterations, r.converged
@@ -125,16 +113,7 @@ fn point_to_plane_recovers_a_5_deg_1_cm_perturbation() {
 
 #[test]
 fn bun0_to_bun4_from_perturbed_ground_truth() {
-    let text = std::fs::read_to_string(fixture("pcl/gt_bun0_to_bun4_pcl.txt")).unwrap();
-    let v: Vec<f64> = text
-        .split_whitespace()
-        .map(|t| t.parse().unwrap())
-        .collect();
-    let m = Matrix4::from_row_slice(&v[..16]);
-    let gt = Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        UnitQuaternion::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned()),
-    );
+    let gt = common::gt_bun0_to_bun4();
     let src = io::read_cloud(fixture("pcl/bun0.pcd")).unwrap().cloud;
     let tgt = io::read_cloud(fixture("pcl/bun4.pcd")).unwrap().cloud;
     let tgt = estimate_normals(
@@ -164,7 +143,7 @@ fn bun0_to_bun4_from_perturbed_ground_truth() {
         &p,
     )
     .unwrap();
-    let (dr, dt) = errors(&r.transform, &gt);
+    let (dr, dt) = common::errors(&r.transform, &gt);
     eprintln!(
         "bun0->bun4: {dr:.3} deg, {dt:.5} m from PCL's ground truth, fitness {:.3}, rmse {:.5}",
         r.fitness, r.inlier_rmse
