@@ -357,22 +357,8 @@ fn read_transform(path: &Path) -> Result<nalgebra::Isometry3<f64>> {
             path.display()
         );
     }
-    let r = nalgebra::Matrix3::from_fn(|i, j| rows[i][j]);
-    let svd = r.svd(true, true);
-    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        bail!("{}: the rotation part is degenerate", path.display())
-    };
-    if (r.transpose() * r - nalgebra::Matrix3::identity()).norm() > 1e-3 || r.determinant() <= 0.0 {
-        bail!(
-            "{}: the upper-left 3x3 block is not a rotation",
-            path.display()
-        );
-    }
-    let rot = nalgebra::UnitQuaternion::from_matrix(&(u * vt));
-    Ok(nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(rows[0][3], rows[1][3], rows[2][3]),
-        rot,
-    ))
+    let m: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| rows[i][j]));
+    binpick::pose::se3::from_rows(&m).with_context(|| format!("{}", path.display()))
 }
 
 fn run(cli: Cli) -> Result<()> {

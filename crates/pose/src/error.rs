@@ -27,6 +27,22 @@ pub enum PoseError {
         /// What is missing or wrong.
         msg: String,
     },
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A saved model file is malformed (truncated, corrupt, or from another version).
+    #[error("{path}: not a usable binpick model file: {msg}")]
+    ModelFormat {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        msg: String,
+    },
 }
 
 /// `Result` with [`PoseError`].

@@ -24,6 +24,12 @@
 
 pub mod error;
 pub mod features;
+pub mod keypoints;
+pub mod model;
 pub mod register;
+pub mod se3;
+pub mod symmetry;
 
 pub use error::{PoseError, Result};
+pub use model::{Model, ModelParams};
+pub use symmetry::{PoseDifference, pose_error, rotational_symmetry};

@@ -94,6 +94,31 @@ fn bin(v: f32, lo: f32, span: f32) -> usize {
 /// finite, have a non-finite normal, or have no usable neighbour get an all-NaN descriptor.
 /// Parallel and identical for any thread count.
 pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<Vec<Fpfh>> {
+    fpfh(cloud, None, params)
+}
+
+/// FPFH at the given points of `cloud` only (indices into it, e.g. from
+/// [`crate::keypoints`]), one descriptor per index, in the order given. The SPFHs are computed
+/// only for the keypoints' neighbours, so this is cheaper than [`compute_fpfh`] when the
+/// keypoints are few; each descriptor equals [`compute_fpfh`]'s at that point.
+pub fn compute_fpfh_at(
+    cloud: &PointCloud,
+    keypoints: &[usize],
+    params: &FpfhParams,
+) -> Result<Vec<Fpfh>> {
+    if let Some(&i) = keypoints.iter().find(|&&i| i >= cloud.len()) {
+        return Err(PoseError::BadInput {
+            op: "FPFH",
+            msg: format!(
+                "keypoint index {i} is past the cloud's {} points",
+                cloud.len()
+            ),
+        });
+    }
+    fpfh(cloud, Some(keypoints), params)
+}
+
+fn fpfh(cloud: &PointCloud, keypoints: Option<&[usize]>, params: &FpfhParams) -> Result<Vec<Fpfh>> {
     if !(params.radius.is_finite() && params.radius > 0.0) {
         return Err(PoseError::InvalidParameter {
             name: "radius",
@@ -119,49 +144,88 @@ pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<Vec<Fpfh>
     let p: &[Point] = &pts.points;
     let tree = KdTree::build(p)?;
     let valid = |i: usize| nrm[i].iter().all(|v| v.is_finite());
-    // Neighbourhoods (the point itself included, as PCL's radius search returns it).
-    let nbrs: Vec<Vec<binpick_cloud::Neighbour>> = p
+    let radius = |q: &Point| tree.within_radius_unsorted(q, params.radius);
+    // Compact index of each input point (usize::MAX for non-finite ones).
+    let mut compact = vec![usize::MAX; cloud.len()];
+    for (k, &i) in idx.iter().enumerate() {
+        compact[i] = k;
+    }
+    // The query points (compact indices) and their neighbourhoods (the point itself included,
+    // as PCL's radius search returns it).
+    let queries: Vec<usize> = match keypoints {
+        None => (0..p.len()).collect(),
+        Some(k) => k
+            .iter()
+            .map(|&i| compact[i])
+            .filter(|&c| c != usize::MAX)
+            .collect(),
+    };
+    let qnbrs: Vec<Vec<binpick_cloud::Neighbour>> = queries
         .par_iter()
         .with_min_len(256)
-        .map(|q| tree.within_radius_unsorted(q, params.radius))
+        .map(|&q| radius(&p[q]))
         .collect();
-    // SPFH of every point: its pair features with each neighbour, each pair adding 100/(n-1).
-    let spfh: Vec<Option<Fpfh>> = (0..p.len())
-        .into_par_iter()
-        .with_min_len(256)
-        .map(|i| {
-            let nb = &nbrs[i];
-            if !valid(i) || nb.len() < 2 {
-                return None;
+    // Neighbourhoods of every point whose SPFH is needed: all points, or the queries' neighbours.
+    let spfh_of = |i: usize, nb: &[binpick_cloud::Neighbour]| -> Option<Fpfh> {
+        if !valid(i) || nb.len() < 2 {
+            return None;
+        }
+        // Each pair adds 100 / (n - 1), n counting the point itself.
+        let incr = 100.0 / (nb.len() - 1) as f32;
+        let mut h = [0.0f32; 3 * BINS];
+        for n in nb {
+            let j = n.index as usize;
+            if j == i || !valid(j) {
+                continue;
             }
-            let incr = 100.0 / (nb.len() - 1) as f32;
-            let mut h = [0.0f32; 3 * BINS];
-            for n in nb {
-                let j = n.index as usize;
-                if j == i || !valid(j) {
-                    continue;
-                }
-                if let Some([f1, f2, f3, _]) =
-                    pair_features(&p[i].coords, &nrm[i], &p[j].coords, &nrm[j])
-                {
-                    h[bin(f1, -std::f32::consts::PI, 2.0 * std::f32::consts::PI)] += incr;
-                    h[BINS + bin(f2, -1.0, 2.0)] += incr;
-                    h[2 * BINS + bin(f3, -1.0, 2.0)] += incr;
+            if let Some([f1, f2, f3, _]) =
+                pair_features(&p[i].coords, &nrm[i], &p[j].coords, &nrm[j])
+            {
+                h[bin(f1, -std::f32::consts::PI, 2.0 * std::f32::consts::PI)] += incr;
+                h[BINS + bin(f2, -1.0, 2.0)] += incr;
+                h[2 * BINS + bin(f3, -1.0, 2.0)] += incr;
+            }
+        }
+        Some(h)
+    };
+    let spfh: Vec<Option<Fpfh>> = match keypoints {
+        None => (0..p.len())
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|i| spfh_of(i, &qnbrs[i]))
+            .collect(),
+        Some(_) => {
+            let mut needed = vec![false; p.len()];
+            for nb in &qnbrs {
+                for n in nb {
+                    needed[n.index as usize] = true;
                 }
             }
-            Some(h)
-        })
-        .collect();
-    let fpfh: Vec<Fpfh> = (0..p.len())
-        .into_par_iter()
+            needed
+                .par_iter()
+                .enumerate()
+                .with_min_len(256)
+                .map(|(i, &need)| {
+                    if need {
+                        spfh_of(i, &radius(&p[i]))
+                    } else {
+                        None
+                    }
+                })
+                .collect()
+        }
+    };
+    let fpfh: Vec<Fpfh> = queries
+        .par_iter()
+        .zip(qnbrs.par_iter())
         .with_min_len(256)
-        .map(|i| {
+        .map(|(&i, nb)| {
             let mut out = [0.0f32; 3 * BINS];
             if !is_finite(&p[i]) || !valid(i) {
                 return [f32::NAN; 3 * BINS];
             }
             let mut sums = [0.0f32; 3];
-            for n in &nbrs[i] {
+            for n in nb {
                 if n.dist2 == 0.0 {
                     continue; // the point itself (and exact duplicates), as in PCL
                 }
@@ -187,10 +251,26 @@ pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<Vec<Fpfh>
             out
         })
         .collect();
-    // Back to input positions: non-finite input points get NaN.
-    let mut all = vec![[f32::NAN; 3 * BINS]; cloud.len()];
-    for (k, &i) in idx.iter().enumerate() {
-        all[i] = fpfh[k];
-    }
-    Ok(all)
+    // Back to the requested positions: non-finite points get NaN.
+    Ok(match keypoints {
+        None => {
+            let mut all = vec![[f32::NAN; 3 * BINS]; cloud.len()];
+            for (k, &i) in idx.iter().enumerate() {
+                all[i] = fpfh[k];
+            }
+            all
+        }
+        Some(k) => {
+            let mut it = fpfh.into_iter();
+            k.iter()
+                .map(|&i| {
+                    if compact[i] == usize::MAX {
+                        [f32::NAN; 3 * BINS]
+                    } else {
+                        it.next().unwrap_or([f32::NAN; 3 * BINS])
+                    }
+                })
+                .collect()
+        }
+    })
 }

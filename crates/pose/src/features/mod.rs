@@ -2,4 +2,4 @@
 
 pub mod fpfh;
 
-pub use fpfh::{Fpfh, FpfhParams, compute_fpfh, pair_features};
+pub use fpfh::{Fpfh, FpfhParams, compute_fpfh, compute_fpfh_at, pair_features};

@@ -8,7 +8,7 @@ pub mod kabsch;
 pub mod pipeline;
 pub mod ransac;
 
-pub use icp::{Icp, IcpMethod, IcpResult, icp};
+pub use icp::{Icp, IcpMethod, IcpResult, RobustKernel, icp};
 pub use kabsch::kabsch;
-pub use pipeline::{RegisterParams, Registration, StagesMs, register};
-pub use ransac::{Ransac, RansacResult, correspondences, ransac};
+pub use pipeline::{RegisterParams, Registration, StagesMs, register, register_model};
+pub use ransac::{Matching, Ransac, RansacResult, correspondences, match_features, ransac};

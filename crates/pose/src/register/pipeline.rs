@@ -1,18 +1,24 @@
 //! The whole registration of a model against a scene, as `binpick register` runs it:
-//! voxel grid (v), normals (radius 2v), FPFH (radius 5v), correspondences, RANSAC (gate 1.5v),
-//! then ICP on the full-resolution clouds (target normals at radius 2v), with per-stage times.
+//! voxel grid (v), normals (radius 2v), keypoints, FPFH (radius 5v), correspondences, RANSAC
+//! (gate 1.5v), then ICP (gate v) of the full-resolution scene against the model's dense points
+//! and normals, with per-stage times. ICP's fitness is therefore the fraction of scene points the
+//! model explains, and its RMSE theirs. [`register_model`] takes a prebuilt [`Model`], so only the scene's side is
+//! computed per frame; [`register`] builds the model from a cloud first.
 
 use std::time::Instant;
 
 use binpick_cloud::PointCloud;
-use binpick_cloud::filter::{VoxelGrid, voxel_grid};
-use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use super::{Icp, IcpMethod, IcpResult, Ransac, RansacResult, correspondences, icp, ransac};
+use super::{
+    Icp, IcpMethod, IcpResult, Matching, Ransac, RansacResult, RobustKernel, icp, match_features,
+    ransac,
+};
 use crate::error::{PoseError, Result};
-use crate::features::{FpfhParams, compute_fpfh};
+use crate::features::{FpfhParams, compute_fpfh_at};
+use crate::keypoints::KeypointMethod;
+use crate::model::{Model, ModelParams, voxel_with_normals};
 
 /// Parameters of [`register`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -24,8 +30,16 @@ pub struct RegisterParams {
     pub seed: u64,
     /// The ICP metric.
     pub icp: IcpMethod,
+    /// ICP's robust kernel.
+    pub kernel: RobustKernel,
     /// RANSAC iteration cap.
     pub max_iterations: usize,
+    /// RANSAC's confidence for its early exit.
+    pub confidence: f64,
+    /// Where features are computed (model and scene).
+    pub keypoints: KeypointMethod,
+    /// How features are matched.
+    pub matching: Matching,
 }
 
 impl Default for RegisterParams {
@@ -34,7 +48,11 @@ impl Default for RegisterParams {
             voxel: 0.005,
             seed: 1,
             icp: IcpMethod::PointToPlane,
+            kernel: RobustKernel::None,
             max_iterations: 100_000,
+            confidence: 0.999,
+            keypoints: KeypointMethod::All,
+            matching: Matching::default(),
         }
     }
 }
@@ -69,10 +87,32 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Registers `model` (source) to `scene` (target). With `init`, RANSAC is skipped and ICP starts
-/// there.
+/// Registers `model` (source) to `scene` (target), building the [`Model`] from the cloud first
+/// (its build time counts as preprocessing). With `init`, RANSAC is skipped and ICP starts there.
 pub fn register(
     model: &PointCloud,
+    scene: &PointCloud,
+    params: &RegisterParams,
+    init: Option<Isometry3<f64>>,
+) -> Result<Registration> {
+    let t = Instant::now();
+    let m = Model::from_cloud(
+        model,
+        &ModelParams {
+            voxel: params.voxel,
+            keypoints: params.keypoints,
+        },
+    )?;
+    let built = ms(t);
+    let mut r = register_model(&m, scene, params, init)?;
+    r.stages_ms.preprocess += built;
+    Ok(r)
+}
+
+/// Registers a prebuilt `model` to `scene`. `params.voxel` must be the model's voxel (its
+/// features were computed at that scale).
+pub fn register_model(
+    model: &Model,
     scene: &PointCloud,
     params: &RegisterParams,
     init: Option<Isometry3<f64>>,
@@ -85,47 +125,54 @@ pub fn register(
             reason: "must be a positive finite number of metres".into(),
         });
     }
-    let bare = |c: &PointCloud| PointCloud::from_points(c.without_non_finite().0.points);
-    let (model, scene) = (bare(model), bare(scene));
-    let normals = |c: &PointCloud| {
-        estimate_normals(
-            c,
-            &NormalEstimation {
-                neighbourhood: Neighbourhood::Radius(2.0 * v),
-                ..Default::default()
-            },
-        )
-    };
+    if v != model.params.voxel {
+        return Err(PoseError::InvalidParameter {
+            name: "voxel",
+            value: v.to_string(),
+            reason: format!(
+                "the model was built at voxel {}: register at that voxel or rebuild the model",
+                model.params.voxel
+            ),
+        });
+    }
+    let scene = PointCloud::from_points(scene.without_non_finite().0.points);
+    if scene.len() < 3 {
+        return Err(PoseError::BadInput {
+            op: "register",
+            msg: format!(
+                "the scene has {} finite points; at least 3 are needed",
+                scene.len()
+            ),
+        });
+    }
     let mut stages = StagesMs::default();
     let t = Instant::now();
-    let scene_n = normals(&scene)?;
     let (ransac_result, start) = match init {
         Some(i) => {
             stages.preprocess = ms(t);
             (None, i)
         }
         None => {
-            let vg = VoxelGrid {
-                leaf: v,
-                min_points: 1,
-            };
-            let (ms_, ss) = (
-                normals(&voxel_grid(&model, &vg)?)?,
-                normals(&voxel_grid(&scene, &vg)?)?,
-            );
+            let ss = voxel_with_normals(&scene, v)?;
+            let skp = params.keypoints.select(&ss)?;
             stages.preprocess = ms(t);
             let t = Instant::now();
-            let fp = FpfhParams { radius: 5.0 * v };
-            let corr = correspondences(&compute_fpfh(&ms_, &fp)?, &compute_fpfh(&ss, &fp)?, false);
+            let sf = compute_fpfh_at(&ss, &skp, &FpfhParams { radius: 5.0 * v })?;
+            let corr: Vec<(usize, usize)> = match_features(&model.features, &sf, &params.matching)
+                .into_iter()
+                .map(|(i, j)| (model.keypoints[i], skp[j]))
+                .collect();
             stages.features = ms(t);
             let t = Instant::now();
             let rp = Ransac {
                 max_correspondence_distance: 1.5 * v as f64,
                 seed: params.seed,
                 max_iterations: params.max_iterations,
+                confidence: params.confidence,
                 ..Default::default()
             };
-            let r = ransac(&bare(&ms_), &bare(&ss), &corr, &rp)?;
+            let bare = |c: &PointCloud| PointCloud::from_points(c.points.clone());
+            let r = ransac(&bare(&model.sparse), &bare(&ss), &corr, &rp)?;
             stages.ransac = ms(t);
             (Some(r), r.transform)
         }
@@ -135,9 +182,16 @@ pub fn register(
         method: params.icp,
         max_correspondence_distance: v as f64,
         max_iterations: 100,
+        kernel: params.kernel,
         ..Default::default()
     };
-    let fine = icp(&model, &scene_n, &start, &ip)?;
+    // Scene to model: every scene point of the object has its counterpart on the complete
+    // model, while most model points have none in a partial view.
+    let back = icp(&scene, &model.dense, &start.inverse(), &ip)?;
+    let fine = IcpResult {
+        transform: back.transform.inverse(),
+        ..back
+    };
     stages.icp = ms(t);
     Ok(Registration {
         transform: fine.transform,

@@ -1,12 +1,19 @@
 //! Iterative closest point: correspondences by nearest neighbour within a maximum distance,
-//! then a closed-form point-to-point step (`point_to_point.rs`) or a Gauss-Newton point-to-plane
-//! step (`point_to_plane.rs`), until the transform stops changing.
+//! then a closed-form point-to-point step (`point_to_point.rs`), a Gauss-Newton point-to-plane
+//! step (`point_to_plane.rs`) or a Gauss-Newton plane-to-plane step over local covariances
+//! (generalized ICP, `generalized.rs`), until the transform stops changing. Any metric can weight
+//! its residuals by a robust kernel (iteratively reweighted least squares).
+//!
+//! Correspondence search is parallel; the normal equations are summed in pair order, so the
+//! result is bit-identical for any thread count.
 
+mod generalized;
 mod point_to_plane;
 mod point_to_point;
 
 use binpick_cloud::{KdTree, PointCloud};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PoseError, Result};
@@ -20,6 +27,63 @@ pub enum IcpMethod {
     /// Distances along the target's normals, linearised Gauss-Newton steps. Needs target normals.
     #[default]
     PointToPlane,
+    /// Generalized ICP (Segal et al. 2009): plane-to-plane Mahalanobis distances under the sum of
+    /// both points' local covariances, each regularised to a disc `diag(ε, 1, 1)` in its
+    /// eigenbasis. Covariances come from [`Icp::covariance_neighbours`] nearest neighbours.
+    #[serde(alias = "gicp")]
+    Generalized,
+}
+
+/// A robust kernel: the weight of a residual `r` (metres) in each reweighted least-squares step.
+/// Point-to-point and generalized ICP weight by the pair's distance, point-to-plane by the
+/// distance along the normal.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case", tag = "kind", content = "k")]
+pub enum RobustKernel {
+    /// Plain least squares (weight 1).
+    #[default]
+    None,
+    /// Huber: 1 up to `k`, then `k / |r|`.
+    Huber(f64),
+    /// Tukey's biweight: `(1 - (r/k)²)²` up to `k`, then 0.
+    Tukey(f64),
+}
+
+impl RobustKernel {
+    /// The weight of residual `r`.
+    pub fn weight(&self, r: f64) -> f64 {
+        let a = r.abs();
+        match *self {
+            RobustKernel::None => 1.0,
+            RobustKernel::Huber(k) => {
+                if a <= k {
+                    1.0
+                } else {
+                    k / a
+                }
+            }
+            RobustKernel::Tukey(k) => {
+                if a <= k {
+                    let u = 1.0 - (a / k).powi(2);
+                    u * u
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        match *self {
+            RobustKernel::None => Ok(()),
+            RobustKernel::Huber(k) | RobustKernel::Tukey(k) if k.is_finite() && k > 0.0 => Ok(()),
+            RobustKernel::Huber(k) | RobustKernel::Tukey(k) => Err(PoseError::InvalidParameter {
+                name: "kernel",
+                value: k.to_string(),
+                reason: "a kernel's scale must be a positive finite number of metres".into(),
+            }),
+        }
+    }
 }
 
 /// ICP parameters.
@@ -36,6 +100,18 @@ pub struct Icp {
     pub rotation_epsilon: f64,
     /// ... and this translation (metres).
     pub translation_epsilon: f64,
+    /// Also converged when, between two iterations, the fitness changes by less than this ...
+    pub fitness_change: f64,
+    /// ... and the inlier RMSE by less than this many metres (Open3D's `relative_fitness` and
+    /// `relative_rmse`, which are absolute differences too). Stops the limit cycles in which a
+    /// few correspondences flip between equidistant neighbours.
+    pub rmse_change: f64,
+    /// Residual weighting.
+    pub kernel: RobustKernel,
+    /// Generalized ICP: neighbours per local covariance (at least 3).
+    pub covariance_neighbours: usize,
+    /// Generalized ICP: the disc's thickness relative to its radius.
+    pub covariance_epsilon: f64,
 }
 
 impl Default for Icp {
@@ -46,6 +122,11 @@ impl Default for Icp {
             max_iterations: 50,
             rotation_epsilon: 1e-7,
             translation_epsilon: 1e-7,
+            fitness_change: 1e-6,
+            rmse_change: 1e-6,
+            kernel: RobustKernel::None,
+            covariance_neighbours: 20,
+            covariance_epsilon: 1e-3,
         }
     }
 }
@@ -61,8 +142,90 @@ pub struct IcpResult {
     pub inlier_rmse: f64,
     /// Iterations run.
     pub iterations: usize,
-    /// `true` when the step fell below the epsilons before the iteration cap.
+    /// `true` when, before the iteration cap, the step fell below the epsilons or fitness and
+    /// RMSE stopped changing.
     pub converged: bool,
+}
+
+/// One correspondence: source index, target index, squared distance.
+pub(crate) type Pair = (usize, usize, f64);
+
+fn check(params: &Icp) -> Result<()> {
+    let bad = |name: &'static str, v: f64, reason: &str| PoseError::InvalidParameter {
+        name,
+        value: v.to_string(),
+        reason: reason.into(),
+    };
+    let d = params.max_correspondence_distance;
+    if !(d.is_finite() && d > 0.0) {
+        return Err(bad(
+            "max_correspondence_distance",
+            d,
+            "must be a positive finite number of metres",
+        ));
+    }
+    if params.max_iterations == 0 {
+        return Err(bad("max_iterations", 0.0, "must be at least 1"));
+    }
+    for (name, e) in [
+        ("rotation_epsilon", params.rotation_epsilon),
+        ("translation_epsilon", params.translation_epsilon),
+        ("fitness_change", params.fitness_change),
+        ("rmse_change", params.rmse_change),
+    ] {
+        if !(e.is_finite() && e >= 0.0) {
+            return Err(bad(name, e, "must be a finite number >= 0"));
+        }
+    }
+    if params.method == IcpMethod::Generalized {
+        if params.covariance_neighbours < 3 {
+            return Err(bad(
+                "covariance_neighbours",
+                params.covariance_neighbours as f64,
+                "needs at least 3 neighbours for a covariance",
+            ));
+        }
+        let e = params.covariance_epsilon;
+        if !(e.is_finite() && e > 0.0 && e <= 1.0) {
+            return Err(bad("covariance_epsilon", e, "must be in (0, 1]"));
+        }
+    }
+    params.kernel.check()
+}
+
+/// Regularised local covariances (generalized ICP): for each point, the covariance of its `k`
+/// nearest neighbours with its eigenvalues replaced by `(ε, 1, 1)`; the identity where the
+/// neighbourhood is degenerate.
+pub(crate) fn disc_covariances(
+    points: &[binpick_cloud::Point],
+    tree: &KdTree,
+    k: usize,
+    eps: f64,
+) -> Vec<Matrix3<f64>> {
+    tree.map_nearest_k(points, k, |i, nb| {
+        let cov = binpick_cloud::normals::covariance_about(
+            &points[i],
+            nb.iter().map(|n| points[n.index as usize]),
+        );
+        let Some(cov) = cov.filter(|c| c.iter().all(|v| v.is_finite())) else {
+            return Matrix3::identity();
+        };
+        let e = cov.symmetric_eigen();
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]));
+        let u = e.eigenvectors;
+        let mut c = Matrix3::zeros();
+        for (rank, &col) in order.iter().enumerate() {
+            let v = u.column(col);
+            let l = if rank == 0 { eps } else { 1.0 };
+            c += v * v.transpose() * l;
+        }
+        if c.iter().all(|v| v.is_finite()) {
+            c
+        } else {
+            Matrix3::identity()
+        }
+    })
 }
 
 /// Refines `init` (source to target) by ICP. `target` needs normals for point-to-plane.
@@ -73,20 +236,12 @@ pub fn icp(
     init: &Isometry3<f64>,
     params: &Icp,
 ) -> Result<IcpResult> {
-    let bad = |name: &'static str, v: f64| PoseError::InvalidParameter {
-        name,
-        value: v.to_string(),
-        reason: "must be a positive finite number".into(),
-    };
-    if !(params.max_correspondence_distance.is_finite() && params.max_correspondence_distance > 0.0)
-    {
-        return Err(bad(
-            "max_correspondence_distance",
-            params.max_correspondence_distance,
-        ));
-    }
-    if params.max_iterations == 0 {
-        return Err(bad("max_iterations", 0.0));
+    check(params)?;
+    if !init.to_homogeneous().iter().all(|v| v.is_finite()) {
+        return Err(PoseError::BadInput {
+            op: "ICP",
+            msg: "the initial transform is not finite".into(),
+        });
     }
     let (src, _) = source.without_non_finite();
     let (tgt, tidx) = target.without_non_finite();
@@ -101,7 +256,7 @@ pub fn icp(
         });
     }
     let normals: Option<Vec<Vector3<f64>>> = match params.method {
-        IcpMethod::PointToPoint => None,
+        IcpMethod::PointToPoint | IcpMethod::Generalized => None,
         IcpMethod::PointToPlane => {
             let Some(n) = target.normals.as_ref() else {
                 return Err(PoseError::BadInput {
@@ -113,11 +268,24 @@ pub fn icp(
         }
     };
     let tree = KdTree::build(&tgt.points)?;
+    let covs = match params.method {
+        IcpMethod::Generalized => {
+            let k = params.covariance_neighbours;
+            let e = params.covariance_epsilon;
+            let stree = KdTree::build(&src.points)?;
+            Some((
+                disc_covariances(&src.points, &stree, k, e),
+                disc_covariances(&tgt.points, &tree, k, e),
+            ))
+        }
+        _ => None,
+    };
     let sp: Vec<Point3<f64>> = src.points.iter().map(|p| p.cast::<f64>()).collect();
     let tp: Vec<Point3<f64>> = tgt.points.iter().map(|p| p.cast::<f64>()).collect();
     let maxd2 = params.max_correspondence_distance.powi(2);
-    let pairs = |t: &Isometry3<f64>| -> Vec<(usize, usize, f64)> {
-        sp.iter()
+    let pairs = |t: &Isometry3<f64>| -> Vec<Pair> {
+        sp.par_iter()
+            .with_min_len(512)
             .enumerate()
             .filter_map(|(i, p)| {
                 let q = t * p;
@@ -127,35 +295,48 @@ pub fn icp(
             })
             .collect()
     };
+    let k = &params.kernel;
     let mut t = *init;
     let mut converged = false;
     let mut iterations = 0;
+    let stats = |c: &[Pair]| -> (f64, f64) {
+        let rmse = if c.is_empty() {
+            0.0
+        } else {
+            (c.iter().map(|x| x.2).sum::<f64>() / c.len() as f64).sqrt()
+        };
+        (c.len() as f64 / sp.len() as f64, rmse)
+    };
+    let mut prev: Option<(f64, f64)> = None;
     for _ in 0..params.max_iterations {
-        iterations += 1;
         let c = pairs(&t);
         if c.len() < 3 {
             break;
         }
-        let step = match &normals {
-            None => point_to_point::step(&sp, &tp, &c, &t),
-            Some(n) => point_to_plane::step(&sp, &tp, n, &c, &t),
+        let (fit, rmse) = stats(&c);
+        if prev.is_some_and(|(pf, pr)| {
+            (fit - pf).abs() < params.fitness_change && (rmse - pr).abs() < params.rmse_change
+        }) {
+            converged = true;
+            break;
+        }
+        prev = Some((fit, rmse));
+        iterations += 1;
+        let step = match (&normals, &covs) {
+            (Some(n), _) => point_to_plane::step(&sp, &tp, n, &c, &t, k),
+            (None, Some((cs, ct))) => generalized::step(&sp, &tp, cs, ct, &c, &t, k),
+            (None, None) => point_to_point::step(&sp, &tp, &c, &t, k),
         };
         let Some(step) = step else { break };
         t = step * t;
-        if step.rotation.angle() < params.rotation_epsilon
-            && step.translation.vector.norm() < params.translation_epsilon
+        if step.rotation.angle() <= params.rotation_epsilon
+            && step.translation.vector.norm() <= params.translation_epsilon
         {
             converged = true;
             break;
         }
     }
-    let c = pairs(&t);
-    let fitness = c.len() as f64 / sp.len() as f64;
-    let inlier_rmse = if c.is_empty() {
-        0.0
-    } else {
-        (c.iter().map(|x| x.2).sum::<f64>() / c.len() as f64).sqrt()
-    };
+    let (fitness, inlier_rmse) = stats(&pairs(&t));
     Ok(IcpResult {
         transform: t,
         fitness,

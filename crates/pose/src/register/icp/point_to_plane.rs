@@ -1,15 +1,18 @@
-//! Point-to-plane ICP step: one Gauss-Newton step on `Σ ((R p + t - q) · n)²`, linearised in a
+//! Point-to-plane ICP step: one Gauss-Newton step on `Σ w ((R p + t - q) · n)²`, linearised in a
 //! small rotation `(α, β, γ)` (Low 2004).
 
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+use super::{Pair, RobustKernel};
 
 /// The increment (applied on the left of `t`) from one linearised least-squares step.
 pub(super) fn step(
     src: &[Point3<f64>],
     tgt: &[Point3<f64>],
     normals: &[Vector3<f64>],
-    pairs: &[(usize, usize, f64)],
+    pairs: &[Pair],
     t: &Isometry3<f64>,
+    kernel: &RobustKernel,
 ) -> Option<Isometry3<f64>> {
     let (mut a, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
     for &(i, j, _) in pairs {
@@ -21,8 +24,12 @@ pub(super) fn step(
         let c = p.coords.cross(&n);
         let row = Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z);
         let r = (q - p).dot(&n);
-        a += row * row.transpose();
-        b += row * r;
+        let w = kernel.weight(r);
+        if w == 0.0 {
+            continue;
+        }
+        a += row * row.transpose() * w;
+        b += row * (r * w);
     }
     let x = a.cholesky()?.solve(&b);
     if !x.iter().all(|v| v.is_finite()) {

@@ -1,0 +1,370 @@
+//! Known poses: the fandisk CAD part (fixtures/meshes) sampled, moved by random poses and seen
+//! by a sensor at the origin (back faces culled), with noise, crops, outliers and clutter, then
+//! registered against a model built once from the mesh.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+use common::{Rng, fandisk, view, with_outliers};
+
+use binpick_cloud::PointCloud;
+use binpick_cloud::sample::MeshSampling;
+use binpick_pose::register::{Icp, IcpMethod, RegisterParams, RobustKernel, icp, register_model};
+use binpick_pose::{Model, ModelParams, pose_error};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+const VOXEL: f32 = 0.004;
+
+fn model() -> Model {
+    Model::from_mesh(
+        &fandisk(),
+        &MeshSampling {
+            points: 20_000,
+            seed: 1,
+            ..Default::default()
+        },
+        &ModelParams {
+            voxel: VOXEL,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+}
+
+fn params(seed: u64) -> RegisterParams {
+    RegisterParams {
+        voxel: VOXEL,
+        seed,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn noise_free_views_are_recovered_within_1_deg_and_1_mm() {
+    let m = model();
+    let mut r = Rng(11);
+    let mut worst = (0.0f64, 0.0f64);
+    for k in 0..6 {
+        let gt = r.pose();
+        let scene = view(&fandisk(), &gt, 40_000, 100 + k, 0.0);
+        let reg = register_model(&m, &scene, &params(k), None).unwrap();
+        let e = pose_error(&reg.transform, &gt, &[]);
+        eprintln!(
+            "pose {k}: {:.3} deg {:.3} mm, fitness {:.3}",
+            e.rotation_deg,
+            e.translation_m * 1e3,
+            reg.icp.fitness
+        );
+        worst = (worst.0.max(e.rotation_deg), worst.1.max(e.translation_m));
+    }
+    assert!(worst.0 < 1.0 && worst.1 < 1e-3, "worst {worst:?}");
+}
+
+#[test]
+fn noisy_cropped_views_with_outliers_and_clutter_within_2_deg_and_2_mm() {
+    let m = model();
+    let mut r = Rng(23);
+    let mut worst = (0.0f64, 0.0f64);
+    for k in 0..6 {
+        let gt = r.pose();
+        let mut scene = view(&fandisk(), &gt, 40_000, 200 + k, 0.0003);
+        // A crop: drop the points on one side of a plane through the part (about a quarter).
+        let c = scene
+            .points
+            .iter()
+            .fold(Vector3::zeros(), |s, p| s + p.coords)
+            / scene.len() as f32;
+        let dir = Vector3::new(r.f() as f32 - 0.5, r.f() as f32 - 0.5, 0.0).normalize();
+        let keep: Vec<usize> = (0..scene.len())
+            .filter(|&i| (scene.points[i].coords - c).dot(&dir) < 0.02)
+            .collect();
+        scene = scene.select(&keep);
+        // Clutter: part of a second instance beside it.
+        let other = Isometry3::from_parts(
+            Translation3::from(gt.translation.vector + Vector3::new(0.09, 0.0, 0.03)),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 2.0, -0.4)),
+        );
+        let o = view(&fandisk(), &other, 20_000, 300 + k, 0.0003);
+        let near: Vec<usize> = (0..o.len())
+            .filter(|&i| (o.points[i].coords - c).norm() < 0.09)
+            .collect();
+        scene.points.extend(o.select(&near).points);
+        let scene = with_outliers(&PointCloud::from_points(scene.points), 0.05, 0.01, 400 + k);
+        let reg = register_model(&m, &scene, &params(k), None).unwrap();
+        let e = pose_error(&reg.transform, &gt, &[]);
+        eprintln!(
+            "pose {k}: {} points, {:.3} deg {:.3} mm, fitness {:.3}",
+            scene.len(),
+            e.rotation_deg,
+            e.translation_m * 1e3,
+            reg.icp.fitness
+        );
+        worst = (worst.0.max(e.rotation_deg), worst.1.max(e.translation_m));
+    }
+    assert!(worst.0 < 2.0 && worst.1 < 2e-3, "worst {worst:?}");
+}
+
+#[test]
+fn icp_converges_from_5_deg_and_1_cm_with_every_metric_and_kernel() {
+    let mesh = fandisk();
+    let gt = Rng(5).pose();
+    let scene = view(&mesh, &gt, 40_000, 9, 0.0);
+    let m = model();
+    let perturb = Isometry3::from_parts(
+        Translation3::new(0.006, -0.006, 0.005),
+        UnitQuaternion::from_scaled_axis(
+            Vector3::new(1.0, -1.0, 0.5).normalize() * 5f64.to_radians(),
+        ),
+    );
+    for method in [
+        IcpMethod::PointToPoint,
+        IcpMethod::PointToPlane,
+        IcpMethod::Generalized,
+    ] {
+        for kernel in [
+            RobustKernel::None,
+            RobustKernel::Huber(0.005),
+            RobustKernel::Tukey(0.02),
+        ] {
+            let p = Icp {
+                method,
+                kernel,
+                max_correspondence_distance: 0.02,
+                max_iterations: 200,
+                ..Default::default()
+            };
+            // Scene to model, as the pipeline runs it; the model's dense cloud has face normals.
+            let r = icp(&scene, &m.dense, &(gt * perturb).inverse(), &p).unwrap();
+            let e = pose_error(&r.transform.inverse(), &gt, &[]);
+            eprintln!(
+                "{method:?} {kernel:?}: {:.3} deg {:.3} mm, {} iterations, converged {}",
+                e.rotation_deg,
+                e.translation_m * 1e3,
+                r.iterations,
+                r.converged
+            );
+            assert!(r.converged, "{method:?} {kernel:?}: {r:?}");
+            assert!(
+                e.rotation_deg < 0.5 && e.translation_m < 5e-4,
+                "{method:?} {kernel:?}: {e:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn tukey_kernel_holds_against_a_wall_of_outliers_inside_the_gate() {
+    // A plane of points 4 mm beside the part's visible side, inside the 1 cm gate: plain
+    // point-to-point ICP is pulled towards it, Tukey (k = 3 mm) ignores it.
+    let mesh = fandisk();
+    let gt = Rng(8).pose();
+    let scene = view(&mesh, &gt, 30_000, 3, 0.0);
+    let (lo, hi) = scene.bounds().unwrap();
+    let mut pts = scene.points.clone();
+    let mut r = Rng(99);
+    for _ in 0..scene.len() / 2 {
+        pts.push(binpick_cloud::Point::new(
+            lo.x + (hi.x - lo.x) * r.f() as f32,
+            lo.y + (hi.y - lo.y) * r.f() as f32,
+            lo.z - 0.004,
+        ));
+    }
+    let scene = PointCloud::from_points(pts);
+    let m = model();
+    let start = gt * Isometry3::translation(0.002, 0.0, 0.0);
+    let run = |kernel| {
+        let p = Icp {
+            method: IcpMethod::PointToPoint,
+            kernel,
+            max_correspondence_distance: 0.01,
+            max_iterations: 200,
+            ..Default::default()
+        };
+        pose_error(
+            &icp(&m.dense, &scene, &start, &p).unwrap().transform,
+            &gt,
+            &[],
+        )
+    };
+    let (plain, tukey) = (run(RobustKernel::None), run(RobustKernel::Tukey(0.003)));
+    eprintln!("plain {plain:?}\ntukey {tukey:?}");
+    assert!(
+        tukey.translation_m < 5e-4 && tukey.rotation_deg < 0.5,
+        "{tukey:?}"
+    );
+    assert!(
+        plain.translation_m > 2.0 * tukey.translation_m,
+        "the wall should bias plain ICP"
+    );
+}
+
+#[test]
+fn a_symmetric_box_is_scored_against_its_equivalent_poses() {
+    // A 8 x 5 x 3 cm box: 180 degree turns about each axis leave it unchanged.
+    let (a, b, c) = (0.04f32, 0.025f32, 0.015f32);
+    let v: Vec<binpick_cloud::Point> = (0..8)
+        .map(|i| {
+            binpick_cloud::Point::new(
+                if i & 1 == 0 { -a } else { a },
+                if i & 2 == 0 { -b } else { b },
+                if i & 4 == 0 { -c } else { c },
+            )
+        })
+        .collect();
+    let faces = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    let mesh = binpick_cloud::io::TriMesh { vertices: v, faces };
+    let mut syms = Vec::new();
+    for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
+        syms.extend(
+            binpick_pose::rotational_symmetry(&axis, &nalgebra::Point3::origin(), 2).unwrap(),
+        );
+    }
+    let m = Model::from_mesh(
+        &mesh,
+        &MeshSampling {
+            points: 20_000,
+            seed: 2,
+            ..Default::default()
+        },
+        &ModelParams {
+            voxel: 0.003,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .with_symmetries(syms);
+    let mut r = Rng(31);
+    let mut good = 0;
+    let mut used = [false; 4];
+    for k in 0..8 {
+        let gt = r.pose();
+        let scene = view(&mesh, &gt, 40_000, 50 + k, 0.0);
+        let reg = register_model(
+            &m,
+            &scene,
+            &RegisterParams {
+                voxel: 0.003,
+                matching: binpick_pose::register::Matching {
+                    mutual: std::env::var("MUT").is_ok(),
+                    ratio: std::env::var("RATIO").ok().map(|v| v.parse().unwrap()),
+                },
+                seed: k,
+                ..Default::default()
+            },
+            None,
+        )
+        .unwrap();
+        let plain = pose_error(&reg.transform, &gt, &[]);
+        let e = pose_error(&reg.transform, &gt, &m.symmetries);
+        eprintln!(
+            "pose {k}: {} scene points, fitness {:.3}, ransac {:?}",
+            scene.len(),
+            reg.icp.fitness,
+            reg.ransac.map(|r| (r.iterations, r.inliers, r.fitness))
+        );
+        eprintln!(
+            "pose {k}: plain {:.1} deg, symmetric {:.3} deg {:.3} mm (symmetry {})",
+            plain.rotation_deg,
+            e.rotation_deg,
+            e.translation_m * 1e3,
+            e.symmetry
+        );
+        assert!(e.rotation_deg <= plain.rotation_deg);
+        if e.rotation_deg < 1.0 && e.translation_m < 1e-3 {
+            used[e.symmetry] = true;
+            good += 1;
+        } else {
+            // A box's faces give FPFH little to hold on to: a wrong pose may win RANSAC, but
+            // never silently: it leaves part of the view unexplained.
+            assert!(
+                reg.icp.fitness < 0.9,
+                "a wrong pose with fitness {}",
+                reg.icp.fitness
+            );
+        }
+    }
+    assert!(good >= 6, "only {good} of 8 box poses recovered");
+    assert!(
+        used.iter().filter(|&&u| u).count() >= 2,
+        "8 random poses should land on more than one equivalent: {used:?}"
+    );
+}
+
+#[test]
+fn a_saved_model_loads_identically_and_registers_the_same() {
+    let m = model();
+    let dir = std::env::temp_dir().join(format!("binpick-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("fandisk.bpm");
+    m.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back.to_bytes(), m.to_bytes());
+    assert_eq!(back.keypoints, m.keypoints);
+    let gt = Rng(3).pose();
+    let scene = view(&fandisk(), &gt, 30_000, 7, 0.0);
+    let a = register_model(&m, &scene, &params(1), None).unwrap();
+    let b = register_model(&back, &scene, &params(1), None).unwrap();
+    assert_eq!(a.transform, b.transform);
+    // A model registered at another voxel is refused with what to do.
+    let e = register_model(
+        &m,
+        &scene,
+        &RegisterParams {
+            voxel: 0.005,
+            ..params(1)
+        },
+        None,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("rebuild the model"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn truncated_or_corrupt_model_files_are_refused() {
+    let mut m = model();
+    m.symmetries =
+        binpick_pose::rotational_symmetry(&Vector3::z(), &nalgebra::Point3::origin(), 3).unwrap();
+    let bytes = m.to_bytes();
+    assert_eq!(
+        Model::from_bytes(&bytes, "m").unwrap(),
+        Model::from_bytes(&bytes, "m").unwrap()
+    );
+    for cut in [
+        0,
+        3,
+        8,
+        12,
+        20,
+        bytes.len() / 2,
+        bytes.len() - 9,
+        bytes.len() - 1,
+    ] {
+        let e = Model::from_bytes(&bytes[..cut], "m.bpm").unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("m.bpm: not a usable binpick model file"),
+            "{cut}: {e}"
+        );
+    }
+    let mut bad = bytes.clone();
+    bad[bytes.len() / 3] ^= 0x40;
+    let e = Model::from_bytes(&bad, "m.bpm").unwrap_err();
+    assert!(e.to_string().contains("checksum"), "{e}");
+    let e = Model::from_bytes(b"ply\nformat ascii 1.0\n", "x.ply").unwrap_err();
+    assert!(e.to_string().contains("BPMODEL"), "{e}");
+    let e = Model::load("/nonexistent/model.bpm").unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/model.bpm"), "{e}");
+}
