@@ -30,7 +30,8 @@ fn finite_tree(cloud: &PointCloud, op: &'static str) -> Result<(PointCloud, Vec<
     Ok((pts, idx, tree))
 }
 
-/// Per voxel of edge `leaf`, the index of the input point nearest to the voxel's centroid.
+/// Per voxel of edge `leaf`, the index of the input point nearest to the voxel's centroid (ties
+/// to the smaller index).
 pub fn voxel_keypoints(cloud: &PointCloud, leaf: f32) -> Result<Vec<usize>> {
     let (pts, idx, tree) = finite_tree(cloud, "voxel keypoints")?;
     let grid = voxel_grid(
@@ -43,7 +44,11 @@ pub fn voxel_keypoints(cloud: &PointCloud, leaf: f32) -> Result<Vec<usize>> {
     let mut out: Vec<usize> = grid
         .points
         .par_iter()
-        .map(|c| idx[tree.nearest_one(c).index as usize])
+        .map(|c| {
+            // Sorted by (distance, index): among equidistant points the smaller index wins.
+            let nb = tree.nearest_k(c, 4);
+            idx[nb.first().map_or(0, |n| n.index as usize)]
+        })
         .collect();
     out.sort_unstable();
     out.dedup();

@@ -42,3 +42,38 @@ fn fpfh_identical_on_1_and_3_threads() {
     };
     assert_eq!(bits(run(1)), bits(run(3)));
 }
+
+#[test]
+fn registration_is_identical_on_1_and_3_threads_for_every_icp_metric() {
+    use binpick_pose::register::{IcpMethod, RegisterParams, RobustKernel, register};
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/pcl/");
+    let src = io::read_cloud(format!("{dir}bun0.pcd")).unwrap().cloud;
+    let tgt = io::read_cloud(format!("{dir}bun4.pcd")).unwrap().cloud;
+    for icp in [
+        IcpMethod::PointToPoint,
+        IcpMethod::PointToPlane,
+        IcpMethod::Generalized,
+    ] {
+        let p = RegisterParams {
+            voxel: 0.01,
+            seed: 7,
+            icp,
+            kernel: RobustKernel::Huber(0.005),
+            ..Default::default()
+        };
+        let run = |t| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap()
+                .install(|| register(&src, &tgt, &p, None).unwrap())
+        };
+        let (a, b) = (run(1), run(3));
+        assert_eq!(a.transform, b.transform, "{icp:?}");
+        assert_eq!(a.icp.iterations, b.icp.iterations);
+        assert_eq!(
+            a.ransac.map(|r| (r.inliers, r.iterations)),
+            b.ransac.map(|r| (r.inliers, r.iterations))
+        );
+    }
+}
