@@ -145,7 +145,8 @@ enum Cmd {
     },
     /// Register a model (cloud or mesh) to a scene: voxel, normals, FPFH, RANSAC, ICP.
     Register {
-        /// Model: a cloud (.pcd, .ply) or a mesh (.obj, .stl, .ply with faces), sampled first.
+        /// Model: a saved model (.bpm, from `binpick model`), a cloud (.pcd, .ply) or a mesh
+        /// (.obj, .stl, .ply with faces), sampled first.
         #[arg(long)]
         model: PathBuf,
         /// Scene cloud.
@@ -164,12 +165,40 @@ enum Cmd {
         /// an earlier `register --json` output.
         #[arg(long)]
         init: Option<PathBuf>,
-        /// Points sampled from a mesh model.
-        #[arg(long, default_value_t = 20000)]
-        model_points: usize,
-        /// Multiply a mesh model's coordinates by this (0.001 for millimetres).
-        #[arg(long, default_value_t = 1.0)]
-        mesh_scale: f32,
+        #[command(flatten)]
+        model_opts: ModelOpts,
+        /// ICP robust kernel: none, huber:K or tukey:K (K in metres).
+        #[arg(long, default_value = "none")]
+        kernel: String,
+        /// Keep only mutually nearest feature pairs.
+        #[arg(long)]
+        mutual: bool,
+        /// Lowe's ratio test on feature matches (e.g. 0.9).
+        #[arg(long)]
+        ratio: Option<f32>,
+        /// RANSAC iteration cap.
+        #[arg(long, default_value_t = 100_000)]
+        max_iterations: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Build a registration model once (voxel cloud, normals, keypoints, FPFH) and save it, so
+    /// `register --model M.bpm` computes only the scene's side per frame.
+    Model {
+        /// A cloud (.pcd, .ply) or a mesh (.obj, .stl, .ply with faces), sampled first.
+        input: PathBuf,
+        /// Output model file (.bpm).
+        out: PathBuf,
+        /// Voxel size, metres (register with the same).
+        #[arg(long, allow_negative_numbers = true)]
+        voxel: f32,
+        #[command(flatten)]
+        model_opts: ModelOpts,
+        /// A rotational symmetry AXIS_X,AXIS_Y,AXIS_Z:ORDER about the model origin (e.g.
+        /// 0,0,1:4 for a square box seen along z); repeatable.
+        #[arg(long = "symmetry")]
+        symmetries: Vec<String>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -188,6 +217,113 @@ enum Cmd {
 enum IcpArg {
     PointToPlane,
     PointToPoint,
+    /// Generalized ICP (plane-to-plane).
+    Gicp,
+}
+
+#[derive(Args)]
+struct ModelOpts {
+    /// Points sampled from a mesh model.
+    #[arg(long, default_value_t = 20000)]
+    model_points: usize,
+    /// Multiply a mesh model's coordinates by this (0.001 for millimetres).
+    #[arg(long, default_value_t = 1.0)]
+    mesh_scale: f32,
+    /// Where features are computed: all, voxel:LEAF (metres) or iss:RADIUS (metres).
+    #[arg(long, default_value = "all")]
+    keypoints: String,
+}
+
+fn parse_keypoints(s: &str) -> Result<binpick::pose::keypoints::KeypointMethod> {
+    use binpick::pose::keypoints::{IssParams, KeypointMethod};
+    let num = |v: &str| -> Result<f32> {
+        v.parse::<f32>()
+            .with_context(|| format!("--keypoints {s}: {v:?} is not a number of metres"))
+    };
+    Ok(match s.split_once(':') {
+        None if s == "all" => KeypointMethod::All,
+        Some(("voxel", v)) => KeypointMethod::Voxel { leaf: num(v)? },
+        Some(("iss", v)) => {
+            let r = num(v)?;
+            KeypointMethod::Iss(IssParams {
+                salient_radius: r,
+                non_max_radius: r,
+                ..Default::default()
+            })
+        }
+        _ => bail!("--keypoints {s}: expected all, voxel:LEAF or iss:RADIUS"),
+    })
+}
+
+fn parse_kernel(s: &str) -> Result<binpick::pose::register::RobustKernel> {
+    use binpick::pose::register::RobustKernel;
+    let num = |v: &str| -> Result<f64> {
+        v.parse::<f64>()
+            .with_context(|| format!("--kernel {s}: {v:?} is not a number of metres"))
+    };
+    Ok(match s.split_once(':') {
+        None if s == "none" => RobustKernel::None,
+        Some(("huber", v)) => RobustKernel::Huber(num(v)?),
+        Some(("tukey", v)) => RobustKernel::Tukey(num(v)?),
+        _ => bail!("--kernel {s}: expected none, huber:K or tukey:K"),
+    })
+}
+
+fn parse_symmetry(s: &str) -> Result<Vec<nalgebra::Isometry3<f64>>> {
+    let err =
+        || anyhow::anyhow!("--symmetry {s}: expected AXIS_X,AXIS_Y,AXIS_Z:ORDER, e.g. 0,0,1:4");
+    let (axis, order) = s.split_once(':').ok_or_else(err)?;
+    let a: Vec<f64> = axis
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| err())?;
+    if a.len() != 3 {
+        return Err(err());
+    }
+    let order: usize = order.trim().parse().map_err(|_| err())?;
+    Ok(binpick::pose::rotational_symmetry(
+        &nalgebra::Vector3::new(a[0], a[1], a[2]),
+        &nalgebra::Point3::origin(),
+        order,
+    )?)
+}
+
+/// A cloud to build a model from: a mesh is sampled (seed 1), a cloud read as is.
+fn model_source(path: &Path, o: &ModelOpts) -> Result<cloud::PointCloud> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let opts = MeshOptions {
+        scale: o.mesh_scale,
+    };
+    let mesh = match ext.as_str() {
+        "obj" | "stl" => Some(io::read_mesh(path, &opts)?),
+        "ply" => io::read_mesh(path, &opts).ok(),
+        _ => None,
+    };
+    Ok(match &mesh {
+        Some(m) => cloud::sample::sample_mesh(
+            m,
+            &MeshSampling {
+                points: o.model_points,
+                seed: 1,
+                ..Default::default()
+            },
+        )?,
+        None => read(path)?.cloud,
+    })
+}
+
+fn icp_method(a: IcpArg) -> binpick::pose::register::IcpMethod {
+    use binpick::pose::register::IcpMethod;
+    match a {
+        IcpArg::PointToPlane => IcpMethod::PointToPlane,
+        IcpArg::PointToPoint => IcpMethod::PointToPoint,
+        IcpArg::Gicp => IcpMethod::Generalized,
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -569,49 +705,44 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             icp,
             init,
-            model_points,
-            mesh_scale,
+            model_opts,
+            kernel,
+            mutual,
+            ratio,
+            max_iterations,
             json,
         } => {
-            let ext = model
+            let is_bpm = model
                 .extension()
-                .and_then(|e| e.to_str())
-                .map(str::to_ascii_lowercase)
-                .unwrap_or_default();
-            let mesh = match ext.as_str() {
-                "obj" | "stl" => Some(io::read_mesh(&model, &MeshOptions { scale: mesh_scale })?),
-                "ply" => io::read_mesh(&model, &MeshOptions { scale: mesh_scale }).ok(),
-                _ => None,
-            };
-            let model_cloud = match &mesh {
-                Some(m) => cloud::sample::sample_mesh(
-                    m,
-                    &MeshSampling {
-                        points: model_points,
-                        seed,
-                        ..Default::default()
-                    },
-                )?,
-                None => read(&model)?.cloud,
+                .is_some_and(|e| e.eq_ignore_ascii_case("bpm"));
+            let params = binpick::pose::register::RegisterParams {
+                voxel,
+                seed,
+                icp: icp_method(icp),
+                kernel: parse_kernel(&kernel)?,
+                max_iterations,
+                keypoints: parse_keypoints(&model_opts.keypoints)?,
+                matching: binpick::pose::register::Matching { mutual, ratio },
+                ..Default::default()
             };
             let scene_cloud = read(&scene)?.cloud;
             let init = match init {
                 None => None,
                 Some(p) => Some(read_transform(&p)?),
             };
-            let params = binpick::pose::register::RegisterParams {
-                voxel,
-                seed,
-                icp: match icp {
-                    IcpArg::PointToPlane => binpick::pose::register::IcpMethod::PointToPlane,
-                    IcpArg::PointToPoint => binpick::pose::register::IcpMethod::PointToPoint,
-                },
-                ..Default::default()
+            let r = if is_bpm {
+                let m = binpick::pose::Model::load(&model)?;
+                let t = Instant::now();
+                let r = binpick::pose::register::register_model(&m, &scene_cloud, &params, init);
+                (r, t.elapsed().as_secs_f64() * 1e3)
+            } else {
+                let m = model_source(&model, &model_opts)?;
+                let t = Instant::now();
+                let r = binpick::pose::register::register(&m, &scene_cloud, &params, init);
+                (r, t.elapsed().as_secs_f64() * 1e3)
             };
-            let t = Instant::now();
-            let r = binpick::pose::register::register(&model_cloud, &scene_cloud, &params, init)
-                .with_context(|| format!("{} -> {}", model.display(), scene.display()))?;
-            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let (r, ms) = r;
+            let r = r.with_context(|| format!("{} -> {}", model.display(), scene.display()))?;
             let m = r.transform.to_homogeneous();
             let rows: Vec<Vec<f64>> = (0..4)
                 .map(|i| (0..4).map(|j| m[(i, j)]).collect())
@@ -633,6 +764,42 @@ fn run(cli: Cli) -> Result<()> {
                     println!("{:.6} {:.6} {:.6} {:.6}", row[0], row[1], row[2], row[3]);
                 }
             }
+            Ok(())
+        }
+        Cmd::Model {
+            input,
+            out,
+            voxel,
+            model_opts,
+            symmetries,
+            json,
+        } => {
+            let src = model_source(&input, &model_opts)?;
+            let mut syms = Vec::new();
+            for s in &symmetries {
+                syms.extend(parse_symmetry(s)?);
+            }
+            let t = Instant::now();
+            let m = binpick::pose::Model::from_cloud(
+                &src,
+                &binpick::pose::ModelParams {
+                    voxel,
+                    keypoints: parse_keypoints(&model_opts.keypoints)?,
+                },
+            )
+            .with_context(|| format!("{}", input.display()))?
+            .with_symmetries(syms);
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            m.save(&out)?;
+            report(
+                json,
+                "model",
+                src.len(),
+                m.keypoints.len(),
+                ms,
+                json!({"dense_points": m.dense.len(), "voxel_points": m.sparse.len(),
+                       "keypoints": m.keypoints.len(), "symmetries": m.symmetries.len(), "voxel": voxel}),
+            );
             Ok(())
         }
         Cmd::Info { input, json } => {

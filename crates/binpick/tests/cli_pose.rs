@@ -164,3 +164,144 @@ fn register_bad_input() {
         "{v}"
     );
 }
+
+#[test]
+fn a_saved_model_registers_like_the_cloud_it_was_built_from() {
+    let m = tmp("bun0.bpm");
+    let built = json(&[
+        "model",
+        &fixture("pcl/bun0.pcd"),
+        &m,
+        "--voxel",
+        "0.01",
+        "--json",
+    ]);
+    assert_eq!(built["dense_points"], 397);
+    assert!(built["keypoints"].as_u64().unwrap() > 100);
+    let args = |model: &str, icp: &str| {
+        json(&[
+            "register",
+            "--model",
+            model,
+            "--scene",
+            &fixture("pcl/bun4.pcd"),
+            "--voxel",
+            "0.01",
+            "--icp",
+            icp,
+            "--json",
+        ])
+    };
+    let (a, b) = (
+        args(&m, "point-to-plane"),
+        args(&fixture("pcl/bun0.pcd"), "point-to-plane"),
+    );
+    assert_eq!(
+        a["transform"], b["transform"],
+        "the .bpm model and the cloud give one answer"
+    );
+    for icp in ["gicp", "point-to-point"] {
+        let (dr, dt) = errors(&transform(&args(&m, icp)), &gt());
+        assert!(dr < 2.5 && dt < 0.005, "{icp}: {dr} deg {dt} m");
+    }
+}
+
+#[test]
+fn model_and_register_errors_say_what_to_do() {
+    let m = tmp("bun0-v01.bpm");
+    json(&[
+        "model",
+        &fixture("pcl/bun0.pcd"),
+        &m,
+        "--voxel",
+        "0.01",
+        "--json",
+    ]);
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "register".into(),
+                "--model".into(),
+                m.clone(),
+                "--scene".into(),
+                fixture("pcl/bun4.pcd"),
+                "--voxel".into(),
+                "0.02".into(),
+            ],
+            "rebuild the model",
+        ),
+        (
+            vec![
+                "register".into(),
+                "--model".into(),
+                fixture("pcl/bun0.pcd"),
+                "--scene".into(),
+                fixture("pcl/bun4.pcd"),
+                "--voxel".into(),
+                "0.01".into(),
+                "--kernel".into(),
+                "cauchy:1".into(),
+            ],
+            "expected none, huber:K or tukey:K",
+        ),
+        (
+            vec![
+                "model".into(),
+                fixture("pcl/bun0.pcd"),
+                tmp("x.bpm"),
+                "--voxel".into(),
+                "0.01".into(),
+                "--keypoints".into(),
+                "iss".into(),
+            ],
+            "expected all, voxel:LEAF or iss:RADIUS",
+        ),
+        (
+            vec![
+                "model".into(),
+                fixture("pcl/bun0.pcd"),
+                tmp("x.bpm"),
+                "--voxel".into(),
+                "0".into(),
+            ],
+            "voxel",
+        ),
+        (
+            vec![
+                "model".into(),
+                fixture("pcl/bun0.pcd"),
+                tmp("x.bpm"),
+                "--voxel".into(),
+                "0.01".into(),
+                "--symmetry".into(),
+                "0,0,1".into(),
+            ],
+            "AXIS_X,AXIS_Y,AXIS_Z:ORDER",
+        ),
+    ];
+    for (args, want) in cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = common::run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    }
+    // A truncated model file.
+    let bytes = std::fs::read(&m).unwrap();
+    let cut = tmp("cut.bpm");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let o = common::run(&[
+        "register",
+        "--model",
+        &cut,
+        "--scene",
+        &fixture("pcl/bun4.pcd"),
+        "--voxel",
+        "0.01",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("not a usable binpick model file"),
+        "{err}"
+    );
+}

@@ -19,7 +19,7 @@ pub fn rotational_symmetry(
     let Some(axis) = Unit::try_new(*axis, 1e-12).filter(|a| a.iter().all(|v| v.is_finite())) else {
         return Err(PoseError::InvalidParameter {
             name: "axis",
-            value: format!("{axis:?}"),
+            value: format!("({}, {}, {})", axis.x, axis.y, axis.z),
             reason: "a symmetry axis must be a finite, non-zero vector".into(),
         });
     };
