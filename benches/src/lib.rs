@@ -78,3 +78,59 @@ pub fn median(mut v: Vec<f64>) -> f64 {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     }
 }
+
+/// A uniformly random rotation (from a normalised Gaussian quaternion) and a translation with z in
+/// 0.4..0.6 m, x and y within ±0.1 m.
+pub fn random_pose(rng: &mut Rng) -> nalgebra::Isometry3<f64> {
+    let mut g = || {
+        let (u, v) = (rng.next_f64().max(1e-300), rng.next_f64());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let q = nalgebra::Quaternion::new(g(), g(), g(), g());
+    let (x, y, z) = (rng.next_f64(), rng.next_f64(), rng.next_f64());
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(0.2 * (x - 0.5), 0.2 * (y - 0.5), 0.4 + 0.2 * z),
+        nalgebra::UnitQuaternion::from_quaternion(q),
+    )
+}
+
+/// What a sensor at the origin sees of `mesh` at `pose`: `n` points sampled (seed), back faces
+/// culled, Gaussian noise of `sigma` metres per axis.
+pub fn mesh_view(
+    mesh: &binpick_cloud::io::TriMesh,
+    pose: &nalgebra::Isometry3<f64>,
+    n: usize,
+    seed: u64,
+    sigma: f64,
+) -> PointCloud {
+    let s = binpick_cloud::sample::sample_mesh(
+        mesh,
+        &binpick_cloud::sample::MeshSampling {
+            points: n,
+            seed,
+            ..Default::default()
+        },
+    )
+    .unwrap_or_else(|_| PointCloud::from_points(vec![]));
+    let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let mut gauss = || {
+        let (u, v) = (rng.next_f64().max(1e-300), rng.next_f64());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let normals = s.normals.clone().unwrap_or_default();
+    let pts: Vec<Point> = s
+        .points
+        .iter()
+        .zip(&normals)
+        .filter_map(|(p, nrm)| {
+            let q = pose * p.cast::<f64>();
+            let nn = pose.rotation * nrm.cast::<f64>();
+            (nn.dot(&(-q.coords)) > 0.0).then_some(q)
+        })
+        .map(|q| {
+            let e = nalgebra::Vector3::new(gauss(), gauss(), gauss()) * sigma;
+            (q + e).cast::<f32>()
+        })
+        .collect();
+    PointCloud::from_points(pts)
+}

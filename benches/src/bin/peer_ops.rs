@@ -76,6 +76,87 @@ fn main() {
             io::write_pcd(&a[2], &c, PcdEncoding::Binary, None).unwrap();
             eprintln!("wrote {} points to {}", c.len(), a[2]);
         }
+        Some("gen-pose") => {
+            // OUTDIR N: fandisk (x0.02) model.pcd with normals, and N cluttered, noisy, cropped
+            // views scene_K.pcd with their ground truth gt_K.txt (model -> scene, 4x4).
+            let dir = std::path::Path::new(&a[2]);
+            let n: u64 = a[3].parse().unwrap();
+            std::fs::create_dir_all(dir).unwrap();
+            let fix = concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../fixtures/meshes/fandisk.obj"
+            );
+            let mesh = io::read_mesh(fix, &io::MeshOptions { scale: 0.02 }).unwrap();
+            let model = binpick_cloud::sample::sample_mesh(
+                &mesh,
+                &binpick_cloud::sample::MeshSampling {
+                    points: 20_000,
+                    seed: 1,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            io::write_pcd(dir.join("model.pcd"), &model, PcdEncoding::Binary, None).unwrap();
+            let mut rng = binpick_benches::Rng(2024);
+            for k in 0..n {
+                let gt = binpick_benches::random_pose(&mut rng);
+                let view = binpick_benches::mesh_view(&mesh, &gt, 40_000, 200 + k, 0.0003);
+                let c = view
+                    .points
+                    .iter()
+                    .fold(nalgebra::Vector3::zeros(), |s, p| s + p.coords)
+                    / view.len() as f32;
+                let dir2 = nalgebra::Vector3::new(
+                    rng.next_f64() as f32 - 0.5,
+                    rng.next_f64() as f32 - 0.5,
+                    0.0,
+                )
+                .normalize();
+                let mut pts: Vec<binpick_cloud::Point> = view
+                    .points
+                    .iter()
+                    .filter(|p| (p.coords - c).dot(&dir2) < 0.02)
+                    .copied()
+                    .collect();
+                let other = nalgebra::Isometry3::from_parts(
+                    nalgebra::Translation3::from(
+                        gt.translation.vector + nalgebra::Vector3::new(0.09, 0.0, 0.03),
+                    ),
+                    nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(
+                        0.3, 2.0, -0.4,
+                    )),
+                );
+                let o = binpick_benches::mesh_view(&mesh, &other, 20_000, 300 + k, 0.0003);
+                pts.extend(o.points.iter().filter(|p| (p.coords - c).norm() < 0.09));
+                let (lo, hi) = PointCloud::from_points(pts.clone()).bounds().unwrap();
+                let m = 0.01f32;
+                for _ in 0..pts.len() / 20 {
+                    let mut u = |a: f32, b: f32| a - m + (b - a + 2.0 * m) * rng.next_f64() as f32;
+                    let p = binpick_cloud::Point::new(u(lo.x, hi.x), u(lo.y, hi.y), u(lo.z, hi.z));
+                    pts.push(p);
+                }
+                let scene = PointCloud::from_points(pts);
+                io::write_pcd(
+                    dir.join(format!("scene_{k}.pcd")),
+                    &scene,
+                    PcdEncoding::Binary,
+                    None,
+                )
+                .unwrap();
+                let h = gt.to_homogeneous();
+                let text: String = (0..4)
+                    .map(|i| {
+                        (0..4)
+                            .map(|j| format!("{:.12}", h[(i, j)]))
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                            + "\n"
+                    })
+                    .collect();
+                std::fs::write(dir.join(format!("gt_{k}.txt")), text).unwrap();
+                eprintln!("scene {k}: {} points", scene.len());
+            }
+        }
         Some("dense") => {
             let c = xyz_only(&io::read_cloud(&a[2]).unwrap().cloud);
             io::write_pcd(&a[3], &c, PcdEncoding::Binary, None).unwrap();

@@ -80,15 +80,19 @@ pub fn pair_features(
     Some([f1, f2, f3, f4])
 }
 
-fn bin(v: f32, lo: f32, span: f32) -> usize {
+fn bin(v: f32, lo: f32, bins_per_unit: f32) -> usize {
     // floor, then clamped to [0, BINS-1] as PCL does: after max(0) the cast truncates, which is floor.
-    let h = BINS as f32 * ((v - lo) / span);
+    let h = (v - lo) * bins_per_unit;
     if h.is_nan() {
         0
     } else {
         (h.max(0.0) as usize).min(BINS - 1)
     }
 }
+
+/// Bins per radian of f1 and per unit of f2, f3.
+const F1_SCALE: f32 = BINS as f32 / (2.0 * std::f32::consts::PI);
+const F23_SCALE: f32 = BINS as f32 / 2.0;
 
 /// FPFH of every point of `cloud` (which needs normals), in input order. Points that are not
 /// finite, have a non-finite normal, or have no usable neighbour get an all-NaN descriptor.
@@ -143,7 +147,11 @@ fn fpfh(cloud: &PointCloud, keypoints: Option<&[usize]>, params: &FpfhParams) ->
     }
     let p: &[Point] = &pts.points;
     let tree = KdTree::build(p)?;
-    let valid = |i: usize| nrm[i].iter().all(|v| v.is_finite());
+    let ok: Vec<bool> = nrm
+        .iter()
+        .map(|n| n.iter().all(|v| v.is_finite()))
+        .collect();
+    let valid = |i: usize| ok[i];
     let radius = |q: &Point| tree.within_radius_unsorted(q, params.radius);
     // Compact index of each input point (usize::MAX for non-finite ones).
     let mut compact = vec![usize::MAX; cloud.len()];
@@ -181,9 +189,9 @@ fn fpfh(cloud: &PointCloud, keypoints: Option<&[usize]>, params: &FpfhParams) ->
             if let Some([f1, f2, f3, _]) =
                 pair_features(&p[i].coords, &nrm[i], &p[j].coords, &nrm[j])
             {
-                h[bin(f1, -std::f32::consts::PI, 2.0 * std::f32::consts::PI)] += incr;
-                h[BINS + bin(f2, -1.0, 2.0)] += incr;
-                h[2 * BINS + bin(f3, -1.0, 2.0)] += incr;
+                h[bin(f1, -std::f32::consts::PI, F1_SCALE)] += incr;
+                h[BINS + bin(f2, -1.0, F23_SCALE)] += incr;
+                h[2 * BINS + bin(f3, -1.0, F23_SCALE)] += incr;
             }
         }
         Some(h)
@@ -233,10 +241,18 @@ fn fpfh(cloud: &PointCloud, keypoints: Option<&[usize]>, params: &FpfhParams) ->
                     continue;
                 };
                 let w = 1.0 / n.dist2;
-                for b in 0..3 * BINS {
-                    let v = h[b] * w;
-                    sums[b / BINS] += v;
-                    out[b] += v;
+                for (part, s) in sums.iter_mut().enumerate() {
+                    let (o, hp) = (
+                        &mut out[part * BINS..(part + 1) * BINS],
+                        &h[part * BINS..(part + 1) * BINS],
+                    );
+                    let mut acc = 0.0f32;
+                    for (o, &v) in o.iter_mut().zip(hp) {
+                        let x = v * w;
+                        *o += x;
+                        acc += x;
+                    }
+                    *s += acc;
                 }
             }
             if sums.iter().all(|&s| s == 0.0) {
