@@ -82,24 +82,11 @@ pub fn assert_close(p: &Point, q: [f32; 3], tol: f32) {
     }
 }
 
-/// The unit cube as 12 outward-wound triangles.
+/// The unit cube `[0, 1]³` as 12 outward-wound triangles.
 pub fn unit_cube() -> TriMesh {
-    let v: Vec<Point> = (0..8)
-        .map(|i| Point::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32))
-        .collect();
-    let faces = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    TriMesh { vertices: v, faces }
+    let mut m = TriMesh::cuboid(0.5, 0.5, 0.5);
+    for v in &mut m.vertices {
+        v.coords.add_scalar_mut(0.5);
+    }
+    m
 }

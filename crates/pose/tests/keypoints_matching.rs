@@ -51,31 +51,7 @@ fn voxel_keypoints_are_the_points_nearest_each_voxel_centroid() {
 }
 
 fn box_surface() -> PointCloud {
-    let (a, b, c) = (0.05f32, 0.03f32, 0.02f32);
-    let v: Vec<Point> = (0..8)
-        .map(|i| {
-            Point::new(
-                if i & 1 == 0 { -a } else { a },
-                if i & 2 == 0 { -b } else { b },
-                if i & 4 == 0 { -c } else { c },
-            )
-        })
-        .collect();
-    let faces = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    let mesh = io::TriMesh { vertices: v, faces };
+    let mesh = io::TriMesh::cuboid(0.05, 0.03, 0.02);
     let s = sample_mesh(
         &mesh,
         &MeshSampling {

@@ -200,31 +200,7 @@ fn tukey_kernel_holds_against_a_wall_of_outliers_inside_the_gate() {
 #[test]
 fn a_symmetric_box_is_scored_against_its_equivalent_poses() {
     // A 8 x 5 x 3 cm box: 180 degree turns about each axis leave it unchanged.
-    let (a, b, c) = (0.04f32, 0.025f32, 0.015f32);
-    let v: Vec<binpick_cloud::Point> = (0..8)
-        .map(|i| {
-            binpick_cloud::Point::new(
-                if i & 1 == 0 { -a } else { a },
-                if i & 2 == 0 { -b } else { b },
-                if i & 4 == 0 { -c } else { c },
-            )
-        })
-        .collect();
-    let faces = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    let mesh = binpick_cloud::io::TriMesh { vertices: v, faces };
+    let mesh = binpick_cloud::io::TriMesh::cuboid(0.04, 0.025, 0.015);
     let mut syms = Vec::new();
     for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
         syms.extend(

@@ -17,6 +17,37 @@ pub struct TriMesh {
     pub faces: Vec<[u32; 3]>,
 }
 
+impl TriMesh {
+    /// The box `[-hx, hx] x [-hy, hy] x [-hz, hz]` (metres, centred at the origin) as 12
+    /// outward-wound triangles: a procedural part, or a bin wall or gripper finger.
+    pub fn cuboid(hx: f32, hy: f32, hz: f32) -> TriMesh {
+        let vertices = (0..8)
+            .map(|i| {
+                Point::new(
+                    if i & 1 == 0 { -hx } else { hx },
+                    if i & 2 == 0 { -hy } else { hy },
+                    if i & 4 == 0 { -hz } else { hz },
+                )
+            })
+            .collect();
+        let faces = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriMesh { vertices, faces }
+    }
+}
+
 /// How to read a mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
