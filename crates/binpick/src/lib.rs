@@ -1,8 +1,8 @@
 //! # binpick
 //!
 //! The pipeline that turns what a bin-picking cell sees into the next pick, and the `binpick`
-//! command line. So far it exposes the cloud stage and the pose stage's features and
-//! registration; segmentation and grasp stages join as their crates land.
+//! command line. So far it exposes the cloud stage, the pose stage (features, registration,
+//! models) and the grasp stage; segmentation joins as its crate lands.
 //!
 //! ```
 //! use binpick::cloud::{PointCloud, Point, filter::{passthrough, PassThrough}, Axis};
@@ -13,4 +13,5 @@
 //! ```
 
 pub use binpick_cloud as cloud;
+pub use binpick_grasp as grasp;
 pub use binpick_pose as pose;

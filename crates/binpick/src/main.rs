@@ -203,6 +203,33 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Rank the taught grasps of a posed object: feasibility checks with reasons, weighted cost
+    /// with its breakdown, non-maximum suppression for a diverse top K.
+    Grasp {
+        /// The cell description (TOML; see fixtures/cells/example.toml).
+        #[arg(long)]
+        cell: PathBuf,
+        /// The object model's name in the cell.
+        #[arg(long)]
+        model: String,
+        /// The object's pose: JSON with "transform" (4x4 row-major, model to camera), e.g. the
+        /// output of `binpick register --json`.
+        #[arg(long)]
+        pose: PathBuf,
+        /// The scene cloud (camera frame).
+        #[arg(long)]
+        scene: PathBuf,
+        /// The target's own points (e.g. its segmented crop); without it the model's mesh named
+        /// in the cell, moved by the pose, tells them.
+        #[arg(long)]
+        target: Option<PathBuf>,
+        /// List at most this many candidates (feasible first, after suppression).
+        #[arg(long)]
+        top: Option<usize>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Describe a cloud file.
     Info {
         /// Cloud (.pcd or .ply).
@@ -800,6 +827,99 @@ fn run(cli: Cli) -> Result<()> {
                 json!({"dense_points": m.dense.len(), "voxel_points": m.sparse.len(),
                        "keypoints": m.keypoints.len(), "symmetries": m.symmetries.len(), "voxel": voxel}),
             );
+            Ok(())
+        }
+        Cmd::Grasp {
+            cell,
+            model,
+            pose,
+            scene,
+            target,
+            top,
+            json,
+        } => {
+            use binpick::grasp::{Cell, Planner, non_maximum_suppression, target_mask};
+            let c = Cell::load(&cell)?;
+            let entry = c.model_grasps(&model).map(|_| &c.file.models[&model])?;
+            let pose_t = read_transform(&pose)?;
+            let sc = read(&scene)?.cloud;
+            let dist = c.file.checks.target_distance;
+            let t0 = Instant::now();
+            let own: Vec<cloud::Point> = match (&target, &entry.mesh) {
+                (Some(t), _) => read(t)?.cloud.points,
+                (None, Some(mesh)) => {
+                    let dir = cell.parent().unwrap_or(Path::new("."));
+                    let m = io::read_mesh(
+                        dir.join(mesh),
+                        &MeshOptions {
+                            scale: entry.mesh_scale,
+                        },
+                    )?;
+                    let s = cloud::sample::sample_mesh(
+                        &m,
+                        &MeshSampling {
+                            points: 20_000,
+                            seed: 1,
+                            ..Default::default()
+                        },
+                    )?;
+                    s.points
+                        .iter()
+                        .map(|p| (pose_t * p.cast::<f64>()).cast::<f32>())
+                        .collect()
+                }
+                (None, None) => bail!(
+                    "{}: model `{model}` names no mesh, so the target's points are unknown: pass --target CROP.pcd",
+                    cell.display()
+                ),
+            };
+            let mask = target_mask(&sc.points, &own, dist)?;
+            let planner = Planner::new(&c, &sc.points, &mask)?;
+            let ranked = planner.plan(&model, &pose_t)?;
+            let ch = &c.file.checks;
+            let list = non_maximum_suppression(
+                &ranked,
+                ch.nms_translation,
+                ch.nms_rotation_deg,
+                top.unwrap_or(usize::MAX),
+            );
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            let best = ranked
+                .first()
+                .filter(|x| x.feasible)
+                .map(|x| x.name.clone());
+            if json {
+                let cands: Vec<serde_json::Value> = list
+                    .iter()
+                    .map(|x| {
+                        json!({"name": x.name, "pose": binpick::pose::se3::to_rows(&x.pose), "cost": x.cost,
+                               "terms": x.terms, "raw": x.raw, "feasible": x.feasible, "reasons": x.reasons,
+                               "width": x.width})
+                    })
+                    .collect();
+                println!(
+                    "{}",
+                    json!({"model": model, "best": best, "candidates": cands, "evaluated": ranked.len(),
+                           "feasible": ranked.iter().filter(|x| x.feasible).count(),
+                           "scene_points": sc.len(), "target_points": mask.iter().filter(|&&m| m).count(),
+                           "compute_ms": ms})
+                );
+            } else {
+                for x in &list {
+                    let status = if x.feasible {
+                        "ok".to_string()
+                    } else {
+                        x.reasons.join("; ")
+                    };
+                    println!("{:<16} cost {:>8.4}  {status}", x.name, x.cost);
+                }
+                eprintln!(
+                    "grasp: {} of {} feasible, best {}, {ms:.1} ms",
+                    ranked.iter().filter(|x| x.feasible).count(),
+                    ranked.len(),
+                    best.as_deref().unwrap_or("none")
+                );
+            }
             Ok(())
         }
         Cmd::Info { input, json } => {

@@ -1,0 +1,674 @@
+//! The cell description: the bin, the robot's reference, the gripper, the checks and cost
+//! weights, and per object model its taught grasps. Read from TOML (`fixtures/cells/example.toml`
+//! is a commented example); every value is validated on load and an error names the file, the
+//! key and the problem.
+//!
+//! Frames: everything is in the camera frame (OpenCV: x right, y down, z forward, metres) unless
+//! a key says otherwise. A grasp's pose is in its object's frame; its tool frame has z along the
+//! approach (towards the object), x along the jaws' closing direction, origin at the grasp point
+//! (the suction cup's contact, or the centre between the fingertips).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::{
+    Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{GraspError, Result};
+
+/// A pose as written in the cell file: a position and either a 3x3 rotation (row-major, must be
+/// orthonormal with determinant +1) or roll/pitch/yaw in degrees (`R = Rz(yaw) Ry(pitch) Rx(roll)`);
+/// neither means no rotation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSpec {
+    /// Metres.
+    pub position: [f64; 3],
+    /// Row-major rotation matrix.
+    pub rotation: Option<[[f64; 3]; 3]>,
+    /// Roll, pitch, yaw, degrees.
+    pub rpy_deg: Option<[f64; 3]>,
+}
+
+impl PoseSpec {
+    /// The isometry, or an error naming `key`.
+    pub fn to_isometry(&self, path: &str, key: &str) -> Result<Isometry3<f64>> {
+        let bad = |msg: String| GraspError::Invalid {
+            path: path.to_string(),
+            key: key.to_string(),
+            msg,
+        };
+        if !self.position.iter().all(|v| v.is_finite()) {
+            return Err(bad("position must be three finite numbers (metres)".into()));
+        }
+        let rot = match (self.rotation, self.rpy_deg) {
+            (Some(_), Some(_)) => {
+                return Err(bad("give either `rotation` or `rpy_deg`, not both".into()));
+            }
+            (Some(r), None) => {
+                let m = Matrix3::from_fn(|i, j| r[i][j]);
+                if !m.iter().all(|v| v.is_finite()) {
+                    return Err(bad("rotation has non-finite entries".into()));
+                }
+                let err = (m.transpose() * m - Matrix3::identity()).norm();
+                if err > 1e-6 || m.determinant() <= 0.0 {
+                    return Err(bad(format!(
+                        "rotation is not orthonormal with determinant +1 (|RᵀR - I| = {err:.2e}, det = {:.4}); \
+                         write 9 values of a rotation matrix, row by row, or use rpy_deg",
+                        m.determinant()
+                    )));
+                }
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
+            }
+            (None, Some(a)) => {
+                if !a.iter().all(|v| v.is_finite()) {
+                    return Err(bad("rpy_deg must be three finite numbers".into()));
+                }
+                UnitQuaternion::from_euler_angles(
+                    a[0].to_radians(),
+                    a[1].to_radians(),
+                    a[2].to_radians(),
+                )
+            }
+            (None, None) => UnitQuaternion::identity(),
+        };
+        Ok(Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.position)),
+            rot,
+        ))
+    }
+}
+
+/// The bin: an open box whose frame has its origin at the centre of the inner floor and z
+/// pointing out of the opening.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bin {
+    /// Inner length, width and height, metres.
+    pub inner_size: [f64; 3],
+    /// Wall (and floor) thickness, metres.
+    pub wall_thickness: f64,
+    /// The bin frame in the camera frame.
+    pub pose: PoseSpec,
+}
+
+/// The robot's reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robot {
+    /// The base (or home) frame in the camera frame: the distance cost is measured from its
+    /// origin, the workspace box and the preferred orientation are in it.
+    pub base: PoseSpec,
+    /// The up direction in the camera frame (unit length after normalisation). Approaches must
+    /// point down, within the approach cone.
+    pub up: [f64; 3],
+    /// Reachable workspace box in the base frame: min corner, metres.
+    pub workspace_min: [f64; 3],
+    /// ... max corner.
+    pub workspace_max: [f64; 3],
+    /// Preferred tool orientation in the base frame (roll, pitch, yaw, degrees) for the
+    /// orientation cost.
+    #[serde(default)]
+    pub preferred_rpy_deg: [f64; 3],
+}
+
+/// The gripper, in its tool frame (z = approach, x = closing direction).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(
+    tag = "type",
+    rename_all = "kebab-case",
+    deny_unknown_fields,
+    try_from = "GripperFile"
+)]
+pub enum Gripper {
+    /// A suction cup: a cylinder along z from `z = -length` to the contact at `z = 0`.
+    Suction {
+        /// Cup radius, metres.
+        radius: f64,
+        /// Cup and shaft length, metres.
+        length: f64,
+        /// Largest angle between the approach and the surface's inward normal, degrees.
+        max_tilt_deg: f64,
+    },
+    /// A parallel-jaw gripper: two finger boxes `finger = [x, y, z]` with their inner faces
+    /// `opening` apart across x, spanning `z ∈ [-finger z, 0]`, and a palm box behind them.
+    ParallelJaw {
+        /// Finger size (x thickness, y width, z length), metres.
+        finger: [f64; 3],
+        /// Palm size, metres; centred on the axis behind the fingers.
+        palm: [f64; 3],
+        /// Widest opening between the fingers' inner faces, metres.
+        max_opening: f64,
+        /// Closing travel: the narrowest opening is `max_opening - stroke`.
+        stroke: f64,
+        /// How deep the object sits between the fingers (`z ∈ [-depth, 0]`), metres; at most the
+        /// finger length.
+        depth: f64,
+    },
+}
+
+/// The `[gripper]` table as written: a flat table, so that a value of the wrong type is reported
+/// at its own line (a tagged enum would report the table's).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GripperFile {
+    #[serde(rename = "type")]
+    kind: GripperKind,
+    radius: Option<f64>,
+    length: Option<f64>,
+    max_tilt_deg: Option<f64>,
+    finger: Option<[f64; 3]>,
+    palm: Option<[f64; 3]>,
+    max_opening: Option<f64>,
+    stroke: Option<f64>,
+    depth: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum GripperKind {
+    Suction,
+    ParallelJaw,
+}
+
+impl TryFrom<GripperFile> for Gripper {
+    type Error = String;
+    fn try_from(g: GripperFile) -> std::result::Result<Gripper, String> {
+        fn need<T>(v: Option<T>, key: &str, kind: &str) -> std::result::Result<T, String> {
+            v.ok_or_else(|| format!("`gripper.{key}` is required for type = \"{kind}\""))
+        }
+        let stray = |keys: &[(&str, bool)], kind: &str| -> std::result::Result<(), String> {
+            match keys.iter().find(|(_, set)| *set) {
+                Some((k, _)) => Err(format!("`gripper.{k}` does not apply to type = \"{kind}\"")),
+                None => Ok(()),
+            }
+        };
+        match g.kind {
+            GripperKind::Suction => {
+                stray(
+                    &[
+                        ("finger", g.finger.is_some()),
+                        ("palm", g.palm.is_some()),
+                        ("max_opening", g.max_opening.is_some()),
+                        ("stroke", g.stroke.is_some()),
+                        ("depth", g.depth.is_some()),
+                    ],
+                    "suction",
+                )?;
+                Ok(Gripper::Suction {
+                    radius: need(g.radius, "radius", "suction")?,
+                    length: need(g.length, "length", "suction")?,
+                    max_tilt_deg: need(g.max_tilt_deg, "max_tilt_deg", "suction")?,
+                })
+            }
+            GripperKind::ParallelJaw => {
+                let k = "parallel-jaw";
+                stray(
+                    &[
+                        ("radius", g.radius.is_some()),
+                        ("length", g.length.is_some()),
+                        ("max_tilt_deg", g.max_tilt_deg.is_some()),
+                    ],
+                    k,
+                )?;
+                Ok(Gripper::ParallelJaw {
+                    finger: need(g.finger, "finger", k)?,
+                    palm: need(g.palm, "palm", k)?,
+                    max_opening: need(g.max_opening, "max_opening", k)?,
+                    stroke: need(g.stroke, "stroke", k)?,
+                    depth: need(g.depth, "depth", k)?,
+                })
+            }
+        }
+    }
+}
+
+/// Feasibility thresholds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Checks {
+    /// Approach directions within this angle of straight down (`-up`) pass, degrees.
+    pub approach_cone_deg: f64,
+    /// The gripper is swept back this far along the approach (the last stretch of the motion),
+    /// metres.
+    pub approach_distance: f64,
+    /// A grasp collides when more scene points than this, not the target's own, lie inside the
+    /// swept gripper.
+    pub max_scene_points: usize,
+    /// Scene points within this distance of the posed model are the target's own, metres.
+    pub target_distance: f64,
+    /// The jaws must close at least this much beyond the object's width, metres.
+    pub width_margin: f64,
+    /// Clearance costs nothing beyond this distance, metres.
+    pub clearance_target: f64,
+    /// Non-maximum suppression: a candidate within this distance ...
+    pub nms_translation: f64,
+    /// ... and this rotation (degrees) of a cheaper kept one is suppressed from the top-k.
+    pub nms_rotation_deg: f64,
+}
+
+impl Default for Checks {
+    fn default() -> Self {
+        Checks {
+            approach_cone_deg: 30.0,
+            approach_distance: 0.05,
+            max_scene_points: 5,
+            target_distance: 0.003,
+            width_margin: 0.002,
+            clearance_target: 0.02,
+            nms_translation: 0.01,
+            nms_rotation_deg: 15.0,
+        }
+    }
+}
+
+/// Cost weights (MoveIt Grasps style): each term is multiplied by its weight and summed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Weights {
+    /// Euclidean distance from the robot's base origin, per metre.
+    pub distance: f64,
+    /// Depth below the bin's rim along `-up`, per metre (prefer the top).
+    pub depth: f64,
+    /// Roll difference to the preferred orientation, per radian.
+    pub roll: f64,
+    /// Pitch difference, per radian.
+    pub pitch: f64,
+    /// Yaw difference, per radian.
+    pub yaw: f64,
+    /// `clearance_target - clearance` (when positive), per metre.
+    pub clearance: f64,
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Weights {
+            distance: 1.0,
+            depth: 2.0,
+            roll: 0.05,
+            pitch: 0.05,
+            yaw: 0.05,
+            clearance: 5.0,
+        }
+    }
+}
+
+/// A symmetry that expands one taught grasp into equivalent ones, about an axis through a point
+/// of the object frame: `order` rotations by `360° / order`, or with `continuous`, one every
+/// `step_deg` degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraspSymmetry {
+    /// Axis in the object frame.
+    pub axis: [f64; 3],
+    /// A point on the axis, object frame, metres.
+    #[serde(default)]
+    pub point: [f64; 3],
+    /// Discrete order (2 for a half-turn symmetry).
+    pub order: Option<usize>,
+    /// Continuous symmetry, sampled every `step_deg`.
+    #[serde(default)]
+    pub continuous: bool,
+    /// Sampling step of a continuous symmetry, degrees.
+    pub step_deg: Option<f64>,
+}
+
+/// One taught grasp.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaughtGrasp {
+    /// Its name (expanded ones get `#k`).
+    pub name: String,
+    /// The grasp (tool) frame in the object frame.
+    #[serde(flatten)]
+    pub pose: PoseSpec,
+    /// Approach direction in the grasp frame (default `+z`); the tool frame is the grasp frame
+    /// turned so that its z is this.
+    pub approach: Option<[f64; 3]>,
+    /// Optional symmetry expansion.
+    pub symmetry: Option<GraspSymmetry>,
+}
+
+/// An object model's entry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelEntry {
+    /// The model's mesh (relative to the cell file), used to tell the target's scene points from
+    /// others; without it the caller passes the target's points.
+    pub mesh: Option<String>,
+    /// Scale applied to the mesh (0.001 for millimetres).
+    #[serde(default = "one")]
+    pub mesh_scale: f32,
+    /// Taught grasps.
+    pub grasps: Vec<TaughtGrasp>,
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+/// The cell as written in the file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellFile {
+    /// The bin.
+    pub bin: Bin,
+    /// The robot.
+    pub robot: Robot,
+    /// The gripper.
+    pub gripper: Gripper,
+    /// Thresholds.
+    #[serde(default)]
+    pub checks: Checks,
+    /// Cost weights.
+    #[serde(default)]
+    pub weights: Weights,
+    /// Models by name.
+    pub models: BTreeMap<String, ModelEntry>,
+}
+
+/// A grasp in its object's frame after symmetry expansion, ready to be moved by a pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectGrasp {
+    /// `name` or `name#k`.
+    pub name: String,
+    /// The tool frame (z = approach) in the object frame.
+    pub tool: Isometry3<f64>,
+}
+
+/// A validated cell: the file's values with poses resolved and grasps expanded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cell {
+    /// The parsed file.
+    pub file: CellFile,
+    /// Where it came from (`<cell>` when built in code); mesh paths are relative to it.
+    pub path: String,
+    /// The bin frame in the camera frame.
+    pub bin_pose: Isometry3<f64>,
+    /// The robot base in the camera frame.
+    pub base_pose: Isometry3<f64>,
+    /// Unit up, camera frame.
+    pub up: Unit<Vector3<f64>>,
+    /// Expanded grasps per model.
+    pub grasps: BTreeMap<String, Vec<ObjectGrasp>>,
+}
+
+fn positive(path: &str, key: &str, v: f64, zero_ok: bool) -> Result<()> {
+    if v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0)) {
+        Ok(())
+    } else {
+        Err(GraspError::Invalid {
+            path: path.into(),
+            key: key.into(),
+            msg: format!(
+                "{v} is not a {} finite number",
+                if zero_ok { "non-negative" } else { "positive" }
+            ),
+        })
+    }
+}
+
+fn unit(path: &str, key: &str, v: [f64; 3]) -> Result<Unit<Vector3<f64>>> {
+    Unit::try_new(Vector3::from(v), 1e-9)
+        .filter(|u| u.iter().all(|x| x.is_finite()))
+        .ok_or_else(|| GraspError::Invalid {
+            path: path.into(),
+            key: key.into(),
+            msg: format!("{v:?} is not a finite non-zero direction"),
+        })
+}
+
+/// The rotations of a symmetry (identity first).
+fn symmetry_rotations(path: &str, key: &str, s: &GraspSymmetry) -> Result<Vec<Isometry3<f64>>> {
+    let axis = unit(path, &format!("{key}.axis"), s.axis)?;
+    let n = match (s.order, s.continuous, s.step_deg) {
+        (Some(o), false, None) if (1..=3600).contains(&o) => o,
+        (None, true, Some(step)) if (0.1..=180.0).contains(&step) => {
+            (360.0 / step).round().max(1.0) as usize
+        }
+        _ => {
+            return Err(GraspError::Invalid {
+                path: path.into(),
+                key: key.into(),
+                msg: "give `order = N` (1..=3600), or `continuous = true` with `step_deg` in \
+                      [0.1, 180]"
+                    .into(),
+            });
+        }
+    };
+    let p = Vector3::from(s.point);
+    let to = Translation3::from(p);
+    Ok((0..n)
+        .map(|k| {
+            let r =
+                UnitQuaternion::from_axis_angle(&axis, k as f64 * std::f64::consts::TAU / n as f64);
+            to * Isometry3::from_parts(Translation3::identity(), r) * to.inverse()
+        })
+        .collect())
+}
+
+impl Cell {
+    /// Reads and validates a cell file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Cell> {
+        let p = path.as_ref();
+        let text = std::fs::read_to_string(p).map_err(|source| GraspError::Io {
+            path: p.display().to_string(),
+            source,
+        })?;
+        Cell::from_toml(&text, &p.display().to_string())
+    }
+
+    /// Parses and validates cell TOML; `path` names it in errors.
+    pub fn from_toml(text: &str, path: &str) -> Result<Cell> {
+        let file: CellFile = toml::from_str(text).map_err(|e| GraspError::Toml {
+            path: path.to_string(),
+            // toml's report spans lines (a snippet with a caret): one line, runs of spaces folded.
+            msg: e
+                .to_string()
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" "),
+        })?;
+        Cell::new(file, path)
+    }
+
+    /// Validates a cell built in code (or parsed).
+    pub fn new(file: CellFile, path: &str) -> Result<Cell> {
+        let b = &file.bin;
+        for (i, v) in b.inner_size.iter().enumerate() {
+            positive(path, &format!("bin.inner_size[{i}]"), *v, false)?;
+        }
+        positive(path, "bin.wall_thickness", b.wall_thickness, false)?;
+        let bin_pose = b.pose.to_isometry(path, "bin.pose")?;
+        let r = &file.robot;
+        let base_pose = r.base.to_isometry(path, "robot.base")?;
+        let up = unit(path, "robot.up", r.up)?;
+        for i in 0..3 {
+            let (lo, hi) = (r.workspace_min[i], r.workspace_max[i]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(GraspError::Invalid {
+                    path: path.into(),
+                    key: format!("robot.workspace_min[{i}]"),
+                    msg: format!("the workspace box needs min < max on every axis ({lo} .. {hi})"),
+                });
+            }
+        }
+        if !r.preferred_rpy_deg.iter().all(|v| v.is_finite()) {
+            return Err(GraspError::Invalid {
+                path: path.into(),
+                key: "robot.preferred_rpy_deg".into(),
+                msg: "must be three finite numbers".into(),
+            });
+        }
+        match file.gripper {
+            Gripper::Suction {
+                radius,
+                length,
+                max_tilt_deg,
+            } => {
+                positive(path, "gripper.radius", radius, false)?;
+                positive(path, "gripper.length", length, false)?;
+                if !(max_tilt_deg.is_finite() && (0.0..=90.0).contains(&max_tilt_deg)) {
+                    return Err(GraspError::Invalid {
+                        path: path.into(),
+                        key: "gripper.max_tilt_deg".into(),
+                        msg: format!("{max_tilt_deg} is not an angle in [0, 90] degrees"),
+                    });
+                }
+            }
+            Gripper::ParallelJaw {
+                finger,
+                palm,
+                max_opening,
+                stroke,
+                depth,
+            } => {
+                for i in 0..3 {
+                    positive(path, &format!("gripper.finger[{i}]"), finger[i], false)?;
+                    positive(path, &format!("gripper.palm[{i}]"), palm[i], false)?;
+                }
+                positive(path, "gripper.max_opening", max_opening, false)?;
+                positive(path, "gripper.stroke", stroke, false)?;
+                positive(path, "gripper.depth", depth, false)?;
+                if stroke > max_opening {
+                    return Err(GraspError::Invalid {
+                        path: path.into(),
+                        key: "gripper.stroke".into(),
+                        msg: format!(
+                            "a stroke of {stroke} m exceeds the max opening {max_opening} m"
+                        ),
+                    });
+                }
+                if depth > finger[2] {
+                    return Err(GraspError::Invalid {
+                        path: path.into(),
+                        key: "gripper.depth".into(),
+                        msg: format!(
+                            "depth {depth} m is longer than the fingers ({} m)",
+                            finger[2]
+                        ),
+                    });
+                }
+            }
+        }
+        let c = &file.checks;
+        if !(c.approach_cone_deg.is_finite() && (0.0..=180.0).contains(&c.approach_cone_deg)) {
+            return Err(GraspError::Invalid {
+                path: path.into(),
+                key: "checks.approach_cone_deg".into(),
+                msg: format!(
+                    "{} is not an angle in [0, 180] degrees",
+                    c.approach_cone_deg
+                ),
+            });
+        }
+        positive(path, "checks.approach_distance", c.approach_distance, true)?;
+        positive(path, "checks.target_distance", c.target_distance, false)?;
+        positive(path, "checks.width_margin", c.width_margin, true)?;
+        positive(path, "checks.clearance_target", c.clearance_target, false)?;
+        positive(path, "checks.nms_translation", c.nms_translation, true)?;
+        positive(path, "checks.nms_rotation_deg", c.nms_rotation_deg, true)?;
+        let w = &file.weights;
+        for (k, v) in [
+            ("distance", w.distance),
+            ("depth", w.depth),
+            ("roll", w.roll),
+            ("pitch", w.pitch),
+            ("yaw", w.yaw),
+            ("clearance", w.clearance),
+        ] {
+            positive(path, &format!("weights.{k}"), v, true)?;
+        }
+        if file.models.is_empty() {
+            return Err(GraspError::Invalid {
+                path: path.into(),
+                key: "models".into(),
+                msg: "the cell defines no model; add a [models.NAME] table with grasps".into(),
+            });
+        }
+        let mut grasps = BTreeMap::new();
+        for (name, m) in &file.models {
+            let key = format!("models.{name}");
+            if m.grasps.is_empty() {
+                return Err(GraspError::Invalid {
+                    path: path.into(),
+                    key: format!("{key}.grasps"),
+                    msg: "the grasp list is empty; teach at least one [[models.NAME.grasps]]"
+                        .into(),
+                });
+            }
+            if !(m.mesh_scale.is_finite() && m.mesh_scale > 0.0) {
+                return Err(GraspError::Invalid {
+                    path: path.into(),
+                    key: format!("{key}.mesh_scale"),
+                    msg: format!("{} is not a positive finite scale", m.mesh_scale),
+                });
+            }
+            let mut out = Vec::new();
+            for (i, g) in m.grasps.iter().enumerate() {
+                let gk = format!("{key}.grasps[{i}]");
+                let pose = g.pose.to_isometry(path, &gk)?;
+                let approach = unit(
+                    path,
+                    &format!("{gk}.approach"),
+                    g.approach.unwrap_or([0.0, 0.0, 1.0]),
+                )?;
+                // Turn the grasp frame so its z is the approach.
+                let align = UnitQuaternion::rotation_between(&Vector3::z(), &approach)
+                    .unwrap_or_else(|| {
+                        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+                    });
+                let tool = pose * Isometry3::from_parts(Translation3::identity(), align);
+                match &g.symmetry {
+                    None => out.push(ObjectGrasp {
+                        name: g.name.clone(),
+                        tool,
+                    }),
+                    Some(s) => {
+                        for (k, r) in symmetry_rotations(path, &format!("{gk}.symmetry"), s)?
+                            .iter()
+                            .enumerate()
+                        {
+                            out.push(ObjectGrasp {
+                                name: if k == 0 {
+                                    g.name.clone()
+                                } else {
+                                    format!("{}#{k}", g.name)
+                                },
+                                tool: r * tool,
+                            });
+                        }
+                    }
+                }
+            }
+            grasps.insert(name.clone(), out);
+        }
+        Ok(Cell {
+            bin_pose,
+            base_pose,
+            up,
+            grasps,
+            path: path.to_string(),
+            file,
+        })
+    }
+
+    /// The expanded grasps of `model`.
+    pub fn model_grasps(&self, model: &str) -> Result<&[ObjectGrasp]> {
+        self.grasps
+            .get(model)
+            .map(Vec::as_slice)
+            .ok_or_else(|| GraspError::UnknownModel {
+                name: model.to_string(),
+                known: self.grasps.keys().cloned().collect::<Vec<_>>().join(", "),
+            })
+    }
+
+    /// The bin's rim height along `up` (camera frame, metres): the top of the walls.
+    pub fn rim_height(&self) -> f64 {
+        let top = self.bin_pose * Point3::new(0.0, 0.0, self.file.bin.inner_size[2]);
+        top.coords.dot(&self.up)
+    }
+}

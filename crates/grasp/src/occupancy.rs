@@ -1,0 +1,261 @@
+//! The scene's points in bounding-volume hierarchies, for the grasp checks' point queries:
+//! points inside the swept gripper (other than the target's), the target's points between the
+//! fingers, and the clearance to the nearest other point.
+//!
+//! The target's points and the others go to two separate trees, so a query about one never
+//! visits the other. In each, points are sorted along a Morton curve, grouped in leaves of 16,
+//! and leaves merged pairwise into levels of boxes. Queries prune nodes by a separating-axis test
+//! between the node's box and the shape (world axes and the shape's own), then test points
+//! exactly.
+
+use binpick_cloud::{Point, is_finite};
+use nalgebra::Point3;
+use rayon::prelude::*;
+
+use crate::error::{GraspError, Result};
+use crate::geometry::{Aabb, Prepared, Solid};
+
+const LEAF: usize = 16;
+
+fn spread(v: u64) -> u64 {
+    let mut x = v & 0x1f_ffff;
+    x = (x | x << 32) & 0x1f_0000_0000_ffff;
+    x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+    (x | x << 2) & 0x1249_2492_4924_9249
+}
+
+/// One hierarchy over a set of points.
+#[derive(Debug, Clone)]
+struct Tree {
+    points: Vec<Point3<f64>>,
+    levels: Vec<Vec<Aabb>>,
+}
+
+impl Tree {
+    fn new(points: Vec<Point3<f64>>, bb: &Aabb) -> Option<Tree> {
+        if points.is_empty() {
+            return None;
+        }
+        let ext = (bb.max - bb.min).max().max(1e-9);
+        let scale = (1u64 << 21) as f64 / ext;
+        let mut keyed: Vec<(u64, usize)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let d = (p - bb.min) * scale;
+                let c = |v: f64| (v.max(0.0) as u64).min(0x1f_ffff);
+                (
+                    spread(c(d.x)) | spread(c(d.y)) << 1 | spread(c(d.z)) << 2,
+                    i,
+                )
+            })
+            .collect();
+        keyed.par_sort_unstable();
+        let pts: Vec<Point3<f64>> = keyed.iter().map(|&(_, i)| points[i]).collect();
+        let leaves: Vec<Aabb> = pts
+            .par_chunks(LEAF)
+            .map(|c| {
+                let mut b = Aabb::empty();
+                c.iter().for_each(|q| b.grow(q));
+                b
+            })
+            .collect();
+        let mut levels = vec![leaves];
+        while levels[levels.len() - 1].len() > 1 {
+            let below = &levels[levels.len() - 1];
+            let up: Vec<Aabb> = below
+                .chunks(2)
+                .map(|c| c.iter().skip(1).fold(c[0], |a, b| a.merged(b)))
+                .collect();
+            levels.push(up);
+        }
+        Some(Tree {
+            points: pts,
+            levels,
+        })
+    }
+
+    /// Depth-first over nodes that `enter` accepts; `leaf` gets each accepted leaf's points and
+    /// returns `false` to stop the whole walk.
+    fn walk(
+        &self,
+        enter: &mut impl FnMut(&Aabb) -> bool,
+        leaf: &mut impl FnMut(&[Point3<f64>]) -> bool,
+    ) {
+        let top = self.levels.len() - 1;
+        let mut stack: Vec<(usize, usize)> = vec![(top, 0)];
+        while let Some((l, i)) = stack.pop() {
+            if !enter(&self.levels[l][i]) {
+                continue;
+            }
+            if l == 0 {
+                let r = i * LEAF..((i + 1) * LEAF).min(self.points.len());
+                if !leaf(&self.points[r]) {
+                    return;
+                }
+            } else {
+                for c in [2 * i + 1, 2 * i] {
+                    if c < self.levels[l - 1].len() {
+                        stack.push((l - 1, c));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The scene index; see the module doc.
+#[derive(Debug, Clone)]
+pub struct SceneIndex {
+    others: Option<Tree>,
+    targets: Option<Tree>,
+    len: usize,
+}
+
+impl SceneIndex {
+    /// Indexes the finite points of `points`; `target[i]` marks the target's own (same length).
+    pub fn new(points: &[Point], target: &[bool]) -> Result<SceneIndex> {
+        if target.len() != points.len() {
+            return Err(GraspError::BadInput {
+                op: "scene index",
+                msg: format!("{} target flags for {} points", target.len(), points.len()),
+            });
+        }
+        let mut bb = Aabb::empty();
+        let (mut own, mut rest) = (Vec::new(), Vec::new());
+        for (p, &t) in points.iter().zip(target) {
+            if !is_finite(p) {
+                continue;
+            }
+            let q = p.cast::<f64>();
+            bb.grow(&q);
+            if t { own.push(q) } else { rest.push(q) }
+        }
+        let len = own.len() + rest.len();
+        if len == 0 {
+            return Err(GraspError::BadInput {
+                op: "scene index",
+                msg: format!("the scene has no finite points (of {})", points.len()),
+            });
+        }
+        let (others, targets) = rayon::join(|| Tree::new(rest, &bb), || Tree::new(own, &bb));
+        Ok(SceneIndex {
+            others,
+            targets,
+            len,
+        })
+    }
+
+    /// Finite points indexed.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Never true ([`SceneIndex::new`] refuses an empty scene).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// How many non-target points lie inside any of `shapes`, counting up to `limit + 1` (so a
+    /// result above `limit` means "too many").
+    pub fn count_others_inside(&self, shapes: &[Solid], limit: usize) -> usize {
+        let Some(tree) = &self.others else { return 0 };
+        let prep: Vec<Prepared> = shapes.iter().map(Prepared::new).collect();
+        let mut n = 0usize;
+        tree.walk(&mut |b| prep.iter().any(|s| s.gap(b) == 0.0), &mut |pts| {
+            n += pts
+                .iter()
+                .filter(|p| prep.iter().any(|s| s.contains(p)))
+                .count();
+            n <= limit
+        });
+        n.min(limit + 1)
+    }
+
+    /// The target's points inside `shape`.
+    pub fn target_points_inside(&self, shape: &Solid) -> Vec<Point3<f64>> {
+        let Some(tree) = &self.targets else {
+            return Vec::new();
+        };
+        let s = Prepared::new(shape);
+        let mut out = Vec::new();
+        tree.walk(&mut |b| s.gap(b) == 0.0, &mut |pts| {
+            out.extend(pts.iter().filter(|p| s.contains(p)));
+            true
+        });
+        out
+    }
+
+    /// The smallest and largest `axis · (q - origin)` over the target's points `q` inside
+    /// `shape`, or `None` when none is inside. Branch and bound: a node that cannot widen the
+    /// interval found so far is not visited.
+    pub fn target_extent_inside(
+        &self,
+        shape: &Solid,
+        origin: &Point3<f64>,
+        axis: &nalgebra::Vector3<f64>,
+    ) -> Option<(f64, f64)> {
+        let tree = self.targets.as_ref()?;
+        let s = Prepared::new(shape);
+        let (lo, hi) = (
+            std::cell::Cell::new(f64::INFINITY),
+            std::cell::Cell::new(f64::NEG_INFINITY),
+        );
+        tree.walk(
+            &mut |b| {
+                if s.gap(b) > 0.0 {
+                    return false;
+                }
+                let c = (b.min.coords + b.max.coords) / 2.0 - origin.coords;
+                let h = (b.max - b.min) / 2.0;
+                let mid = axis.dot(&c);
+                let r = axis.x.abs() * h.x + axis.y.abs() * h.y + axis.z.abs() * h.z;
+                mid - r < lo.get() || mid + r > hi.get()
+            },
+            &mut |pts| {
+                for p in pts {
+                    if s.contains(p) {
+                        let v = axis.dot(&(p - origin));
+                        lo.set(lo.get().min(v));
+                        hi.set(hi.get().max(v));
+                    }
+                }
+                true
+            },
+        );
+        (lo.get() <= hi.get()).then(|| (lo.get(), hi.get()))
+    }
+
+    /// Distance from `shapes` to the nearest non-target point, if one is within `max`, exact to
+    /// within `tolerance` (nodes that could improve on the best so far by less are skipped; 0
+    /// gives the exact distance).
+    pub fn nearest_other_within(&self, shapes: &[Solid], max: f64, tolerance: f64) -> Option<f64> {
+        let tree = self.others.as_ref()?;
+        let prep: Vec<Prepared> = shapes.iter().map(Prepared::new).collect();
+        let bound = |a: &Aabb| prep.iter().map(|s| s.gap(a)).fold(f64::INFINITY, f64::min);
+        // The bound is read by `enter` and lowered by `leaf`: keep it in a Cell.
+        let best = std::cell::Cell::new(max);
+        let mut found = false;
+        tree.walk(&mut |b| bound(b) <= best.get() - tolerance, &mut |pts| {
+            for p in pts {
+                let d = prep
+                    .iter()
+                    .map(|s| s.distance(p))
+                    .fold(f64::INFINITY, f64::min);
+                if d <= best.get() {
+                    best.set(d);
+                    found = true;
+                }
+            }
+            true
+        });
+        found.then_some(best.get())
+    }
+
+    /// [`SceneIndex::nearest_other_within`] with no tolerance: the exact distance.
+    pub fn nearest_other(&self, shapes: &[Solid], max: f64) -> Option<f64> {
+        self.nearest_other_within(shapes, max, 0.0)
+    }
+}

@@ -1,0 +1,380 @@
+//! Planning: each taught grasp (after symmetry expansion) moved by the object's pose, checked
+//! (approach cone, workspace, bin walls, scene points in the swept gripper, jaw width or suction
+//! tilt), costed, and ranked: feasible before infeasible, then by cost, then by name, then by
+//! taught order.
+
+use binpick_cloud::{KdTree, Point};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::cell::{Cell, Gripper};
+use crate::collision::BinWalls;
+use crate::error::{GraspError, Result};
+use crate::geometry::Solid;
+use crate::occupancy::SceneIndex;
+
+/// Clearance (a cost term) is computed exact to within this many metres: the scene index skips
+/// parts of the scene that could only improve it by less.
+pub const CLEARANCE_TOLERANCE: f64 = 0.001;
+
+/// The cost's terms, each already multiplied by its weight (they sum to the cost).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Terms {
+    /// Distance from the robot's base origin.
+    pub distance: f64,
+    /// Depth below the bin's rim.
+    pub depth: f64,
+    /// Roll difference to the preferred orientation.
+    pub roll: f64,
+    /// Pitch difference.
+    pub pitch: f64,
+    /// Yaw difference.
+    pub yaw: f64,
+    /// Shortfall of clearance below the target.
+    pub clearance: f64,
+}
+
+impl Terms {
+    /// Their sum.
+    pub fn total(&self) -> f64 {
+        self.distance + self.depth + self.roll + self.pitch + self.yaw + self.clearance
+    }
+}
+
+/// One evaluated grasp.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Candidate {
+    /// The taught grasp's name (`name#k` for a symmetric copy).
+    pub name: String,
+    /// The tool frame in the camera frame (z = approach).
+    #[serde(skip)]
+    pub pose: Isometry3<f64>,
+    /// The weighted cost.
+    pub cost: f64,
+    /// Its breakdown.
+    pub terms: Terms,
+    /// The unweighted values: metres, metres, radians x 3, metres of clearance (capped at the
+    /// target).
+    pub raw: Terms,
+    /// Passed every check.
+    pub feasible: bool,
+    /// Why not, one line per failed check, each starting with the check's name.
+    pub reasons: Vec<String>,
+    /// Object width between the jaws, metres (parallel-jaw grippers).
+    pub width: Option<f64>,
+}
+
+/// Which scene points belong to the target: those within `distance` of any of `target` (for
+/// example the model's points moved by the pose, or the segmented crop).
+pub fn target_mask(scene: &[Point], target: &[Point], distance: f64) -> Result<Vec<bool>> {
+    let finite: Vec<Point> = target
+        .iter()
+        .copied()
+        .filter(binpick_cloud::is_finite)
+        .collect();
+    if finite.is_empty() {
+        return Err(GraspError::BadInput {
+            op: "target mask",
+            msg: "the target has no finite points".into(),
+        });
+    }
+    let tree = KdTree::build(&finite)?;
+    let d2 = (distance * distance) as f32;
+    Ok(scene
+        .par_iter()
+        .map(|p| binpick_cloud::is_finite(p) && tree.nearest_one(p).dist2 <= d2)
+        .collect())
+}
+
+/// The planner for one scene: the cell, the scene's index and the bin's walls.
+pub struct Planner<'a> {
+    cell: &'a Cell,
+    index: SceneIndex,
+    walls: BinWalls,
+}
+
+/// A box in the tool frame spanning `x`, `y`, `z` ranges.
+fn tool_box(tool: &Isometry3<f64>, x: [f64; 2], y: [f64; 2], z: [f64; 2]) -> Solid {
+    let c = Vector3::new(
+        (x[0] + x[1]) / 2.0,
+        (y[0] + y[1]) / 2.0,
+        (z[0] + z[1]) / 2.0,
+    );
+    Solid::Box {
+        pose: tool * Isometry3::from_parts(Translation3::from(c), UnitQuaternion::identity()),
+        half: Vector3::new(
+            (x[1] - x[0]) / 2.0,
+            (y[1] - y[0]) / 2.0,
+            (z[1] - z[0]) / 2.0,
+        ),
+    }
+}
+
+/// A cylinder along the tool's z over `z`, radius `r`.
+fn tool_cylinder(tool: &Isometry3<f64>, r: f64, z: [f64; 2]) -> Solid {
+    Solid::Cylinder {
+        pose: tool * Isometry3::translation(0.0, 0.0, (z[0] + z[1]) / 2.0),
+        radius: r,
+        half_height: (z[1] - z[0]) / 2.0,
+    }
+}
+
+impl<'a> Planner<'a> {
+    /// Indexes `scene` (camera frame); `target[i]` marks the target's own points.
+    pub fn new(cell: &'a Cell, scene: &[Point], target: &[bool]) -> Result<Planner<'a>> {
+        Ok(Planner {
+            cell,
+            index: SceneIndex::new(scene, target)?,
+            walls: BinWalls::new(cell),
+        })
+    }
+
+    /// The gripper's solids at `tool`, each swept back along the approach by `sweep` metres.
+    pub fn gripper_solids(&self, tool: &Isometry3<f64>, sweep: f64) -> Vec<Solid> {
+        match self.cell.file.gripper {
+            Gripper::Suction { radius, length, .. } => {
+                vec![tool_cylinder(tool, radius, [-length - sweep, 0.0])]
+            }
+            Gripper::ParallelJaw {
+                finger,
+                palm,
+                max_opening,
+                ..
+            } => {
+                let (fx, fy, fz) = (finger[0], finger[1], finger[2]);
+                let o = max_opening / 2.0;
+                let z = [-fz - sweep, 0.0];
+                vec![
+                    tool_box(tool, [-o - fx, -o], [-fy / 2.0, fy / 2.0], z),
+                    tool_box(tool, [o, o + fx], [-fy / 2.0, fy / 2.0], z),
+                    tool_box(
+                        tool,
+                        [-palm[0] / 2.0, palm[0] / 2.0],
+                        [-palm[1] / 2.0, palm[1] / 2.0],
+                        [-fz - palm[2] - sweep, -fz],
+                    ),
+                ]
+            }
+        }
+    }
+
+    /// Evaluates one grasp whose tool frame (camera frame) is `tool`.
+    pub fn evaluate(&self, name: &str, tool: &Isometry3<f64>) -> Candidate {
+        let cell = self.cell;
+        let (checks, w) = (&cell.file.checks, &cell.file.weights);
+        let mut reasons = Vec::new();
+        let approach = tool.rotation * Vector3::z();
+        let down = -cell.up.into_inner();
+        let angle = approach.dot(&down).clamp(-1.0, 1.0).acos().to_degrees();
+        if angle > checks.approach_cone_deg {
+            reasons.push(format!(
+                "approach: {angle:.1}° from straight down, beyond the {:.1}° cone",
+                checks.approach_cone_deg
+            ));
+        }
+        let p = Point3::from(tool.translation.vector);
+        let in_base = cell.base_pose.inverse_transform_point(&p);
+        let (lo, hi) = (cell.file.robot.workspace_min, cell.file.robot.workspace_max);
+        if (0..3).any(|i| in_base[i] < lo[i] || in_base[i] > hi[i]) {
+            reasons.push(format!(
+                "workspace: ({:.3}, {:.3}, {:.3}) m in the base frame is outside the reachable box",
+                in_base.x, in_base.y, in_base.z
+            ));
+        }
+        let swept = self.gripper_solids(tool, checks.approach_distance);
+        let hits = self.walls.hits(&swept);
+        if !hits.is_empty() {
+            reasons.push(format!(
+                "bin: the gripper collides with the bin's {}",
+                hits.join(", ")
+            ));
+        }
+        let n = self
+            .index
+            .count_others_inside(&swept, checks.max_scene_points);
+        if n > checks.max_scene_points {
+            reasons.push(format!(
+                "scene: more than {} scene points (not the target's) inside the swept gripper",
+                checks.max_scene_points
+            ));
+        }
+        let mut width = None;
+        match cell.file.gripper {
+            Gripper::ParallelJaw {
+                finger,
+                max_opening,
+                stroke,
+                depth,
+                ..
+            } => {
+                let o = max_opening / 2.0;
+                let region = tool_box(
+                    tool,
+                    [-o, o],
+                    [-finger[1] / 2.0, finger[1] / 2.0],
+                    [-depth, 0.0],
+                );
+                let x = tool.rotation * Vector3::x();
+                match self.index.target_extent_inside(&region, &p, &x) {
+                    None => reasons.push("width: no target points between the fingers".into()),
+                    Some((a, b)) => {
+                        let wdt = b - a;
+                        width = Some(wdt);
+                        if wdt > max_opening - checks.width_margin {
+                            reasons.push(format!(
+                            "width: the object is {:.1} mm wide between the jaws, more than the {:.1} mm opening less the {:.1} mm margin",
+                            wdt * 1e3,
+                            max_opening * 1e3,
+                            checks.width_margin * 1e3
+                        ));
+                        } else if wdt < max_opening - stroke {
+                            reasons.push(format!(
+                            "width: the object is {:.1} mm wide, narrower than the jaws close ({:.1} mm)",
+                            wdt * 1e3,
+                            (max_opening - stroke) * 1e3
+                        ));
+                        }
+                    }
+                }
+            }
+            Gripper::Suction {
+                radius,
+                max_tilt_deg,
+                ..
+            } => {
+                let under = tool_cylinder(tool, radius, [-radius, radius]);
+                let pts = self.index.target_points_inside(&under);
+                match surface_normal(&pts) {
+                    None => reasons.push("tilt: no target surface under the cup".into()),
+                    Some(nrm) => {
+                        // The surface faces the gripper: its outward normal points against the approach.
+                        let out = if nrm.dot(&approach) > 0.0 { -nrm } else { nrm };
+                        let tilt = (-out).dot(&approach).clamp(-1.0, 1.0).acos().to_degrees();
+                        if tilt > max_tilt_deg {
+                            reasons.push(format!(
+                                "tilt: the cup meets the surface at {tilt:.1}°, beyond {max_tilt_deg:.1}°"
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        // Cost. Clearance is exact to CLEARANCE_TOLERANCE (a cost term, not a check).
+        let grasp = self.gripper_solids(tool, 0.0);
+        let ct = checks.clearance_target;
+        let clearance = self
+            .index
+            .nearest_other_within(&grasp, ct, CLEARANCE_TOLERANCE)
+            .unwrap_or(ct)
+            .min(self.walls.distance_within(&grasp, ct).unwrap_or(ct))
+            .min(ct);
+        let rel = cell.base_pose.rotation.inverse() * tool.rotation;
+        let pref = cell.file.robot.preferred_rpy_deg;
+        let pref = UnitQuaternion::from_euler_angles(
+            pref[0].to_radians(),
+            pref[1].to_radians(),
+            pref[2].to_radians(),
+        );
+        let (r, pt, y) = (pref.inverse() * rel).euler_angles();
+        let raw = Terms {
+            distance: in_base.coords.norm(),
+            depth: cell.rim_height() - p.coords.dot(&cell.up),
+            roll: r.abs(),
+            pitch: pt.abs(),
+            yaw: y.abs(),
+            clearance,
+        };
+        let terms = Terms {
+            distance: w.distance * raw.distance,
+            depth: w.depth * raw.depth,
+            roll: w.roll * raw.roll,
+            pitch: w.pitch * raw.pitch,
+            yaw: w.yaw * raw.yaw,
+            clearance: w.clearance * (ct - clearance).max(0.0),
+        };
+        Candidate {
+            name: name.to_string(),
+            pose: *tool,
+            cost: terms.total(),
+            terms,
+            raw,
+            feasible: reasons.is_empty(),
+            reasons,
+            width,
+        }
+    }
+
+    /// Every grasp of `model` moved by `pose` (model to camera), evaluated and ranked.
+    pub fn plan(&self, model: &str, pose: &Isometry3<f64>) -> Result<Vec<Candidate>> {
+        if !pose.to_homogeneous().iter().all(|v| v.is_finite()) {
+            return Err(GraspError::BadInput {
+                op: "grasp planning",
+                msg: "the object pose is not finite".into(),
+            });
+        }
+        let grasps = self.cell.model_grasps(model)?;
+        let mut out: Vec<(usize, Candidate)> = grasps
+            .par_iter()
+            .enumerate()
+            .map(|(i, g)| (i, self.evaluate(&g.name, &(pose * g.tool))))
+            .collect();
+        out.sort_by(|(ia, a), (ib, b)| {
+            b.feasible
+                .cmp(&a.feasible)
+                .then(a.cost.total_cmp(&b.cost))
+                .then(a.name.cmp(&b.name))
+                .then(ia.cmp(ib))
+        });
+        Ok(out.into_iter().map(|(_, c)| c).collect())
+    }
+}
+
+/// The ranked list with feasible candidates suppressed when a cheaper kept one lies within
+/// `translation` metres and `rotation_deg` degrees (infeasible ones are kept, after them), cut
+/// to `k`.
+pub fn non_maximum_suppression(
+    ranked: &[Candidate],
+    translation: f64,
+    rotation_deg: f64,
+    k: usize,
+) -> Vec<Candidate> {
+    let mut kept: Vec<Candidate> = Vec::new();
+    for c in ranked {
+        if kept.len() >= k {
+            break;
+        }
+        let near = c.feasible
+            && kept.iter().any(|o| {
+                o.feasible
+                    && (o.pose.translation.vector - c.pose.translation.vector).norm() <= translation
+                    && (o.pose.rotation.inverse() * c.pose.rotation)
+                        .angle()
+                        .to_degrees()
+                        <= rotation_deg
+            });
+        if !near {
+            kept.push(c.clone());
+        }
+    }
+    kept
+}
+
+/// The unit normal of the best-fit plane through `pts` (at least 3, not collinear).
+fn surface_normal(pts: &[Point3<f64>]) -> Option<Vector3<f64>> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let c = pts.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / pts.len() as f64;
+    let cov = pts.iter().fold(Matrix3::zeros(), |s, p| {
+        let d = p.coords - c;
+        s + d * d.transpose()
+    });
+    let e = cov.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]));
+    if e.eigenvalues[order[1]] <= 1e-12 {
+        return None;
+    }
+    Some(e.eigenvectors.column(order[0]).into_owned())
+}
