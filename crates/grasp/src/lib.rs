@@ -10,6 +10,24 @@
 //! - [`occupancy`]: the scene's points in a BVH for the point queries;
 //! - [`collision`]: the bin against the gripper's shapes in parry3d;
 //! - [`geometry`]: the gripper's solids (boxes, cylinders).
+//!
+//! ```
+//! use binpick_cloud::{io::TriMesh, sample::{MeshSampling, sample_mesh}};
+//! use binpick_grasp::{Cell, Planner};
+//! use nalgebra::Isometry3;
+//!
+//! let cell = Cell::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/cells/example.toml"))?;
+//! // The example's 8 x 5 x 3 cm box resting on the middle of the bin floor.
+//! let pose = cell.bin_pose * Isometry3::translation(0.0, 0.0, 0.015);
+//! let surface = sample_mesh(&TriMesh::cuboid(0.04, 0.025, 0.015), &MeshSampling::default())?;
+//! let scene: Vec<_> = surface.points.iter().map(|p| (pose * p.cast::<f64>()).cast::<f32>()).collect();
+//! let target = vec![true; scene.len()]; // every point is the target's own
+//! let ranked = Planner::new(&cell, &scene, &target)?.plan("box", &pose)?;
+//! assert!(ranked[0].feasible && ranked[0].name.starts_with("pinch"));
+//! let long = ranked.iter().find(|c| c.name == "pinch-long").unwrap();
+//! assert!(long.reasons[0].starts_with("width:")); // 8 cm does not fit the 8 cm opening
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod cell;
 pub mod collision;
