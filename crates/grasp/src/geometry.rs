@@ -222,6 +222,12 @@ impl Prepared {
     /// separating-axis test finds no gap): the largest gap along the world axes and the solid's
     /// own axes.
     pub(crate) fn gap(&self, b: &Aabb) -> f64 {
+        self.gap_above(b, f64::INFINITY)
+    }
+
+    /// As [`Prepared::gap`], but stops as soon as an axis shows a gap above `t` (and returns
+    /// it): the cheap world axes first, the solid's own only when they do not separate.
+    pub(crate) fn gap_above(&self, b: &Aabb, t: f64) -> f64 {
         let nc = (b.min.coords + b.max.coords) / 2.0;
         let nh = (b.max - b.min) / 2.0;
         let d = self.c - nc;
@@ -229,11 +235,17 @@ impl Prepared {
         for i in 0..3 {
             g = g.max(d[i].abs() - self.world_half[i] - nh[i]);
         }
+        if g > t {
+            return g;
+        }
         for k in 0..3 {
             let u = self.rt.row(k);
             let r = u[0].abs() * nh.x + u[1].abs() * nh.y + u[2].abs() * nh.z;
             let dk = u[0] * d.x + u[1] * d.y + u[2] * d.z;
             g = g.max(dk.abs() - self.half[k] - r);
+            if g > t {
+                return g;
+            }
         }
         g.max(0.0)
     }

@@ -164,13 +164,16 @@ impl SceneIndex {
         let Some(tree) = &self.others else { return 0 };
         let prep: Vec<Prepared> = shapes.iter().map(Prepared::new).collect();
         let mut n = 0usize;
-        tree.walk(&mut |b| prep.iter().any(|s| s.gap(b) == 0.0), &mut |pts| {
-            n += pts
-                .iter()
-                .filter(|p| prep.iter().any(|s| s.contains(p)))
-                .count();
-            n <= limit
-        });
+        tree.walk(
+            &mut |b| prep.iter().any(|s| s.gap_above(b, 0.0) == 0.0),
+            &mut |pts| {
+                n += pts
+                    .iter()
+                    .filter(|p| prep.iter().any(|s| s.contains(p)))
+                    .count();
+                n <= limit
+            },
+        );
         n.min(limit + 1)
     }
 
@@ -181,7 +184,7 @@ impl SceneIndex {
         };
         let s = Prepared::new(shape);
         let mut out = Vec::new();
-        tree.walk(&mut |b| s.gap(b) == 0.0, &mut |pts| {
+        tree.walk(&mut |b| s.gap_above(b, 0.0) == 0.0, &mut |pts| {
             out.extend(pts.iter().filter(|p| s.contains(p)));
             true
         });
@@ -205,7 +208,7 @@ impl SceneIndex {
         );
         tree.walk(
             &mut |b| {
-                if s.gap(b) > 0.0 {
+                if s.gap_above(b, 0.0) > 0.0 {
                     return false;
                 }
                 let c = (b.min.coords + b.max.coords) / 2.0 - origin.coords;
@@ -235,23 +238,46 @@ impl SceneIndex {
         let tree = self.others.as_ref()?;
         let prep: Vec<Prepared> = shapes.iter().map(Prepared::new).collect();
         let bound = |a: &Aabb| prep.iter().map(|s| s.gap(a)).fold(f64::INFINITY, f64::min);
-        // The bound is read by `enter` and lowered by `leaf`: keep it in a Cell.
-        let best = std::cell::Cell::new(max);
+        // Best-first over a stack: each node's bound is computed once, when it is pushed, and
+        // the nearer child is explored first so the best distance falls early.
+        let top = tree.levels.len() - 1;
+        let mut best = max;
         let mut found = false;
-        tree.walk(&mut |b| bound(b) <= best.get() - tolerance, &mut |pts| {
-            for p in pts {
-                let d = prep
-                    .iter()
-                    .map(|s| s.distance(p))
-                    .fold(f64::INFINITY, f64::min);
-                if d <= best.get() {
-                    best.set(d);
-                    found = true;
+        let mut stack: Vec<(f64, usize, usize)> = vec![(bound(&tree.levels[top][0]), top, 0)];
+        while let Some((g, l, i)) = stack.pop() {
+            if g > best - tolerance {
+                continue;
+            }
+            if l == 0 {
+                let r = i * LEAF..((i + 1) * LEAF).min(tree.points.len());
+                for p in &tree.points[r] {
+                    let d = prep
+                        .iter()
+                        .map(|s| s.distance(p))
+                        .fold(f64::INFINITY, f64::min);
+                    if d <= best {
+                        best = d;
+                        found = true;
+                    }
+                }
+                continue;
+            }
+            let kids = &tree.levels[l - 1];
+            let a = (bound(&kids[2 * i]), 2 * i);
+            let b = if 2 * i + 1 < kids.len() {
+                (bound(&kids[2 * i + 1]), 2 * i + 1)
+            } else {
+                (f64::INFINITY, 0)
+            };
+            // Farther first on the stack, so the nearer is popped next.
+            let (near, far) = if b.0 < a.0 { (b, a) } else { (a, b) };
+            for (g, k) in [far, near] {
+                if g <= best - tolerance {
+                    stack.push((g, l - 1, k));
                 }
             }
-            true
-        });
-        found.then_some(best.get())
+        }
+        found.then_some(best)
     }
 
     /// [`SceneIndex::nearest_other_within`] with no tolerance: the exact distance.
