@@ -2,7 +2,7 @@
 //!
 //! The pipeline that turns what a bin-picking cell sees into the next pick, and the `binpick`
 //! command line. So far it exposes the cloud stage, the pose stage (features, registration,
-//! models) and the grasp stage; segmentation joins as its crate lands.
+//! models), the grasp stage and the first of seg2d (polarization).
 //!
 //! ```
 //! use binpick::cloud::{PointCloud, Point, filter::{passthrough, PassThrough}, Axis};
@@ -15,3 +15,4 @@
 pub use binpick_cloud as cloud;
 pub use binpick_grasp as grasp;
 pub use binpick_pose as pose;
+pub use binpick_seg2d as seg2d;

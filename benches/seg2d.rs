@@ -1,0 +1,44 @@
+//! Criterion benchmarks of seg2d: the polarization products of a 2048 x 2448 mosaic (the
+//! IMX250MZR's size) by quarter, bilinear (OpenCV-rounded) and exact bilinear demosaicing.
+//! The mosaic is made in code: a smooth scene of varying DoLP and AoLP through ideal polarizers.
+//! Run: `cargo bench -p binpick-benches --bench seg2d`.
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use binpick_seg2d::image::Image;
+use binpick_seg2d::polar::{Demosaic, Layout, demosaic, products};
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn mosaic(w: usize, h: usize) -> Image {
+    let layout = Layout::default();
+    let data = (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let (u, v) = (x as f64 / w as f64, y as f64 / h as f64);
+            let s0 = 100.0 + 80.0 * (6.0 * u).sin() * (4.0 * v).cos();
+            let (p, phi) = (0.5 + 0.4 * (3.0 * v).sin(), std::f64::consts::PI * u);
+            let theta = (layout.grid[y % 2][x % 2] as f64).to_radians();
+            (s0 / 2.0 * (1.0 + p * (2.0 * (theta - phi)).cos())).round() as f32
+        })
+        .collect();
+    Image::new(w, h, data).unwrap()
+}
+
+fn polar(c: &mut Criterion) {
+    let raw = mosaic(2448, 2048);
+    let layout = Layout::default();
+    let mut g = c.benchmark_group("seg2d");
+    g.sample_size(10);
+    for (name, m) in [
+        ("quarter", Demosaic::Quarter),
+        ("bilinear", Demosaic::Bilinear),
+        ("bilinear_exact", Demosaic::BilinearExact),
+    ] {
+        g.bench_function(format!("polar_{name}_2448x2048"), |b| {
+            b.iter(|| products(&demosaic(&raw, &layout, m).unwrap()).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, polar);
+criterion_main!(benches);

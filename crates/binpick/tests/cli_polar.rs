@@ -1,0 +1,167 @@
+//! `binpick polar` on a real mosaic crop (fixtures/polar), against polanalyser's outputs.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+use common::{fixture, json, run, tmp};
+
+use binpick::seg2d::image::{Image, read_npy, write_gray_png};
+
+fn crop_png(tag: &str) -> String {
+    let (h, w, v) = read_npy(fixture("polar/oracle_camera_crop/raw.npy")).unwrap();
+    let img = Image::new(w, h, v.iter().map(|&x| x as f32).collect()).unwrap();
+    let p = tmp(&format!("{tag}-raw.png"));
+    write_gray_png(&p, &img, 8).unwrap();
+    p
+}
+
+#[test]
+fn polar_writes_every_array_and_preview_matching_polanalyser() {
+    let raw = crop_png("a");
+    for (mode, prefix) in [("quarter", "quarter"), ("bilinear", "bilinear")] {
+        let out = tmp(&format!("polar-{mode}"));
+        let v = json(&["polar", &raw, "--out", &out, "--demosaic", mode, "--json"]);
+        let side = if mode == "quarter" { 32 } else { 64 };
+        assert_eq!(
+            (v["width"].as_u64(), v["height"].as_u64()),
+            (Some(side), Some(side))
+        );
+        assert_eq!(v["bit_depth"], 8);
+        for k in [
+            "i0",
+            "i45",
+            "i90",
+            "i135",
+            "s0",
+            "s1",
+            "s2",
+            "intensity",
+            "dolp",
+            "aolp",
+        ] {
+            let (h, w, ours) = read_npy(format!("{out}/{k}.npy")).unwrap();
+            assert_eq!((h, w), (side as usize, side as usize), "{k}");
+            if k == "intensity" || k == "aolp" {
+                continue;
+            }
+            let (_, _, want) = read_npy(fixture(&format!(
+                "polar/oracle_camera_crop/{prefix}_{k}.npy"
+            )))
+            .unwrap();
+            let m = 2 * (mode == "bilinear") as usize;
+            for y in m..h - m {
+                for x in m..w - m {
+                    let (a, b) = (ours[y * w + x], want[y * w + x]);
+                    assert!(
+                        (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+                        "{mode} {k} ({x}, {y}): {a} vs {b}"
+                    );
+                }
+            }
+        }
+        for f in ["intensity.png", "dolp.png", "aolp.png"] {
+            assert!(
+                std::fs::metadata(format!("{out}/{f}")).unwrap().len() > 100,
+                "{f}"
+            );
+        }
+    }
+}
+
+#[test]
+fn polar_from_four_channels_equals_the_mosaic_path() {
+    let raw = crop_png("b");
+    let q = tmp("polar-q");
+    json(&["polar", &raw, "--out", &q, "--json"]);
+    // The quarter channels back as PNGs.
+    let mut args: Vec<String> = vec!["polar".into(), "--out".into(), tmp("polar-4")];
+    for k in ["i0", "i45", "i90", "i135"] {
+        let (h, w, v) = read_npy(format!("{q}/{k}.npy")).unwrap();
+        let p = tmp(&format!("{k}.png"));
+        write_gray_png(
+            &p,
+            &Image::new(w, h, v.iter().map(|&x| x as f32).collect()).unwrap(),
+            8,
+        )
+        .unwrap();
+        args.push(format!("--{k}"));
+        args.push(p);
+    }
+    args.push("--json".into());
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    json(&a);
+    for k in ["s0", "dolp", "aolp"] {
+        assert_eq!(
+            read_npy(format!("{q}/{k}.npy")).unwrap(),
+            read_npy(format!("{}/{k}.npy", tmp("polar-4"))).unwrap(),
+            "{k}"
+        );
+    }
+}
+
+#[test]
+fn polar_errors_are_one_line() {
+    let raw = crop_png("c");
+    let odd = tmp("odd.png");
+    write_gray_png(&odd, &Image::filled(5, 4, 10.0), 8).unwrap();
+    let i16 = tmp("i16.png");
+    write_gray_png(&i16, &Image::filled(4, 4, 10.0), 16).unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec!["polar".into(), odd, "--out".into(), tmp("x")],
+            "must be even and non-zero",
+        ),
+        (
+            vec![
+                "polar".into(),
+                raw.clone(),
+                "--out".into(),
+                tmp("x"),
+                "--layout".into(),
+                "0,0,45,90".into(),
+            ],
+            "each of 0, 45, 90, 135 once",
+        ),
+        (
+            vec![
+                "polar".into(),
+                "--out".into(),
+                tmp("x"),
+                "--i0".into(),
+                raw.clone(),
+            ],
+            "all four of --i0",
+        ),
+        (
+            vec![
+                "polar".into(),
+                "--out".into(),
+                tmp("x"),
+                "--i0".into(),
+                raw.clone(),
+                "--i45".into(),
+                raw.clone(),
+                "--i90".into(),
+                raw.clone(),
+                "--i135".into(),
+                i16,
+            ],
+            "share one bit depth",
+        ),
+        (
+            vec![
+                "polar".into(),
+                fixture("pcl/bun0.pcd"),
+                "--out".into(),
+                tmp("x"),
+            ],
+            "not a readable PNG",
+        ),
+    ];
+    for (args, want) in cases {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}

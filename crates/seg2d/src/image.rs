@@ -1,0 +1,292 @@
+//! Single-channel images in `f32` and their files: 8- and 16-bit grayscale PNG (the `png` crate),
+//! NumPy `.npy` arrays (written as little-endian `f32`; read as `u8`, `u16`, `f32` or `f64`), and
+//! RGB previews.
+
+use std::io::{BufWriter, Read, Write};
+use std::path::Path;
+
+use crate::error::{Result, Seg2dError};
+
+/// A row-major single-channel image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `height x width` values, row by row.
+    pub data: Vec<f32>,
+}
+
+impl Image {
+    /// An image of `width x height` filled with `v`.
+    pub fn filled(width: usize, height: usize, v: f32) -> Image {
+        Image {
+            width,
+            height,
+            data: vec![v; width * height],
+        }
+    }
+
+    /// An image from row-major values; the length must be `width x height`.
+    pub fn new(width: usize, height: usize, data: Vec<f32>) -> Result<Image> {
+        if data.len() != width * height {
+            return Err(Seg2dError::BadInput {
+                op: "image",
+                msg: format!("{} values for a {width} x {height} image", data.len()),
+            });
+        }
+        Ok(Image {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// The value at column `x`, row `y`.
+    pub fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+}
+
+/// A decoded image file: the pixels and the bit depth they came in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Loaded {
+    /// The pixels as `f32` (0..255 or 0..65535, not rescaled).
+    pub image: Image,
+    /// 8 or 16.
+    pub bit_depth: u8,
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Seg2dError + '_ {
+    move |source| Seg2dError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Reads an 8- or 16-bit grayscale PNG. Colour, palette and alpha images are refused by name.
+pub fn read_png(path: impl AsRef<Path>) -> Result<Loaded> {
+    let p = path.as_ref();
+    let bytes = std::fs::read(p).map_err(io_err(p))?;
+    let fmt = |msg: String| Seg2dError::Format {
+        path: p.display().to_string(),
+        msg,
+    };
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| fmt(format!("not a readable PNG: {e}")))?;
+    let info = reader.info();
+    let (w, h) = (info.width as usize, info.height as usize);
+    let (ct, bd) = (info.color_type, info.bit_depth);
+    if ct != png::ColorType::Grayscale {
+        return Err(fmt(format!(
+            "a {ct:?} PNG; a polarization mosaic or channel must be single-channel grayscale"
+        )));
+    }
+    let depth = match bd {
+        png::BitDepth::Eight => 8u8,
+        png::BitDepth::Sixteen => 16,
+        other => {
+            return Err(fmt(format!(
+                "{other:?}-bit grayscale; 8 or 16 bits are supported"
+            )));
+        }
+    };
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| fmt("image too large".into()))?;
+    let mut buf = vec![0u8; size];
+    let frame = reader
+        .next_frame(&mut buf)
+        .map_err(|e| fmt(format!("truncated or corrupt: {e}")))?;
+    let buf = &buf[..frame.buffer_size()];
+    let data: Vec<f32> = if depth == 8 {
+        buf.iter().map(|&v| v as f32).collect()
+    } else {
+        buf.chunks_exact(2)
+            .map(|c| u16::from_be_bytes([c[0], c[1]]) as f32)
+            .collect()
+    };
+    Ok(Loaded {
+        image: Image::new(w, h, data).map_err(|e| fmt(e.to_string()))?,
+        bit_depth: depth,
+    })
+}
+
+/// Writes an 8- or 16-bit grayscale PNG (values rounded and clamped to the depth's range).
+pub fn write_gray_png(path: impl AsRef<Path>, img: &Image, bit_depth: u8) -> Result<()> {
+    let p = path.as_ref();
+    let (max, depth) = match bit_depth {
+        8 => (255.0f32, png::BitDepth::Eight),
+        16 => (65535.0, png::BitDepth::Sixteen),
+        d => {
+            return Err(Seg2dError::BadInput {
+                op: "write PNG",
+                msg: format!("bit depth {d}; 8 or 16 are supported"),
+            });
+        }
+    };
+    let bytes: Vec<u8> = if bit_depth == 8 {
+        img.data
+            .iter()
+            .map(|v| v.round().clamp(0.0, max) as u8)
+            .collect()
+    } else {
+        img.data
+            .iter()
+            .flat_map(|v| (v.round().clamp(0.0, max) as u16).to_be_bytes())
+            .collect()
+    };
+    write_png(
+        p,
+        img.width,
+        img.height,
+        png::ColorType::Grayscale,
+        depth,
+        &bytes,
+    )
+}
+
+/// Writes an 8-bit RGB PNG from `width x height x 3` bytes.
+pub fn write_rgb_png(
+    path: impl AsRef<Path>,
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+) -> Result<()> {
+    write_png(
+        path.as_ref(),
+        width,
+        height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        rgb,
+    )
+}
+
+fn write_png(
+    p: &Path,
+    width: usize,
+    height: usize,
+    ct: png::ColorType,
+    depth: png::BitDepth,
+    bytes: &[u8],
+) -> Result<()> {
+    let f = std::fs::File::create(p).map_err(io_err(p))?;
+    let fmt = |e: png::EncodingError| Seg2dError::Format {
+        path: p.display().to_string(),
+        msg: format!("PNG encoding failed: {e}"),
+    };
+    let mut enc = png::Encoder::new(BufWriter::new(f), width as u32, height as u32);
+    enc.set_color(ct);
+    enc.set_depth(depth);
+    let mut w = enc.write_header().map_err(fmt)?;
+    w.write_image_data(bytes).map_err(fmt)?;
+    w.finish().map_err(fmt)
+}
+
+/// Writes `img` as a NumPy `.npy` array of little-endian `f32`, shape `(height, width)`.
+pub fn write_npy(path: impl AsRef<Path>, img: &Image) -> Result<()> {
+    let p = path.as_ref();
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
+        img.height, img.width
+    );
+    // Magic (6) + version (2) + length (2) + header + '\n', padded to a multiple of 64.
+    let total = 10 + header.len() + 1;
+    header.push_str(&" ".repeat((64 - total % 64) % 64));
+    header.push('\n');
+    let f = std::fs::File::create(p).map_err(io_err(p))?;
+    let mut w = BufWriter::new(f);
+    let mut out = Vec::with_capacity(10 + header.len() + 4 * img.data.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in &img.data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    w.write_all(&out).map_err(io_err(p))?;
+    w.flush().map_err(io_err(p))
+}
+
+/// Reads a 2-D `.npy` array of `u8`, `<u2`, `<f4` or `<f8` (C order) as `f64` values with its
+/// shape `(rows, cols)`.
+pub fn read_npy(path: impl AsRef<Path>) -> Result<(usize, usize, Vec<f64>)> {
+    let p = path.as_ref();
+    let fmt = |msg: String| Seg2dError::Format {
+        path: p.display().to_string(),
+        msg,
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(p)
+        .and_then(|mut f| f.read_to_end(&mut bytes))
+        .map_err(io_err(p))?;
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(fmt("not a .npy file".into()));
+    }
+    let (hlen, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(fmt(format!(".npy version {v} is not supported"))),
+    };
+    let header = bytes
+        .get(start..start + hlen)
+        .and_then(|h| std::str::from_utf8(h).ok())
+        .ok_or_else(|| fmt("truncated header".into()))?;
+    let field = |key: &str| -> Option<&str> {
+        let at = header.find(&format!("'{key}':"))? + key.len() + 3;
+        Some(header[at..].trim_start())
+    };
+    let descr = field("descr")
+        .and_then(|s| s.strip_prefix('\''))
+        .and_then(|s| s.split('\'').next())
+        .ok_or_else(|| fmt("no dtype in the header".into()))?;
+    if field("fortran_order").is_some_and(|s| s.starts_with("True")) {
+        return Err(fmt("Fortran-order arrays are not supported".into()));
+    }
+    let shape: Vec<usize> = field("shape")
+        .and_then(|s| s.strip_prefix('('))
+        .and_then(|s| s.split(')').next())
+        .map(|s| {
+            s.split(',')
+                .filter(|t| !t.trim().is_empty())
+                .filter_map(|t| t.trim().parse().ok())
+                .collect()
+        })
+        .ok_or_else(|| fmt("no shape in the header".into()))?;
+    let [rows, cols] = shape[..] else {
+        return Err(fmt(format!("shape {shape:?} is not 2-D")));
+    };
+    let body = &bytes[start + hlen..];
+    let n = rows * cols;
+    let (size, conv): (usize, fn(&[u8]) -> f64) = match descr {
+        "|u1" | "<u1" => (1, |c| c[0] as f64),
+        "<u2" => (2, |c| u16::from_le_bytes([c[0], c[1]]) as f64),
+        "<f4" => (4, |c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64),
+        "<f8" => (8, |c| {
+            f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])
+        }),
+        d => {
+            return Err(fmt(format!(
+                "dtype {d} is not supported (u1, <u2, <f4, <f8)"
+            )));
+        }
+    };
+    if body.len() < n * size {
+        return Err(fmt(format!(
+            "truncated: {} bytes of data for {rows} x {cols} x {size}",
+            body.len()
+        )));
+    }
+    Ok((
+        rows,
+        cols,
+        body[..n * size].chunks_exact(size).map(conv).collect(),
+    ))
+}
