@@ -40,5 +40,43 @@ fn polar(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, polar);
+criterion_group!(benches, polar, preprocess);
 criterion_main!(benches);
+
+fn preprocess(c: &mut Criterion) {
+    use binpick_seg2d::preprocess::{Clahe, Nlm, clahe, nlm};
+    // A 1024 x 1024 16-bit image: smooth structure plus deterministic noise.
+    let mut s = 0x2545_F491_4F6C_DD1Du64;
+    let data = (0..1024 * 1024)
+        .map(|i| {
+            let (x, y) = ((i % 1024) as f64, (i / 1024) as f64);
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let noise = (s % 4001) as f64 - 2000.0;
+            (30000.0 + 20000.0 * (x / 60.0).sin() * (y / 45.0).cos() + noise)
+                .clamp(0.0, 65535.0)
+                .round() as f32
+        })
+        .collect();
+    let img = Image::new(1024, 1024, data).unwrap();
+    let mut g = c.benchmark_group("seg2d");
+    g.sample_size(10);
+    g.bench_function("clahe_16bit_1024", |b| {
+        b.iter(|| clahe(&img, 16, &Clahe::default()).unwrap())
+    });
+    g.bench_function("nlm_16bit_1024_h2000", |b| {
+        b.iter(|| {
+            nlm(
+                &img,
+                16,
+                &Nlm {
+                    h: 2000.0,
+                    ..Default::default()
+                },
+            )
+            .unwrap()
+        })
+    });
+    g.finish();
+}

@@ -165,3 +165,47 @@ fn polar_errors_are_one_line() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
+
+#[test]
+fn preprocess_denoises_and_equalizes_like_opencv() {
+    let input = fixture("preprocess/input8.png");
+    let out = tmp("pre.png");
+    let v = json(&[
+        "preprocess",
+        &input,
+        &out,
+        "--nlm-h",
+        "0",
+        "--clahe-clip",
+        "2",
+        "--clahe-tiles",
+        "4x3",
+        "--json",
+    ]);
+    assert_eq!(v["bit_depth"], 8);
+    let ours = binpick::seg2d::image::read_png(&out).unwrap().image;
+    let cv = binpick::seg2d::image::read_png(fixture("preprocess/clahe8_clip2_tiles4x3.png"))
+        .unwrap()
+        .image;
+    let worst = ours
+        .data
+        .iter()
+        .zip(&cv.data)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    assert!(worst <= 1.0, "{worst}");
+    for (args, want) in [
+        (
+            vec!["preprocess", input.as_str(), "-", "--clahe-tiles", "8by8"],
+            "expected COLSxROWS",
+        ),
+        (
+            vec!["preprocess", input.as_str(), "-", "--nlm-h", "-1"],
+            "must be finite and >= 0",
+        ),
+    ] {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(want), "{args:?}: {err}");
+    }
+}

@@ -2,7 +2,9 @@
 //!
 //! Everything between the camera's images and instance masks that needs no neural network. So
 //! far: polarization ([`polar`]: demosaicing quarter and bilinear, Stokes, intensity, DoLP,
-//! AoLP), image files ([`image`]: 8/16-bit PNG, `.npy`) and preview colour maps ([`colormap`]).
+//! AoLP), AoLP-aware geometric augmentation ([`augment`]), NLM denoising and CLAHE at 8 and 16
+//! bits ([`preprocess`]), image files ([`image`]: 8/16-bit PNG, `.npy`) and preview colour maps
+//! ([`colormap`]).
 //!
 //! ```
 //! use binpick_seg2d::image::Image;
@@ -15,9 +17,11 @@
 //! # Ok::<(), binpick_seg2d::Seg2dError>(())
 //! ```
 
+pub mod augment;
 pub mod colormap;
 pub mod error;
 pub mod image;
 pub mod polar;
+pub mod preprocess;
 
 pub use error::{Result, Seg2dError};
