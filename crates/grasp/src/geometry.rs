@@ -188,6 +188,44 @@ impl Prepared {
         self.rt * (p.coords - self.c)
     }
 
+    /// An oriented box holding all of `parts` (at least one), aligned with the first: a cheap
+    /// first test before the parts' own (its gap never exceeds theirs).
+    pub(crate) fn hull(parts: &[Prepared]) -> Prepared {
+        let rt = parts[0].rt;
+        let (mut lo, mut hi) = (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        );
+        for p in parts {
+            let r = p.rt.transpose();
+            for k in 0..8 {
+                let sgn = Vector3::new(
+                    if k & 1 == 0 { -1.0 } else { 1.0 },
+                    if k & 2 == 0 { -1.0 } else { 1.0 },
+                    if k & 4 == 0 { -1.0 } else { 1.0 },
+                );
+                let corner = p.c + r * p.half.component_mul(&sgn);
+                let q = rt * corner;
+                lo = lo.inf(&q);
+                hi = hi.sup(&q);
+            }
+        }
+        let half = (hi - lo) / 2.0;
+        let c = rt.transpose() * ((hi + lo) / 2.0);
+        let world_half = rt.transpose().abs() * half;
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::from(c),
+            nalgebra::UnitQuaternion::from_matrix(&rt.transpose()),
+        );
+        Prepared {
+            solid: Solid::Box { pose, half },
+            rt,
+            c,
+            half,
+            world_half,
+        }
+    }
+
     pub(crate) fn contains(&self, p: &Point3<f64>) -> bool {
         let q = self.local(p);
         match self.solid {
@@ -220,13 +258,8 @@ impl Prepared {
 
     /// A lower bound on the distance between the solid and any point of `b` (0 when the
     /// separating-axis test finds no gap): the largest gap along the world axes and the solid's
-    /// own axes.
-    pub(crate) fn gap(&self, b: &Aabb) -> f64 {
-        self.gap_above(b, f64::INFINITY)
-    }
-
-    /// As [`Prepared::gap`], but stops as soon as an axis shows a gap above `t` (and returns
-    /// it): the cheap world axes first, the solid's own only when they do not separate.
+    /// own axes. It stops as soon as an axis shows a gap above `t` (and returns that gap): the
+    /// cheap world axes first, the solid's own only when they do not separate.
     pub(crate) fn gap_above(&self, b: &Aabb, t: f64) -> f64 {
         let nc = (b.min.coords + b.max.coords) / 2.0;
         let nh = (b.max - b.min) / 2.0;

@@ -163,9 +163,13 @@ impl SceneIndex {
     pub fn count_others_inside(&self, shapes: &[Solid], limit: usize) -> usize {
         let Some(tree) = &self.others else { return 0 };
         let prep: Vec<Prepared> = shapes.iter().map(Prepared::new).collect();
+        let Some(_) = prep.first() else { return 0 };
+        let hull = Prepared::hull(&prep);
         let mut n = 0usize;
         tree.walk(
-            &mut |b| prep.iter().any(|s| s.gap_above(b, 0.0) == 0.0),
+            &mut |b| {
+                hull.gap_above(b, 0.0) == 0.0 && prep.iter().any(|s| s.gap_above(b, 0.0) == 0.0)
+            },
             &mut |pts| {
                 n += pts
                     .iter()
@@ -237,13 +241,26 @@ impl SceneIndex {
     pub fn nearest_other_within(&self, shapes: &[Solid], max: f64, tolerance: f64) -> Option<f64> {
         let tree = self.others.as_ref()?;
         let prep: Vec<Prepared> = shapes.iter().map(Prepared::new).collect();
-        let bound = |a: &Aabb| prep.iter().map(|s| s.gap(a)).fold(f64::INFINITY, f64::min);
+        prep.first()?;
+        let hull = Prepared::hull(&prep);
+        // The hull's gap is a lower bound of every part's: when it already exceeds what could
+        // help, the parts are not tested.
+        let bound = |a: &Aabb, limit: f64| {
+            let g = hull.gap_above(a, limit);
+            if g > limit {
+                return g;
+            }
+            prep.iter()
+                .map(|s| s.gap_above(a, limit))
+                .fold(f64::INFINITY, f64::min)
+        };
         // Best-first over a stack: each node's bound is computed once, when it is pushed, and
         // the nearer child is explored first so the best distance falls early.
         let top = tree.levels.len() - 1;
         let mut best = max;
         let mut found = false;
-        let mut stack: Vec<(f64, usize, usize)> = vec![(bound(&tree.levels[top][0]), top, 0)];
+        let mut stack: Vec<(f64, usize, usize)> =
+            vec![(bound(&tree.levels[top][0], best - tolerance), top, 0)];
         while let Some((g, l, i)) = stack.pop() {
             if g > best - tolerance {
                 continue;
@@ -263,9 +280,9 @@ impl SceneIndex {
                 continue;
             }
             let kids = &tree.levels[l - 1];
-            let a = (bound(&kids[2 * i]), 2 * i);
+            let a = (bound(&kids[2 * i], best - tolerance), 2 * i);
             let b = if 2 * i + 1 < kids.len() {
-                (bound(&kids[2 * i + 1]), 2 * i + 1)
+                (bound(&kids[2 * i + 1], best - tolerance), 2 * i + 1)
             } else {
                 (f64::INFINITY, 0)
             };
