@@ -3,8 +3,9 @@
 //! Everything between the camera's images and instance masks that needs no neural network. So
 //! far: polarization ([`polar`]: demosaicing quarter and bilinear, Stokes, intensity, DoLP,
 //! AoLP), AoLP-aware geometric augmentation ([`augment`]), NLM denoising and CLAHE at 8 and 16
-//! bits ([`preprocess`]), image files ([`image`]: 8/16-bit PNG, `.npy`) and preview colour maps
-//! ([`colormap`]).
+//! bits ([`preprocess`]), COCO masks and RLE ([`mask`], equal to pycocotools'), the
+//! [`segment::Segmenter`] interface with the `masks` plugin ([`segment`]), image files
+//! ([`image`]: 8/16-bit PNG, `.npy`) and preview colour maps ([`colormap`]).
 //!
 //! ```
 //! use binpick_seg2d::image::Image;
@@ -21,7 +22,9 @@ pub mod augment;
 pub mod colormap;
 pub mod error;
 pub mod image;
+pub mod mask;
 pub mod polar;
 pub mod preprocess;
+pub mod segment;
 
 pub use error::{Result, Seg2dError};
