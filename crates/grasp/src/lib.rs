@@ -24,7 +24,7 @@
 //! let target = vec![true; scene.len()]; // every point is the target's own
 //! let ranked = Planner::new(&cell, &scene, &target)?.plan("box", &pose)?;
 //! assert!(ranked[0].feasible && ranked[0].name.starts_with("pinch"));
-//! let long = ranked.iter().find(|c| c.name == "pinch-long").unwrap();
+//! let long = ranked.iter().find(|c| c.name == "pinch-long").ok_or("no pinch-long")?;
 //! assert!(long.reasons[0].starts_with("width:")); // 8 cm does not fit the 8 cm opening
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
