@@ -22,25 +22,30 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 const FIX: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/");
 
-fn fpfh(c: &mut Criterion) {
-    let (scene, _) = bin_scene(640, 480, 3).to_unorganized();
-    let v = 0.004;
+/// Voxel grid at `v` with normals at radius 2v, as registration prepares a scene.
+fn voxel_normals(c: &PointCloud, v: f32) -> PointCloud {
     let ds = voxel_grid(
-        &scene,
+        c,
         &VoxelGrid {
             leaf: v,
             min_points: 1,
         },
     )
     .unwrap();
-    let ds = estimate_normals(
+    estimate_normals(
         &ds,
         &NormalEstimation {
             neighbourhood: Neighbourhood::Radius(2.0 * v),
             ..Default::default()
         },
     )
-    .unwrap();
+    .unwrap()
+}
+
+fn fpfh(c: &mut Criterion) {
+    let (scene, _) = bin_scene(640, 480, 3).to_unorganized();
+    let v = 0.004;
+    let ds = voxel_normals(&scene, v);
     let mut g = c.benchmark_group("pose");
     g.sample_size(10);
     g.bench_function(format!("fpfh_r5v_{}pts", ds.len()), |b| {
@@ -127,22 +132,7 @@ fn registration(c: &mut Criterion) {
         })
     });
     // The scene side as register_model prepares it.
-    let ss = voxel_grid(
-        &scene,
-        &VoxelGrid {
-            leaf: v,
-            min_points: 1,
-        },
-    )
-    .unwrap();
-    let ss = estimate_normals(
-        &ss,
-        &NormalEstimation {
-            neighbourhood: Neighbourhood::Radius(2.0 * v),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let ss = voxel_normals(&scene, v);
     let sf = compute_fpfh(&ss, &FpfhParams { radius: 5.0 * v }).unwrap();
     g.bench_function(
         format!("match_{}x{}", model.features.len(), sf.len()),

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::fixture;
+use common::{fixture, moved};
 
 use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
 use binpick_cloud::{Point, PointCloud, io};
@@ -18,21 +18,6 @@ impl Rng {
         self.0 ^= self.0 << 17;
         (self.0 >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     }
-}
-
-fn moved(c: &PointCloud, t: &Isometry3<f64>) -> PointCloud {
-    let mut o = PointCloud::from_points(
-        c.points
-            .iter()
-            .map(|p| (t * p.cast::<f64>()).cast::<f32>())
-            .collect(),
-    );
-    o.normals = c.normals.as_ref().map(|n| {
-        n.iter()
-            .map(|v| (t.rotation * v.cast::<f64>()).cast::<f32>())
-            .collect()
-    });
-    o
 }
 
 #[test]
