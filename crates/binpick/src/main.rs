@@ -280,6 +280,19 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// COCO metrics of instance predictions (as pycocotools computes them) for masks and
+    /// boxes, plus paper 1's mAP over IoU .5:.7 and .75:.9.
+    EvalSeg {
+        /// The data set: a COCO JSON file, or a folder holding coco.json.
+        #[arg(long)]
+        dataset: PathBuf,
+        /// COCO results JSON (image_id, category_id, segmentation (RLE) and/or bbox, score).
+        #[arg(long)]
+        pred: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Describe a cloud file.
     Info {
         /// Cloud (.pcd or .ply).
@@ -1151,6 +1164,74 @@ fn run(cli: Cli) -> Result<()> {
                     "preprocess: {} x {} ({}-bit) in {ms:.1} ms",
                     img.width, img.height, l.bit_depth
                 );
+            }
+            Ok(())
+        }
+        Cmd::EvalSeg {
+            dataset,
+            pred,
+            json,
+        } => {
+            use binpick::seg2d::{coco, metrics};
+            let gt_path = if dataset.is_dir() {
+                dataset.join("coco.json")
+            } else {
+                dataset.clone()
+            };
+            let gt = coco::CocoDataset::load(&gt_path)?;
+            let res = coco::load_results(&pred)?;
+            let has_masks = res.iter().all(|r| r.segmentation.is_some()) && !res.is_empty();
+            let t = Instant::now();
+            let mut out = serde_json::Map::new();
+            let names = [
+                "AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm",
+                "ARl",
+            ];
+            for (kind, key) in [
+                (metrics::IouType::Segm, "segm"),
+                (metrics::IouType::Bbox, "bbox"),
+            ] {
+                if kind == metrics::IouType::Segm && !has_masks && !res.is_empty() {
+                    continue;
+                }
+                let all = metrics::evaluate(&gt, &res, kind, &metrics::Params::default())
+                    .with_context(|| format!("{} against {}", pred.display(), gt_path.display()))?;
+                let lo = metrics::evaluate(
+                    &gt,
+                    &res,
+                    kind,
+                    &metrics::Params::with_thresholds(&metrics::linspace(0.5, 0.7, 5)),
+                )?;
+                let hi = metrics::evaluate(
+                    &gt,
+                    &res,
+                    kind,
+                    &metrics::Params::with_thresholds(&metrics::linspace(0.75, 0.9, 4)),
+                )?;
+                let mut m = serde_json::Map::new();
+                for (n, v) in names.iter().zip(all.stats()) {
+                    m.insert(n.to_string(), json!(v));
+                }
+                m.insert("mAP_50_70".into(), json!(lo.ap[0]));
+                m.insert("mAP_75_90".into(), json!(hi.ap[0]));
+                out.insert(key.into(), serde_json::Value::Object(m));
+            }
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            out.insert("predictions".into(), json!(res.len()));
+            out.insert("images".into(), json!(gt.images.len()));
+            out.insert("compute_ms".into(), json!(ms));
+            if json {
+                println!("{}", serde_json::Value::Object(out));
+            } else {
+                for key in ["segm", "bbox"] {
+                    if let Some(serde_json::Value::Object(m)) = out.get(key) {
+                        let line: Vec<String> = m
+                            .iter()
+                            .map(|(k, v)| format!("{k} {:.4}", v.as_f64().unwrap_or(-1.0)))
+                            .collect();
+                        println!("{key}: {}", line.join(", "));
+                    }
+                }
             }
             Ok(())
         }

@@ -209,3 +209,44 @@ fn preprocess_denoises_and_equalizes_like_opencv() {
         assert!(!o.status.success() && err.contains(want), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn eval_seg_prints_pycocotools_numbers() {
+    let oracle: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture("coco/eval_oracle.json")).unwrap())
+            .unwrap();
+    let v = json(&[
+        "eval-seg",
+        "--dataset",
+        &fixture("coco/gt.json"),
+        "--pred",
+        &fixture("coco/pred_noisy.json"),
+        "--json",
+    ]);
+    let names = [
+        "AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm", "ARl",
+    ];
+    for key in ["segm", "bbox"] {
+        for (i, n) in names.iter().enumerate() {
+            let (a, b) = (
+                v[key][n].as_f64().unwrap(),
+                oracle["stats"]["noisy"][key][i].as_f64().unwrap(),
+            );
+            assert!((a - b).abs() < 1e-12, "{key} {n}: {a} vs {b}");
+        }
+        assert!(v[key]["mAP_50_70"].as_f64().unwrap() >= v[key]["AP"].as_f64().unwrap());
+    }
+    assert_eq!(v["predictions"], 26);
+    let o = run(&[
+        "eval-seg",
+        "--dataset",
+        &fixture("coco/gt.json"),
+        "--pred",
+        &fixture("pcl/bun0.pcd"),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("not a COCO file"),
+        "{err}"
+    );
+}

@@ -19,10 +19,12 @@
 //! ```
 
 pub mod augment;
+pub mod coco;
 pub mod colormap;
 pub mod error;
 pub mod image;
 pub mod mask;
+pub mod metrics;
 pub mod polar;
 pub mod preprocess;
 pub mod segment;

@@ -1,0 +1,183 @@
+//! COCO instance files: a data set (`images`, `annotations`, `categories`) and a results list
+//! (`image_id`, `category_id`, `segmentation`, `bbox`, `score`), with RLE masks (compressed
+//! strings or raw counts). Results are completed as pycocotools' `loadRes` does: ids 1..n,
+//! `iscrowd` 0, and `area` the box's `w x h` when a box is given (else the mask's area).
+//! Polygon segmentations are refused with a message (convert them to RLE first).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, Seg2dError};
+use crate::mask::{Mask, Rle};
+
+/// One image of a data set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoImage {
+    /// Its id.
+    pub id: u64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// File name.
+    #[serde(default)]
+    pub file_name: String,
+}
+
+/// A category.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoCategory {
+    /// Its id.
+    pub id: u32,
+    /// Its name.
+    #[serde(default)]
+    pub name: String,
+}
+
+/// RLE counts, compressed or raw.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Counts {
+    /// pycocotools' compressed string.
+    Compressed(String),
+    /// Run lengths.
+    Raw(Vec<u32>),
+}
+
+/// A segmentation as written in the file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Segmentation {
+    /// `{"size": [h, w], "counts": ...}`.
+    Rle {
+        /// `[height, width]`.
+        size: [usize; 2],
+        /// The runs.
+        counts: Counts,
+    },
+    /// Polygons (not supported).
+    Polygons(Vec<Vec<f64>>),
+}
+
+/// An annotation or a result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoAnnotation {
+    /// Its id (results: assigned 1..n on load).
+    #[serde(default)]
+    pub id: u64,
+    /// The image.
+    pub image_id: u64,
+    /// The category.
+    pub category_id: u32,
+    /// The mask.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segmentation: Option<Segmentation>,
+    /// `[x, y, w, h]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bbox: Option<[f64; 4]>,
+    /// Area (annotations carry it; results get it on load).
+    #[serde(default)]
+    pub area: f64,
+    /// A crowd region (annotations only).
+    #[serde(default)]
+    pub iscrowd: u8,
+    /// Confidence (results only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub score: Option<f64>,
+}
+
+/// A COCO data set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoDataset {
+    /// Images.
+    pub images: Vec<CocoImage>,
+    /// Annotations.
+    pub annotations: Vec<CocoAnnotation>,
+    /// Categories.
+    pub categories: Vec<CocoCategory>,
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| Seg2dError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| Seg2dError::Format {
+        path: path.display().to_string(),
+        msg: format!("not a COCO file: {e}"),
+    })
+}
+
+impl CocoDataset {
+    /// Reads a data set.
+    pub fn load(path: impl AsRef<Path>) -> Result<CocoDataset> {
+        read_json(path.as_ref())
+    }
+}
+
+/// Reads a results list, completing it as pycocotools' `loadRes` does.
+pub fn load_results(path: impl AsRef<Path>) -> Result<Vec<CocoAnnotation>> {
+    let p = path.as_ref();
+    let mut r: Vec<CocoAnnotation> = read_json(p)?;
+    complete_results(&mut r, &p.display().to_string())?;
+    Ok(r)
+}
+
+/// Ids 1..n, `iscrowd` 0, `area` from the box when there is one (else from the mask), the box
+/// from the mask when there is none; a result without a score is refused.
+pub fn complete_results(r: &mut [CocoAnnotation], path: &str) -> Result<()> {
+    for (k, a) in r.iter_mut().enumerate() {
+        if a.score.is_none_or(|s| !s.is_finite()) {
+            return Err(Seg2dError::Format {
+                path: path.to_string(),
+                msg: format!("result {k} has no finite `score`"),
+            });
+        }
+        a.id = k as u64 + 1;
+        a.iscrowd = 0;
+        match (a.bbox, &a.segmentation) {
+            (Some(b), _) => a.area = b[2] * b[3],
+            (None, Some(_)) => {
+                let m = segmentation_mask(a, path)?;
+                a.area = m.area() as f64;
+                a.bbox = Some(m.bbox());
+            }
+            (None, None) => {
+                return Err(Seg2dError::Format {
+                    path: path.to_string(),
+                    msg: format!("result {k} has neither `bbox` nor `segmentation`"),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The annotation's mask.
+pub fn segmentation_mask(a: &CocoAnnotation, path: &str) -> Result<Mask> {
+    let fmt = |msg: String| Seg2dError::Format {
+        path: path.to_string(),
+        msg,
+    };
+    match &a.segmentation {
+        Some(Segmentation::Rle { size, counts }) => {
+            let rle = match counts {
+                Counts::Compressed(s) => Rle::from_string_form(s, size[0], size[1]),
+                Counts::Raw(c) => Ok(Rle {
+                    height: size[0],
+                    width: size[1],
+                    counts: c.clone(),
+                }),
+            }
+            .map_err(|e| fmt(format!("annotation {}: {e}", a.id)))?;
+            rle.to_mask()
+                .map_err(|e| fmt(format!("annotation {}: {e}", a.id)))
+        }
+        Some(Segmentation::Polygons(_)) => Err(fmt(format!(
+            "annotation {}: polygon segmentations are not supported yet; convert them to RLE",
+            a.id
+        ))),
+        None => Err(fmt(format!("annotation {} has no segmentation", a.id))),
+    }
+}
