@@ -40,7 +40,7 @@ fn polar(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, polar, preprocess);
+criterion_group!(benches, polar, preprocess, depth);
 criterion_main!(benches);
 
 fn preprocess(c: &mut Criterion) {
@@ -78,5 +78,38 @@ fn preprocess(c: &mut Criterion) {
             .unwrap()
         })
     });
+    g.finish();
+}
+
+fn depth(c: &mut Criterion) {
+    use binpick_seg2d::segment::{DepthSegmenter, Frame, Points, Segmenter};
+    let mut g = c.benchmark_group("seg2d");
+    g.sample_size(10);
+    for (w, h) in [(640usize, 480usize), (1920, 1080)] {
+        // 40 spheres on a floor (binpick_benches::bin_scene), as seg2d sees a cloud.
+        let scan = binpick_benches::bin_scene(w, h, 1);
+        let xyz: Vec<[f32; 3]> = scan
+            .cloud()
+            .points
+            .iter()
+            .map(|p| [p.x, p.y, p.z])
+            .collect();
+        let intensity = Image::filled(w, h, 0.0);
+        let seg = DepthSegmenter::default();
+        let frame = Frame {
+            intensity: &intensity,
+            polar: None,
+            cloud: Some(Points {
+                width: w,
+                height: h,
+                xyz: &xyz,
+            }),
+        };
+        let n = seg.segment(&frame).unwrap().len();
+        eprintln!("{w} x {h}: {n} instances");
+        g.bench_function(format!("depth_segmenter_{w}x{h}"), |b| {
+            b.iter(|| seg.segment(&frame).unwrap())
+        });
+    }
     g.finish();
 }

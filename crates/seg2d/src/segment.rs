@@ -2,9 +2,13 @@
 //! the organized cloud) in, instances (mask, box, score, class) out. Plugins are chosen by name
 //! ([`by_name`]); the network segmenters of the Mask R-CNN issue implement the same trait.
 //!
-//! Plugins here: `masks` ([`IdImage`]), instances read from an id image another tool wrote
-//! (16- or 8-bit PNG, 0 = background). The `depth` plugin (region growing on the organized
-//! cloud) is still to come.
+//! Plugins here, neither needing training:
+//! - `masks` ([`IdImage`]): instances read from an id image another tool wrote (16- or 8-bit
+//!   PNG, 0 = background);
+//! - `depth` ([`DepthSegmenter`]): region growing on the organized cloud. The dominant plane
+//!   (the bin floor) is found by seeded RANSAC and removed; neighbouring pixels join when their
+//!   depths differ by less than `max_jump` of the depth and their normals by less than
+//!   `max_normal_deg`; regions of at least `min_pixels` are instances, nearest first.
 
 use std::path::Path;
 
@@ -131,6 +135,239 @@ impl Segmenter for IdImage {
     }
 }
 
+/// Parameters of the `depth` plugin.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct DepthParams {
+    /// Neighbours join when `|z1 - z2| <= max_jump x z` (relative depth step).
+    pub max_jump: f32,
+    /// ... and their normals are within this angle, degrees.
+    pub max_normal_deg: f32,
+    /// Points within this distance of the dominant plane are floor, metres (0 keeps the floor).
+    pub floor_distance: f32,
+    /// Smaller regions are dropped.
+    pub min_pixels: usize,
+    /// RANSAC seed for the floor plane.
+    pub seed: u64,
+}
+
+impl Default for DepthParams {
+    fn default() -> Self {
+        DepthParams {
+            max_jump: 0.01,
+            max_normal_deg: 35.0,
+            floor_distance: 0.004,
+            min_pixels: 50,
+            seed: 1,
+        }
+    }
+}
+
+/// The `depth` plugin; see the module doc.
+#[derive(Debug, Clone, Default)]
+pub struct DepthSegmenter {
+    /// Its parameters.
+    pub params: DepthParams,
+}
+
+fn splitmix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn finite(p: &[f32; 3]) -> bool {
+    p.iter().all(|v| v.is_finite())
+}
+
+/// The plane (unit normal n, offset d: n·p + d = 0) with the most points within `dist`, by 256
+/// seeded RANSAC samples, or `None` with fewer than 3 valid points.
+fn dominant_plane(
+    pts: &[[f32; 3]],
+    valid: &[usize],
+    dist: f32,
+    seed: u64,
+) -> Option<([f32; 3], f32)> {
+    if valid.len() < 3 {
+        return None;
+    }
+    // Score on a fixed subsample for speed; the winner is then used on every point.
+    let step = (valid.len() / 4000).max(1);
+    let sample: Vec<usize> = valid.iter().step_by(step).copied().collect();
+    let mut best: Option<(usize, [f32; 3], f32)> = None;
+    for it in 0..256u64 {
+        let mut s = splitmix(seed ^ it.wrapping_mul(0xA24B_AED4_963E_E407));
+        let mut pick = || {
+            s = splitmix(s);
+            valid[(s % valid.len() as u64) as usize]
+        };
+        let (a, b, c) = (pts[pick()], pts[pick()], pts[pick()]);
+        let n = cross(sub(b, a), sub(c, a));
+        let len = dot(n, n).sqrt();
+        if len.is_nan() || len <= 1e-9 {
+            continue;
+        }
+        let n = [n[0] / len, n[1] / len, n[2] / len];
+        let d = -dot(n, a);
+        let k = sample
+            .iter()
+            .filter(|&&i| (dot(n, pts[i]) + d).abs() <= dist)
+            .count();
+        if best.as_ref().is_none_or(|b| k > b.0) {
+            best = Some((k, n, d));
+        }
+    }
+    best.map(|(_, n, d)| (n, d))
+}
+
+impl Segmenter for DepthSegmenter {
+    fn name(&self) -> &str {
+        "depth"
+    }
+
+    fn segment(&self, frame: &Frame<'_>) -> Result<Vec<Instance>> {
+        let p = &self.params;
+        let Some(cloud) = frame.cloud else {
+            return Err(Seg2dError::BadInput {
+                op: "depth segmenter",
+                msg: "the frame has no organized cloud; the depth segmenter needs one".into(),
+            });
+        };
+        let (w, h) = (cloud.width, cloud.height);
+        if cloud.xyz.len() != w * h || (frame.intensity.width, frame.intensity.height) != (w, h) {
+            return Err(Seg2dError::BadInput {
+                op: "depth segmenter",
+                msg: format!(
+                    "the cloud is {w} x {h} ({} points) and the image {} x {}: they must match",
+                    cloud.xyz.len(),
+                    frame.intensity.width,
+                    frame.intensity.height
+                ),
+            });
+        }
+        let ok = |v: f32| v.is_finite() && v >= 0.0;
+        if !(ok(p.max_jump) && ok(p.max_normal_deg) && ok(p.floor_distance)) {
+            return Err(Seg2dError::BadInput {
+                op: "depth segmenter",
+                msg: "max_jump, max_normal_deg and floor_distance must be finite and >= 0".into(),
+            });
+        }
+        let pts = cloud.xyz;
+        let mut keep: Vec<bool> = pts.iter().map(finite).collect();
+        if p.floor_distance > 0.0 {
+            let valid: Vec<usize> = (0..w * h).filter(|&i| keep[i]).collect();
+            if let Some((n, d)) = dominant_plane(pts, &valid, p.floor_distance, p.seed) {
+                for &i in &valid {
+                    if (dot(n, pts[i]) + d).abs() <= p.floor_distance {
+                        keep[i] = false;
+                    }
+                }
+            }
+        }
+        // Normals by central differences (one-sided at the edges), unit length or NaN.
+        let at = |x: usize, y: usize| pts[y * w + x];
+        let normal = |x: usize, y: usize| -> Option<[f32; 3]> {
+            let (l, r) = (at(x.saturating_sub(1), y), at((x + 1).min(w - 1), y));
+            let (u, d) = (at(x, y.saturating_sub(1)), at(x, (y + 1).min(h - 1)));
+            if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
+                return None;
+            }
+            let n = cross(sub(r, l), sub(d, u));
+            let len = dot(n, n).sqrt();
+            (len > 0.0).then(|| [n[0] / len, n[1] / len, n[2] / len])
+        };
+        let normals: Vec<Option<[f32; 3]>> = (0..w * h).map(|i| normal(i % w, i / w)).collect();
+        let cos_max = p.max_normal_deg.to_radians().cos();
+        let joins = |a: usize, b: usize| -> bool {
+            if !(keep[a] && keep[b]) {
+                return false;
+            }
+            let (za, zb) = (pts[a][2], pts[b][2]);
+            if (za - zb).abs() > p.max_jump * za.abs().max(zb.abs()) {
+                return false;
+            }
+            match (normals[a], normals[b]) {
+                (Some(na), Some(nb)) => dot(na, nb) >= cos_max,
+                _ => true,
+            }
+        };
+        // Union-find over 4-neighbours.
+        let mut parent: Vec<usize> = (0..w * h).collect();
+        fn find(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                for j in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)]
+                    .into_iter()
+                    .flatten()
+                {
+                    if joins(i, j) {
+                        let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                        if a != b {
+                            parent[a.max(b)] = a.min(b);
+                        }
+                    }
+                }
+            }
+        }
+        let mut regions: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+        for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            let r = find(&mut parent, i);
+            regions.entry(r).or_default().push(i);
+        }
+        let mut out: Vec<(f32, Instance)> = regions
+            .into_values()
+            .filter(|px| px.len() >= p.min_pixels.max(1))
+            .map(|px| {
+                let z = px.iter().map(|&i| pts[i][2]).sum::<f32>() / px.len() as f32;
+                let mut mask = Mask::empty(w, h);
+                for &i in &px {
+                    mask.bits[i] = true;
+                }
+                (
+                    z,
+                    Instance {
+                        bbox: mask.bbox(),
+                        mask,
+                        score: 1.0,
+                        class: 1,
+                    },
+                )
+            })
+            .collect();
+        // Nearest first (the pick candidates), ties by box position.
+        out.sort_by(|a, b| {
+            a.0.total_cmp(&b.0)
+                .then(a.1.bbox[1].total_cmp(&b.1.bbox[1]))
+                .then(a.1.bbox[0].total_cmp(&b.1.bbox[0]))
+        });
+        Ok(out.into_iter().map(|(_, i)| i).collect())
+    }
+}
+
 /// What [`by_name`] needs to build a plugin.
 #[derive(Debug, Clone, Default)]
 pub struct PluginConfig {
@@ -138,6 +375,8 @@ pub struct PluginConfig {
     pub ids: Option<std::path::PathBuf>,
     /// `masks`: the category id given to every instance (default 1).
     pub class: Option<u32>,
+    /// `depth`: its parameters.
+    pub depth: DepthParams,
 }
 
 /// The segmenter called `name` (as a cell config names it).

@@ -2,7 +2,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use binpick_seg2d::image::{Image, write_gray_png};
-use binpick_seg2d::segment::{Frame, IdImage, PluginConfig, Segmenter, by_name};
+use binpick_seg2d::mask::{Mask, iou};
+use binpick_seg2d::segment::{
+    DepthSegmenter, Frame, IdImage, PluginConfig, Points, Segmenter, by_name,
+};
 
 fn ids() -> Image {
     // 12 x 8: id 3 a 4 x 3 block at (1, 1), id 900 a column at x = 10, id 7 one pixel.
@@ -32,6 +35,7 @@ fn the_masks_plugin_reads_an_id_image_into_instances() {
         &PluginConfig {
             ids: Some(p.clone()),
             class: Some(4),
+            ..Default::default()
         },
     )
     .unwrap();
@@ -86,4 +90,139 @@ fn segmenter_errors_say_what_is_missing() {
         "{e}"
     );
     assert!(IdImage::new(Image::new(1, 1, vec![1.5]).unwrap(), 1).is_err());
+}
+
+/// A 160 x 120 pinhole view (60° across) of a floor 1 m away with spheres resting on it, two of
+/// them touching; returns the points and the id of what each pixel sees (0 floor).
+fn spheres_on_a_floor(noise: f64) -> (Vec<[f32; 3]>, Vec<u32>) {
+    let (w, h) = (160usize, 120usize);
+    let f = w as f64 / (2.0 * 30f64.to_radians().tan());
+    let spheres = [
+        ([-0.2, -0.1], 0.05),
+        ([0.05, 0.0], 0.06),
+        ([0.17, 0.0], 0.06), // touches the one before
+        ([-0.05, 0.15], 0.04),
+        ([0.25, -0.18], 0.05),
+    ];
+    let mut s = 0x2545_F491_4F6C_DD1Du64;
+    let mut pts = Vec::new();
+    let mut ids = Vec::new();
+    for v in 0..h {
+        for u in 0..w {
+            let d = [
+                (u as f64 - w as f64 / 2.0) / f,
+                (v as f64 - h as f64 / 2.0) / f,
+                1.0,
+            ];
+            let (mut t, mut id) = (1.0, 0u32);
+            for (k, (c, r)) in spheres.iter().enumerate() {
+                let c = [c[0], c[1], 1.0 - r];
+                let b = d[0] * c[0] + d[1] * c[1] + d[2] * c[2];
+                let dd = d[0] * d[0] + d[1] * d[1] + 1.0;
+                let cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] - r * r;
+                let disc = b * b - dd * cc;
+                if disc >= 0.0 {
+                    let q = (b - disc.sqrt()) / dd;
+                    if q > 0.0 && q < t {
+                        t = q;
+                        id = k as u32 + 1;
+                    }
+                }
+            }
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let e = ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * noise;
+            let t = t * (1.0 + e);
+            pts.push([(d[0] * t) as f32, (d[1] * t) as f32, t as f32]);
+            ids.push(id);
+        }
+    }
+    (pts, ids)
+}
+
+#[test]
+fn the_depth_plugin_finds_each_sphere_on_a_floor_touching_ones_apart() {
+    let (pts, ids) = spheres_on_a_floor(0.0003);
+    let (w, h) = (160, 120);
+    let intensity = Image::filled(w, h, 0.0);
+    let seg = DepthSegmenter::default();
+    let frame = Frame {
+        intensity: &intensity,
+        polar: None,
+        cloud: Some(Points {
+            width: w,
+            height: h,
+            xyz: &pts,
+        }),
+    };
+    let inst = seg.segment(&frame).unwrap();
+    let truth: Vec<Mask> = (1..=5u32)
+        .map(|k| Mask {
+            width: w,
+            height: h,
+            bits: ids.iter().map(|&i| i == k).collect(),
+        })
+        .collect();
+    assert_eq!(inst.len(), 5, "{} instances", inst.len());
+    for (k, t) in truth.iter().enumerate() {
+        let best = inst
+            .iter()
+            .map(|i| iou(&i.mask, t, false).unwrap())
+            .fold(0.0, f64::max);
+        eprintln!("sphere {}: {} px, best IoU {best:.3}", k + 1, t.area());
+        assert!(best > 0.85, "sphere {}: IoU {best}", k + 1);
+    }
+    // Nearest first: the first instance's mean depth is the smallest.
+    let depth = |m: &Mask| -> f32 {
+        let v: Vec<f32> = (0..w * h)
+            .filter(|&i| m.bits[i])
+            .map(|i| pts[i][2])
+            .collect();
+        v.iter().sum::<f32>() / v.len() as f32
+    };
+    assert!(
+        inst.windows(2)
+            .all(|p| depth(&p[0].mask) <= depth(&p[1].mask))
+    );
+    // Deterministic and 1-thread = N-thread (it is sequential, but the contract holds).
+    assert_eq!(seg.segment(&frame).unwrap(), inst);
+    // No cloud, or a cloud of another size: a clear error.
+    let e = seg
+        .segment(&Frame {
+            intensity: &intensity,
+            polar: None,
+            cloud: None,
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("needs one"), "{e}");
+    let small = Image::filled(10, 10, 0.0);
+    let e = seg
+        .segment(&Frame {
+            intensity: &small,
+            polar: None,
+            cloud: Some(Points {
+                width: w,
+                height: h,
+                xyz: &pts,
+            }),
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("must match"), "{e}");
+    // Without floor removal the floor comes out as one more, huge instance.
+    let keep_floor = DepthSegmenter {
+        params: binpick_seg2d::segment::DepthParams {
+            floor_distance: 0.0,
+            ..Default::default()
+        },
+    };
+    let with_floor = keep_floor.segment(&frame).unwrap();
+    assert_eq!(with_floor.len(), 6);
+    assert!(
+        with_floor
+            .iter()
+            .any(|i| i.mask.area() as usize > w * h / 2)
+    );
 }
