@@ -280,6 +280,29 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Segment one frame folder (intensity.png and, for the depth segmenter, an organized
+    /// cloud.pcd): writes instances.png (16-bit ids, 0 background, nearest first),
+    /// overlay.png and predictions.json (COCO results with RLE masks).
+    Segment {
+        /// masks or depth.
+        #[arg(long)]
+        segmenter: String,
+        /// The frame folder.
+        #[arg(long)]
+        frame: PathBuf,
+        /// Output folder (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// masks: the id image (default: FRAME/ids.png).
+        #[arg(long)]
+        ids: Option<PathBuf>,
+        /// COCO image id written in predictions.json.
+        #[arg(long, default_value_t = 1)]
+        image_id: u64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// COCO metrics of instance predictions (as pycocotools computes them) for masks and
     /// boxes, plus paper 1's mAP over IoU .5:.7 and .75:.9.
     EvalSeg {
@@ -1163,6 +1186,94 @@ fn run(cli: Cli) -> Result<()> {
                 eprintln!(
                     "preprocess: {} x {} ({}-bit) in {ms:.1} ms",
                     img.width, img.height, l.bit_depth
+                );
+            }
+            Ok(())
+        }
+        Cmd::Segment {
+            segmenter,
+            frame,
+            out,
+            ids,
+            image_id,
+            json,
+        } => {
+            use binpick::seg2d::{image, segment};
+            let intensity = image::read_png(frame.join("intensity.png"))?.image;
+            let cloud_path = frame.join("cloud.pcd");
+            let xyz: Option<Vec<[f32; 3]>> = if cloud_path.exists() {
+                let c = read(&cloud_path)?;
+                if !c.is_organized() {
+                    bail!(
+                        "{}: the cloud is not organized (width x height)",
+                        cloud_path.display()
+                    );
+                }
+                Some(c.cloud.points.iter().map(|p| [p.x, p.y, p.z]).collect())
+            } else {
+                None
+            };
+            let cfg = segment::PluginConfig {
+                ids: Some(ids.unwrap_or_else(|| frame.join("ids.png"))),
+                ..Default::default()
+            };
+            let seg = segment::by_name(&segmenter, &cfg)?;
+            let (w, h) = (intensity.width, intensity.height);
+            let t = Instant::now();
+            let inst = seg.segment(&segment::Frame {
+                intensity: &intensity,
+                polar: None,
+                cloud: xyz.as_deref().map(|x| segment::Points {
+                    width: w,
+                    height: h,
+                    xyz: x,
+                }),
+            })?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
+            let mut idimg = image::Image::filled(w, h, 0.0);
+            for (k, i) in inst.iter().enumerate() {
+                for (v, &b) in idimg.data.iter_mut().zip(&i.mask.bits) {
+                    if b {
+                        *v = (k + 1) as f32;
+                    }
+                }
+            }
+            image::write_gray_png(out.join("instances.png"), &idimg, 16)?;
+            // Overlay: the intensity in grey, each instance tinted by a hue of its own.
+            let max = intensity.data.iter().copied().fold(1.0f32, f32::max);
+            let mut rgb = Vec::with_capacity(w * h * 3);
+            for (k, &v) in intensity.data.iter().enumerate() {
+                let g = v / max * 255.0;
+                let id = idimg.data[k] as usize;
+                if id == 0 {
+                    rgb.extend([g as u8; 3]);
+                } else {
+                    let c = binpick::seg2d::colormap::cyclic(id as f32 * 0.618, 1.0);
+                    rgb.extend((0..3).map(|i| (0.5 * g + 0.5 * c[i] as f32) as u8));
+                }
+            }
+            image::write_rgb_png(out.join("overlay.png"), w, h, &rgb)?;
+            let preds: Vec<serde_json::Value> = inst
+                .iter()
+                .map(|i| {
+                    json!({"image_id": image_id, "category_id": i.class, "score": i.score, "bbox": i.bbox,
+                           "segmentation": {"size": [h, w], "counts": i.mask.to_rle().to_string_form()}})
+                })
+                .collect();
+            std::fs::write(
+                out.join("predictions.json"),
+                serde_json::Value::Array(preds).to_string(),
+            )
+            .with_context(|| format!("{}", out.display()))?;
+            let v = json!({"segmenter": segmenter, "instances": inst.len(), "width": w, "height": h, "compute_ms": ms});
+            if json {
+                println!("{v}");
+            } else {
+                eprintln!(
+                    "segment: {} instances in {ms:.1} ms -> {}",
+                    inst.len(),
+                    out.display()
                 );
             }
             Ok(())

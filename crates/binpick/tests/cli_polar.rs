@@ -250,3 +250,107 @@ fn eval_seg_prints_pycocotools_numbers() {
         "{err}"
     );
 }
+
+#[test]
+fn segment_with_the_depth_plugin_then_eval_seg_end_to_end() {
+    use binpick::cloud::io::{PcdEncoding, write_pcd};
+    use binpick::cloud::{Point, PointCloud};
+    use binpick::seg2d::mask::Mask;
+    // Three spheres resting on a floor 1 m away, 120 x 90, 60° across.
+    let (w, h) = (120usize, 90usize);
+    let f = w as f64 / (2.0 * 30f64.to_radians().tan());
+    let spheres = [
+        ([-0.15, -0.05], 0.06),
+        ([0.1, 0.05], 0.07),
+        ([0.0, -0.15], 0.05),
+    ];
+    let (mut pts, mut ids) = (Vec::new(), Vec::new());
+    for v in 0..h {
+        for u in 0..w {
+            let d = [
+                (u as f64 - w as f64 / 2.0) / f,
+                (v as f64 - h as f64 / 2.0) / f,
+                1.0,
+            ];
+            let (mut t, mut id) = (1.0, 0u32);
+            for (k, (c, r)) in spheres.iter().enumerate() {
+                let c = [c[0], c[1], 1.0 - r];
+                let b = d[0] * c[0] + d[1] * c[1] + d[2] * c[2];
+                let dd = d[0] * d[0] + d[1] * d[1] + 1.0;
+                let disc = b * b - dd * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] - r * r);
+                if disc >= 0.0 && (b - disc.sqrt()) / dd < t {
+                    t = (b - disc.sqrt()) / dd;
+                    id = k as u32 + 1;
+                }
+            }
+            pts.push(Point::new((d[0] * t) as f32, (d[1] * t) as f32, t as f32));
+            ids.push(id);
+        }
+    }
+    let frame = tmp("frame-000001");
+    std::fs::create_dir_all(&frame).unwrap();
+    write_pcd(
+        format!("{frame}/cloud.pcd"),
+        &PointCloud::from_points(pts),
+        PcdEncoding::Binary,
+        Some((w, h)),
+    )
+    .unwrap();
+    write_gray_png(
+        format!("{frame}/intensity.png"),
+        &Image::filled(w, h, 128.0),
+        8,
+    )
+    .unwrap();
+    let out = tmp("seg-out");
+    let v = json(&[
+        "segment",
+        "--segmenter",
+        "depth",
+        "--frame",
+        &frame,
+        "--out",
+        &out,
+        "--json",
+    ]);
+    assert_eq!(v["instances"], 3);
+    for f in ["instances.png", "overlay.png", "predictions.json"] {
+        assert!(
+            std::fs::metadata(format!("{out}/{f}")).unwrap().len() > 50,
+            "{f}"
+        );
+    }
+    // The ground truth as COCO, then eval-seg on what segment wrote.
+    let anns: Vec<serde_json::Value> = (1..=3u32)
+        .map(|k| {
+            let m = Mask { width: w, height: h, bits: ids.iter().map(|&i| i == k).collect() };
+            serde_json::json!({"id": k, "image_id": 1, "category_id": 1, "iscrowd": 0, "area": m.area() as f64,
+                "bbox": m.bbox(), "segmentation": {"size": [h, w], "counts": m.to_rle().to_string_form()}})
+        })
+        .collect();
+    let gt = serde_json::json!({"images": [{"id": 1, "width": w, "height": h}], "annotations": anns,
+        "categories": [{"id": 1, "name": "sphere"}]});
+    let gtp = tmp("gt-spheres.json");
+    std::fs::write(&gtp, gt.to_string()).unwrap();
+    let e = json(&[
+        "eval-seg",
+        "--dataset",
+        &gtp,
+        "--pred",
+        &format!("{out}/predictions.json"),
+        "--json",
+    ]);
+    assert_eq!(e["segm"]["AP50"], 1.0, "{e}");
+    assert!(e["segm"]["mAP_50_70"].as_f64().unwrap() > 0.9, "{e}");
+    // The masks plugin needs an id image.
+    let o = run(&[
+        "segment",
+        "--segmenter",
+        "masks",
+        "--frame",
+        &frame,
+        "--out",
+        &out,
+    ]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("ids.png"));
+}

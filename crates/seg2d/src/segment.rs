@@ -391,10 +391,11 @@ pub fn by_name(name: &str, cfg: &PluginConfig) -> Result<Box<dyn Segmenter>> {
             };
             Ok(Box::new(IdImage::load(p, cfg.class.unwrap_or(1))?))
         }
+        "depth" => Ok(Box::new(DepthSegmenter { params: cfg.depth })),
         other => Err(Seg2dError::BadInput {
             op: "segmenter",
             msg: format!(
-                "no segmenter `{other}`; available: masks (depth and the Mask R-CNN ones are to come)"
+                "no segmenter `{other}`; available: masks, depth (the Mask R-CNN ones are to come)"
             ),
         }),
     }

@@ -64,12 +64,16 @@ fn the_masks_plugin_reads_an_id_image_into_instances() {
 
 #[test]
 fn segmenter_errors_say_what_is_missing() {
-    let e = by_name("depth", &PluginConfig::default())
+    let e = by_name("maskrcnn", &PluginConfig::default())
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("no segmenter `depth`") && e.contains("available: masks"),
+        e.contains("no segmenter `maskrcnn`") && e.contains("available: masks, depth"),
         "{e}"
+    );
+    assert_eq!(
+        by_name("depth", &PluginConfig::default()).unwrap().name(),
+        "depth"
     );
     let e = by_name("masks", &PluginConfig::default())
         .unwrap_err()
