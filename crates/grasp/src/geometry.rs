@@ -81,44 +81,14 @@ impl Solid {
         }
     }
 
-    /// `p` (world) in the shape's frame.
-    fn local(&self, p: &Point3<f64>) -> Point3<f64> {
-        self.pose().inverse_transform_point(p)
-    }
-
-    /// Is `p` inside (or on) the shape?
+    /// Is `p` inside (or on) the shape? (One query; many go through [`Prepared`].)
     pub fn contains(&self, p: &Point3<f64>) -> bool {
-        let q = self.local(p);
-        match *self {
-            Solid::Box { half, .. } => {
-                q.x.abs() <= half.x && q.y.abs() <= half.y && q.z.abs() <= half.z
-            }
-            Solid::Cylinder {
-                radius,
-                half_height,
-                ..
-            } => q.z.abs() <= half_height && q.x * q.x + q.y * q.y <= radius * radius,
-        }
+        Prepared::new(self).contains(p)
     }
 
     /// Distance from `p` to the shape (0 inside).
     pub fn distance(&self, p: &Point3<f64>) -> f64 {
-        let q = self.local(p);
-        match *self {
-            Solid::Box { half, .. } => {
-                let d = q.coords.abs() - half;
-                d.sup(&Vector3::zeros()).norm()
-            }
-            Solid::Cylinder {
-                radius,
-                half_height,
-                ..
-            } => {
-                let radial = (q.x * q.x + q.y * q.y).sqrt() - radius;
-                let axial = q.z.abs() - half_height;
-                (radial.max(0.0).powi(2) + axial.max(0.0).powi(2)).sqrt()
-            }
-        }
+        Prepared::new(self).distance(p)
     }
 
     /// The world box that bounds it.

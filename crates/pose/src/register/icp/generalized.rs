@@ -2,9 +2,7 @@
 //! `Σ w dᵀ (C_q + R C_p Rᵀ)⁻¹ d` with `d = q - (R p + t)`, the combined covariance held fixed
 //! within the step, linearised in a small left increment `(ω, v)`: `d ≈ d₀ + [p']ₓ ω - v`.
 
-use nalgebra::{
-    Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
-};
+use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Vector6};
 
 use super::{Pair, RobustKernel};
 
@@ -39,13 +37,5 @@ pub(super) fn step(
         h += jtm * jac * w;
         g += jtm * d * w;
     }
-    let x = h.cholesky()?.solve(&(-g));
-    if !x.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let rot = UnitQuaternion::from_scaled_axis(Vector3::new(x[0], x[1], x[2]));
-    Some(Isometry3::from_parts(
-        Translation3::new(x[3], x[4], x[5]),
-        rot,
-    ))
+    super::solve_increment(h, -g)
 }

@@ -12,7 +12,9 @@ mod point_to_plane;
 mod point_to_point;
 
 use binpick_cloud::{KdTree, PointCloud};
-use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -145,6 +147,20 @@ pub struct IcpResult {
     /// `true` when, before the iteration cap, the step fell below the epsilons or fitness and
     /// RMSE stopped changing.
     pub converged: bool,
+}
+
+/// The increment `(ω, v)` solving the normal equations `h x = g` of a linearised step, as a
+/// rigid motion (rotation by the scaled axis ω, then translation v); `None` when `h` is not
+/// positive definite or the solution is not finite.
+pub(crate) fn solve_increment(h: Matrix6<f64>, g: Vector6<f64>) -> Option<Isometry3<f64>> {
+    let x = h.cholesky()?.solve(&g);
+    if !x.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some(Isometry3::from_parts(
+        Translation3::new(x[3], x[4], x[5]),
+        UnitQuaternion::from_scaled_axis(Vector3::new(x[0], x[1], x[2])),
+    ))
 }
 
 /// One correspondence: source index, target index, squared distance.

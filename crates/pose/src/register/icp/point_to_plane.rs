@@ -1,7 +1,7 @@
 //! Point-to-plane ICP step: one Gauss-Newton step on `Σ w ((R p + t - q) · n)²`, linearised in a
 //! small rotation `(α, β, γ)` (Low 2004).
 
-use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, Point3, Vector3, Vector6};
 
 use super::{Pair, RobustKernel};
 
@@ -31,13 +31,5 @@ pub(super) fn step(
         a += row * row.transpose() * w;
         b += row * (r * w);
     }
-    let x = a.cholesky()?.solve(&b);
-    if !x.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let rot = UnitQuaternion::from_scaled_axis(Vector3::new(x[0], x[1], x[2]));
-    Some(Isometry3::from_parts(
-        Translation3::new(x[3], x[4], x[5]),
-        rot,
-    ))
+    super::solve_increment(a, b)
 }
