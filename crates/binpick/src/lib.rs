@@ -16,3 +16,4 @@ pub use binpick_cloud as cloud;
 pub use binpick_grasp as grasp;
 pub use binpick_pose as pose;
 pub use binpick_seg2d as seg2d;
+pub use binpick_synth as synth;

@@ -127,6 +127,51 @@ enum Cmd {
         #[command(flatten)]
         out_opts: OutOpts,
     },
+    /// Render a data set of bins with ground truth: frames (intensity, I0..I135, raw mosaic,
+    /// organized cloud, ids, normals, gt.json), coco.json, the meshes and a ready cell.toml.
+    Synth {
+        /// A model mesh (OBJ, PLY, STL); repeat for several models (one COCO category each).
+        #[arg(long)]
+        mesh: Vec<PathBuf>,
+        /// Multiply the meshes' coordinates by this (0.001 for millimetres).
+        #[arg(long)]
+        mesh_scale: Option<f32>,
+        /// The meshes' unit (m or mm); an alternative to --mesh-scale.
+        #[arg(long, value_enum, conflicts_with = "mesh_scale")]
+        mesh_unit: Option<Unit>,
+        /// parts (the meshes, opaque), procedural (balls, cups, boxes) or transparent-spoofs
+        /// (transparent balls and cups with print-out spoofs). Default: parts with --mesh,
+        /// procedural without.
+        #[arg(long)]
+        preset: Option<String>,
+        /// Frames.
+        #[arg(long, default_value_t = 1)]
+        count: usize,
+        /// Objects dropped per frame.
+        #[arg(long, default_value_t = 8)]
+        objects: usize,
+        /// Print-out spoofs per frame (default: the preset's).
+        #[arg(long)]
+        spoofs: Option<usize>,
+        /// Seed (the same seed writes the same bytes).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Image columns.
+        #[arg(long, default_value_t = 640)]
+        width: usize,
+        /// Image rows.
+        #[arg(long, default_value_t = 480)]
+        height: usize,
+        /// No sensor noise on the images and no scanner noise, dropouts or outliers.
+        #[arg(long)]
+        no_noise: bool,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// FPFH features (PCL's definition), one row of 33 values per finite point.
     Features {
         /// Input cloud (.pcd or .ply).
@@ -736,6 +781,97 @@ fn run(cli: Cli) -> Result<()> {
                 ms,
                 json!({"valid_normals": valid}),
             );
+            Ok(())
+        }
+        Cmd::Synth {
+            mesh,
+            mesh_scale,
+            mesh_unit,
+            preset,
+            count,
+            objects,
+            spoofs,
+            seed,
+            width,
+            height,
+            no_noise,
+            out,
+            json,
+        } => {
+            use binpick::synth::{dataset, generate, model::Model};
+            let scale = match (mesh_scale, mesh_unit) {
+                (Some(s), _) => s,
+                (None, Some(Unit::Mm)) => 0.001,
+                _ => 1.0,
+            };
+            let preset = match preset {
+                Some(p) => generate::Preset::parse(&p)?,
+                None if mesh.is_empty() => generate::Preset::Procedural,
+                None => generate::Preset::Parts,
+            };
+            let mut models = Vec::new();
+            for m in &mesh {
+                let tm = io::read_mesh(m, &MeshOptions { scale })?;
+                let name: String = m
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "model".into())
+                    .chars()
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                            c
+                        } else {
+                            '_'
+                        }
+                    })
+                    .collect();
+                models.push(std::sync::Arc::new(
+                    Model::from_mesh(&name, tm).with_context(|| m.display().to_string())?,
+                ));
+            }
+            let mut cfg = generate::SynthConfig::new(preset, models)?;
+            cfg.width = width;
+            cfg.height = height;
+            cfg.objects = objects;
+            cfg.seed = seed;
+            cfg.spoofs = spoofs;
+            if no_noise {
+                cfg.render.image_noise = false;
+                cfg.render.scanner_noise = false;
+            }
+            let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            let mut bar = |done: usize, total: usize| {
+                let w = 30 * done / total.max(1);
+                let line = format!(
+                    "synth [{}{}] {done}/{total} frames",
+                    "#".repeat(w),
+                    " ".repeat(30 - w)
+                );
+                if tty {
+                    eprint!("\r{line}");
+                    if done == total {
+                        eprintln!();
+                    }
+                } else if done == total || done.is_multiple_of(10) {
+                    eprintln!("{line}");
+                }
+            };
+            let sum = dataset::write_dataset(&out, &cfg, count, &mut bar)?;
+            if json {
+                let mut v = serde_json::to_value(&sum)?;
+                v["out"] = serde_json::json!(out.display().to_string());
+                v["preset"] = serde_json::to_value(preset)?;
+                println!("{v}");
+            } else {
+                eprintln!(
+                    "synth: {} frames, {} objects, {} annotations in {} ({:.0} ms)",
+                    sum.frames,
+                    sum.objects,
+                    sum.annotations,
+                    out.display(),
+                    sum.compute_ms
+                );
+            }
             Ok(())
         }
         Cmd::SampleMesh {

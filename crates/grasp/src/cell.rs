@@ -367,6 +367,32 @@ pub struct CellFile {
     pub weights: Weights,
     /// Models by name.
     pub models: BTreeMap<String, ModelEntry>,
+    /// The camera's intrinsics (`binpick synth` writes them; the pipeline checks frames
+    /// against them).
+    #[serde(default)]
+    pub camera: Option<CameraIntrinsics>,
+    /// Pipeline settings (segmenter, registration, crop filters), read by the `binpick`
+    /// crate, which reports unknown keys.
+    #[serde(default)]
+    pub pipeline: Option<toml::Table>,
+}
+
+/// A pinhole camera (OpenCV frame), pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraIntrinsics {
+    /// Focal length, x.
+    pub fx: f64,
+    /// Focal length, y.
+    pub fy: f64,
+    /// Principal point, x.
+    pub cx: f64,
+    /// Principal point, y.
+    pub cy: f64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
 }
 
 /// A grasp in its object's frame after symmetry expansion, ready to be moved by a pose.

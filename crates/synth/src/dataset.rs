@@ -1,0 +1,431 @@
+//! The data set on disk: `coco.json`, `cell.toml`, `models/`, and `frames/NNNNNN/` with the
+//! images, the organized cloud, the id image, normals and `gt.json`.
+
+use std::path::{Path, PathBuf};
+
+use binpick_cloud::io::mesh::{TriMesh, encode_stl_binary};
+use binpick_cloud::io::pcd::{PcdEncoding, write_pcd};
+use binpick_cloud::{Point, PointCloud};
+use binpick_seg2d::image::{Image, write_gray_png};
+use binpick_seg2d::mask::Mask;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use crate::error::{Result, SynthError};
+use crate::generate::{FrameScene, ObjectTruth, SynthConfig, build_frame, pose_rows};
+use crate::render::{Rendered, render, unoccluded_pixels};
+use crate::rng::Rng;
+use crate::scene::Camera;
+
+/// The mosaic's super-pixel: row 0 = [90, 45], row 1 = [135, 0] degrees (channel indices
+/// 0..4 = 0, 45, 90, 135).
+pub const MOSAIC: [[usize; 2]; 2] = [[2, 1], [3, 0]];
+
+/// A frame's `gt.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameTruth {
+    /// The camera.
+    pub camera: Camera,
+    /// The objects (including those fully hidden: `visible_fraction` 0).
+    pub instances: Vec<ObjectTruth>,
+    /// The bin frame in the camera frame, row-major 4x4.
+    pub bin_pose: [[f64; 4]; 4],
+    /// Spoofs: the model each shows and the paper's pose (camera frame).
+    pub spoofs: Vec<serde_json::Value>,
+    /// The light and projector, camera frame.
+    pub light: [f64; 3],
+    /// The frame's seed.
+    pub seed: u64,
+}
+
+/// What a frame's files are called.
+pub fn frame_dir(root: &Path, frame: usize) -> PathBuf {
+    root.join("frames").join(format!("{frame:06}"))
+}
+
+fn clamp_img(w: usize, h: usize, v: impl Iterator<Item = f32>) -> Result<Image> {
+    Ok(Image::new(w, h, v.map(|x| x.clamp(0.0, 255.0)).collect())?)
+}
+
+fn write_normals(path: &Path, r: &Rendered) -> Result<()> {
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, 3), }}",
+        r.height, r.width
+    );
+    let total = 10 + header.len() + 1;
+    header.push_str(&" ".repeat((64 - total % 64) % 64));
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(header.len() + 10 + r.normals.len() * 12);
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for n in &r.normals {
+        for v in n {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    std::fs::write(path, bytes).map_err(|e| SynthError::io(path, e))
+}
+
+/// Renders and writes one frame; returns its truth.
+pub fn write_frame(
+    dir: &Path,
+    fs: &FrameScene,
+    cfg: &SynthConfig,
+) -> Result<(FrameTruth, Rendered)> {
+    std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
+    let opts = crate::render::RenderOptions {
+        seed: fs.seed,
+        ..cfg.render
+    };
+    let r = render(&fs.scene, &opts);
+    let (w, h) = (r.width, r.height);
+    let names = ["i0.png", "i45.png", "i90.png", "i135.png"];
+    for (c, name) in r.channels.iter().zip(names) {
+        write_gray_png(dir.join(name), &clamp_img(w, h, c.iter().copied())?, 8)?;
+    }
+    // Intensity = s0 / 2 = the mean of the four (measured, noisy) channels.
+    let intensity = (0..w * h).map(|i| 0.25 * r.channels.iter().map(|c| c[i]).sum::<f32>());
+    write_gray_png(dir.join("intensity.png"), &clamp_img(w, h, intensity)?, 8)?;
+    let raw = (0..w * h).map(|i| {
+        let (x, y) = (i % w, i / w);
+        r.channels[MOSAIC[y % 2][x % 2]][i]
+    });
+    write_gray_png(dir.join("raw.png"), &clamp_img(w, h, raw)?, 8)?;
+    let ids = Image::new(w, h, r.ids.iter().map(|&v| v as f32).collect())?;
+    write_gray_png(dir.join("instances.png"), &ids, 16)?;
+    let cloud = PointCloud::from_points(
+        r.points
+            .iter()
+            .map(|p| Point::new(p[0], p[1], p[2]))
+            .collect(),
+    );
+    write_pcd(
+        dir.join("cloud.pcd"),
+        &cloud,
+        PcdEncoding::BinaryCompressed,
+        Some((w, h)),
+    )?;
+    write_normals(&dir.join("normals.npy"), &r)?;
+    let full = unoccluded_pixels(&fs.scene);
+    let mut visible = vec![0u64; fs.objects.len() + 1];
+    for &id in &r.ids {
+        if (id as usize) < visible.len() {
+            visible[id as usize] += 1;
+        }
+    }
+    let instances = fs
+        .objects
+        .iter()
+        .map(|&(k, id, mi)| {
+            let inst = &fs.scene.instances[k];
+            let vis = visible[id as usize];
+            ObjectTruth {
+                id,
+                model: cfg.models[mi].name.clone(),
+                pose: pose_rows(&inst.pose),
+                material: inst.material.kind,
+                visible_fraction: if full[k] > 0 {
+                    (vis as f64 / full[k] as f64).min(1.0)
+                } else {
+                    0.0
+                },
+                visible_pixels: vis,
+            }
+        })
+        .collect();
+    let truth = FrameTruth {
+        camera: fs.scene.camera,
+        instances,
+        bin_pose: pose_rows(&cfg.bin_pose()),
+        spoofs: fs
+            .spoofs
+            .iter()
+            .map(|(p, m)| json!({"model": m, "pose": pose_rows(p)}))
+            .collect(),
+        light: fs.scene.light.into(),
+        seed: fs.seed,
+    };
+    let text = serde_json::to_string_pretty(&truth)
+        .map_err(|e| SynthError::param("gt.json", e.to_string()))?;
+    let gt = dir.join("gt.json");
+    std::fs::write(&gt, text).map_err(|e| SynthError::io(&gt, e))?;
+    Ok((truth, r))
+}
+
+/// A summary of a written data set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Frames written.
+    pub frames: usize,
+    /// Annotations (visible objects) in `coco.json`.
+    pub annotations: usize,
+    /// Objects that stayed in the bin, over all frames.
+    pub objects: usize,
+    /// Largest penetration between colliders at rest, metres.
+    pub max_penetration: f32,
+    /// Milliseconds spent rendering and simulating (file writing included).
+    pub compute_ms: f64,
+}
+
+/// Writes a whole data set: frames `0..count`, `coco.json`, `models/` and `cell.toml`.
+/// `progress(done, count)` is called after each frame.
+pub fn write_dataset(
+    root: &Path,
+    cfg: &SynthConfig,
+    count: usize,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Summary> {
+    cfg.validate()?;
+    if count == 0 || count > 100_000 {
+        return Err(SynthError::param(
+            "count",
+            format!("{count} frames; use 1..=100000"),
+        ));
+    }
+    let t0 = std::time::Instant::now();
+    std::fs::create_dir_all(root).map_err(|e| SynthError::io(root, e))?;
+    let mut images = Vec::new();
+    let mut annotations = Vec::new();
+    let mut objects = 0;
+    let mut max_pen = 0.0f32;
+    for f in 0..count {
+        let fs = build_frame(cfg, f)?;
+        let dir = frame_dir(root, f);
+        let (truth, r) = write_frame(&dir, &fs, cfg)?;
+        objects += truth.instances.len();
+        max_pen = max_pen.max(fs.max_penetration);
+        let image_id = (f + 1) as u64;
+        images.push(json!({
+            "id": image_id,
+            "width": r.width,
+            "height": r.height,
+            "file_name": format!("frames/{f:06}/intensity.png"),
+        }));
+        for o in &truth.instances {
+            if o.visible_pixels == 0 {
+                continue;
+            }
+            let mask = Mask {
+                width: r.width,
+                height: r.height,
+                bits: r.ids.iter().map(|&v| v == o.id).collect(),
+            };
+            let rle = mask.to_rle();
+            let cat = cfg
+                .models
+                .iter()
+                .position(|m| m.name == o.model)
+                .map_or(1, |k| k + 1);
+            annotations.push(json!({
+                "id": image_id * 1000 + o.id as u64,
+                "image_id": image_id,
+                "category_id": cat,
+                "segmentation": {"size": [r.height, r.width], "counts": rle.to_string_form()},
+                "area": mask.area() as f64,
+                "bbox": mask.bbox(),
+                "iscrowd": 0,
+                "instance_id": o.id,
+                "visible_fraction": o.visible_fraction,
+                "material": o.material,
+            }));
+        }
+        progress(f + 1, count);
+    }
+    let categories: Vec<_> = cfg
+        .models
+        .iter()
+        .enumerate()
+        .map(|(k, m)| json!({"id": k + 1, "name": m.name, "supercategory": "object"}))
+        .collect();
+    let n_ann = annotations.len();
+    let coco = json!({
+        "info": {"description": "binpick synth", "seed": cfg.seed, "preset": cfg.preset},
+        "images": images,
+        "annotations": annotations,
+        "categories": categories,
+    });
+    let p = root.join("coco.json");
+    let text =
+        serde_json::to_string(&coco).map_err(|e| SynthError::param("coco.json", e.to_string()))?;
+    std::fs::write(&p, text).map_err(|e| SynthError::io(&p, e))?;
+    write_models_and_cell(root, cfg)?;
+    Ok(Summary {
+        frames: count,
+        annotations: n_ann,
+        objects,
+        max_penetration: max_pen,
+        compute_ms: t0.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// A suction grasp in the object frame: contact point and tool rotation (z into the surface).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SuctionGrasp {
+    /// Its name.
+    pub name: String,
+    /// Contact point, object frame.
+    pub position: Vector3<f64>,
+    /// Tool frame rotation, row-major.
+    pub rotation: [[f64; 3]; 3],
+}
+
+/// Suction grasps derived from a mesh: points where the surface is flat over a patch (normals
+/// within 10 degrees across a radius of 8 % of the diameter, at least 5 mm), spread by farthest
+/// point sampling, the tool's z pointing into the surface.
+pub fn suction_grasps(mesh: &TriMesh, max: usize, seed: u64) -> Result<Vec<SuctionGrasp>> {
+    let samples = binpick_cloud::sample::sample_uniform(mesh, 1500, seed)?;
+    let normals = samples.normals.clone().unwrap_or_default();
+    // Outward normals: flip all if the mesh winds inwards.
+    let vol: f32 = mesh
+        .faces
+        .iter()
+        .map(|f| {
+            let v = |k: usize| mesh.vertices[f[k] as usize].coords;
+            v(0).dot(&v(1).cross(&v(2)))
+        })
+        .sum();
+    let sign = if vol < 0.0 { -1.0 } else { 1.0 };
+    let (lo, hi) = mesh.bounds().unwrap_or_default();
+    let diam = (hi - lo).norm();
+    let r2 = (0.08 * diam).max(0.005).powi(2);
+    let cos = 10f32.to_radians().cos();
+    let pts = &samples.points;
+    let flat: Vec<usize> = (0..pts.len())
+        .filter(|&i| {
+            let (mut near, mut good) = (0, 0);
+            for j in 0..pts.len() {
+                if (pts[j] - pts[i]).norm_squared() <= r2 {
+                    near += 1;
+                    if normals[j].dot(&normals[i]) > cos {
+                        good += 1;
+                    }
+                }
+            }
+            near >= 5 && good as f32 >= 0.9 * near as f32
+        })
+        .collect();
+    let mut chosen: Vec<usize> = Vec::new();
+    let mut rng = Rng::new(seed);
+    if let Some(&first) = flat.get(rng.below(flat.len().max(1))) {
+        chosen.push(first);
+    }
+    let mut dmin: Vec<f32> = flat
+        .iter()
+        .map(|&i| {
+            chosen
+                .first()
+                .map_or(f32::INFINITY, |&c| (pts[i] - pts[c]).norm())
+        })
+        .collect();
+    while chosen.len() < max.min(flat.len()) {
+        let (k, _) = dmin
+            .iter()
+            .enumerate()
+            .fold((0, -1.0f32), |b, (k, &d)| if d > b.1 { (k, d) } else { b });
+        let c = flat[k];
+        chosen.push(c);
+        for (d, &i) in dmin.iter_mut().zip(&flat) {
+            *d = d.min((pts[i] - pts[c]).norm());
+        }
+    }
+    Ok(chosen
+        .iter()
+        .enumerate()
+        .map(|(g, &i)| {
+            let z = (-normals[i] * sign).cast::<f64>().normalize();
+            let helper = if z.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let x = helper.cross(&z).normalize();
+            let y = z.cross(&x);
+            SuctionGrasp {
+                name: format!("suction-{g:02}"),
+                position: pts[i].coords.cast::<f64>(),
+                rotation: [[x.x, y.x, z.x], [x.y, y.y, z.y], [x.z, y.z, z.z]],
+            }
+        })
+        .collect())
+}
+
+fn arr3(v: &[f64]) -> String {
+    format!(
+        "[{}]",
+        v.iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
+}
+
+fn rot_rows(r: &[[f64; 3]; 3]) -> String {
+    format!("[{}, {}, {}]", arr3(&r[0]), arr3(&r[1]), arr3(&r[2]))
+}
+
+/// Writes `models/NAME.stl` and `cell.toml` (camera, bin, a suction gripper, the depth
+/// segmenter, and grasps derived from each mesh).
+pub fn write_models_and_cell(root: &Path, cfg: &SynthConfig) -> Result<()> {
+    let mdir = root.join("models");
+    std::fs::create_dir_all(&mdir).map_err(|e| SynthError::io(&mdir, e))?;
+    let cam = cfg.camera();
+    let bin = cfg.bin_pose();
+    let br = bin.rotation.to_rotation_matrix();
+    let brows: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| br[(i, j)]));
+    let bt = bin.translation.vector;
+    let up = br * Vector3::z();
+    // The robot's base beside the bin, level with its rim, in the bin's orientation.
+    let base = bin
+        * nalgebra::Point3::new(
+            -(cfg.bin.inner[0] as f64) / 2.0 - 0.3,
+            0.0,
+            cfg.bin.inner[2] as f64,
+        );
+    let mut s = String::new();
+    s.push_str("# Written by `binpick synth`: a ready cell for this data set's frames.\n");
+    s.push_str(
+        "# Units: metres, degrees where a key says _deg; poses are in the camera frame.\n\n",
+    );
+    s.push_str(&format!(
+        "[camera]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\nwidth = {}\nheight = {}\n\n",
+        cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height
+    ));
+    s.push_str("[pipeline]\nsegmenter = \"depth\"   # needs no training; see binpick segment --segmenter\n\n");
+    s.push_str(&format!(
+        "[bin]\ninner_size = {}\nwall_thickness = {:?}\npose = {{ position = {}, rotation = {} }}\n\n",
+        arr3(&cfg.bin.inner.map(|v| v as f64)),
+        cfg.bin.wall as f64,
+        arr3(&[bt.x, bt.y, bt.z]),
+        rot_rows(&brows)
+    ));
+    s.push_str(&format!(
+        "[robot]\nbase = {{ position = {}, rotation = {} }}\nup = {}\nworkspace_min = [-1.5, -1.5, -1.0]\nworkspace_max = [1.5, 1.5, 1.5]\npreferred_rpy_deg = [180.0, 0.0, 0.0]\n\n",
+        arr3(&[base.x, base.y, base.z]),
+        rot_rows(&brows),
+        arr3(&[up.x, up.y, up.z])
+    ));
+    s.push_str(
+        "[gripper]\ntype = \"suction\"\nradius = 0.008\nlength = 0.12\nmax_tilt_deg = 25.0\n\n",
+    );
+    s.push_str("[checks]\napproach_cone_deg = 45.0\n\n");
+    for (k, m) in cfg.models.iter().enumerate() {
+        let file = format!("{}.stl", m.name);
+        let p = mdir.join(&file);
+        std::fs::write(&p, encode_stl_binary(&m.mesh)).map_err(|e| SynthError::io(&p, e))?;
+        s.push_str(&format!("[models.{}]\nmesh = \"models/{file}\"\n", m.name));
+        for g in suction_grasps(&m.mesh, 40, cfg.seed.wrapping_add(k as u64))? {
+            s.push_str(&format!(
+                "[[models.{}.grasps]]\nname = \"{}\"\nposition = {}\nrotation = {}\n",
+                m.name,
+                g.name,
+                arr3(g.position.as_slice()),
+                rot_rows(&g.rotation)
+            ));
+        }
+        s.push('\n');
+    }
+    let p = root.join("cell.toml");
+    std::fs::write(&p, s).map_err(|e| SynthError::io(&p, e))
+}

@@ -1,0 +1,510 @@
+//! From settings to a scene: the bin on a table, a camera above it, a pile of objects dropped in,
+//! print-out spoofs, varied textures and lighting; every choice drawn from the frame's seed.
+
+use std::sync::Arc;
+
+use binpick_cloud::Point;
+use binpick_cloud::io::mesh::TriMesh;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SynthError};
+use crate::model::Model;
+use crate::pile::{BinShape, Obstacle, PileParams, drop_pile};
+use crate::render::{RenderOptions, render};
+use crate::rng::{Rng, key};
+use crate::scene::{
+    Camera, Environment, Instance, Material, MaterialKind, Role, Scene, Sprite, Texture,
+};
+
+/// A preset: which objects, materials and distractors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Opaque parts from the given meshes (plastic and metal-like).
+    Parts,
+    /// Opaque procedural balls, cups and boxes (no mesh needed).
+    Procedural,
+    /// Transparent balls and cups in clutter, with print-out spoofs and varied backgrounds
+    /// (paper 1's test sets).
+    TransparentSpoofs,
+}
+
+impl Preset {
+    /// Parses a preset name.
+    pub fn parse(s: &str) -> Result<Preset> {
+        match s {
+            "parts" => Ok(Preset::Parts),
+            "procedural" => Ok(Preset::Procedural),
+            "transparent-spoofs" => Ok(Preset::TransparentSpoofs),
+            _ => Err(SynthError::param(
+                "preset",
+                format!("`{s}`; use parts, procedural or transparent-spoofs"),
+            )),
+        }
+    }
+
+    /// The models a preset brings itself (empty for `Parts`).
+    pub fn builtin_models(self) -> Result<Vec<Arc<Model>>> {
+        Ok(match self {
+            Preset::Parts => vec![],
+            Preset::Procedural => vec![
+                Arc::new(Model::ball("ball", 0.03)?),
+                Arc::new(Model::cup("cup", 0.035, 0.09, 0.004)?),
+                Arc::new(Model::cuboid("box", [0.04, 0.025, 0.015])?),
+            ],
+            Preset::TransparentSpoofs => vec![
+                Arc::new(Model::ball("ball", 0.03)?),
+                Arc::new(Model::cup("cup", 0.035, 0.09, 0.003)?),
+            ],
+        })
+    }
+}
+
+/// Everything a data set is made from.
+#[derive(Debug, Clone)]
+pub struct SynthConfig {
+    /// Image columns.
+    pub width: usize,
+    /// Image rows.
+    pub height: usize,
+    /// Objects dropped per frame.
+    pub objects: usize,
+    /// The data set's seed (frame `k` uses a seed derived from it and `k`).
+    pub seed: u64,
+    /// The preset.
+    pub preset: Preset,
+    /// The models (for `Parts`: the meshes given; otherwise the preset's).
+    pub models: Vec<Arc<Model>>,
+    /// The bin.
+    pub bin: BinShape,
+    /// Camera height above the bin's floor, metres.
+    pub camera_height: f32,
+    /// Print-out spoofs per frame (`None`: the preset's default).
+    pub spoofs: Option<usize>,
+    /// Rendering settings (the seed is replaced per frame).
+    pub render: RenderOptions,
+    /// Physics settings.
+    pub pile: PileParams,
+}
+
+impl SynthConfig {
+    /// Defaults for a preset and models: 640 x 480, 8 objects, a 40 x 30 x 20 cm bin.
+    pub fn new(preset: Preset, models: Vec<Arc<Model>>) -> Result<SynthConfig> {
+        let models = if preset == Preset::Parts {
+            if models.is_empty() {
+                return Err(SynthError::param(
+                    "models",
+                    "the parts preset needs at least one mesh (--mesh)",
+                ));
+            }
+            models
+        } else {
+            let mut m = preset.builtin_models()?;
+            m.extend(models);
+            m
+        };
+        Ok(SynthConfig {
+            width: 640,
+            height: 480,
+            objects: 8,
+            seed: 1,
+            preset,
+            models,
+            bin: BinShape {
+                inner: [0.40, 0.30, 0.20],
+                wall: 0.01,
+            },
+            camera_height: 0.9,
+            spoofs: None,
+            render: RenderOptions::default(),
+            pile: PileParams::default(),
+        })
+    }
+
+    /// The camera: above the bin's centre looking down, the rim filling about 92 % of the image.
+    pub fn camera(&self) -> Camera {
+        let d = (self.camera_height - self.bin.inner[2] - self.bin.wall) as f64;
+        let fx = (0.46 * self.width as f64 * d
+            / (self.bin.inner[0] as f64 / 2.0 + self.bin.wall as f64))
+            .min(
+                0.46 * self.height as f64 * d
+                    / (self.bin.inner[1] as f64 / 2.0 + self.bin.wall as f64),
+            );
+        Camera {
+            fx,
+            fy: fx,
+            cx: self.width as f64 / 2.0,
+            cy: self.height as f64 / 2.0,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// The bin frame in the camera frame (bin to camera).
+    pub fn bin_pose(&self) -> Isometry3<f64> {
+        // Camera at (0, 0, H) in the bin frame, looking down: x along the bin's x, z = -bin z.
+        let cam_in_bin = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, self.camera_height as f64),
+            UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
+        );
+        cam_in_bin.inverse()
+    }
+
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<()> {
+        self.camera().validate()?;
+        if self.objects > 200 {
+            return Err(SynthError::param(
+                "objects",
+                format!("{} per frame; at most 200", self.objects),
+            ));
+        }
+        if !(self.camera_height > self.bin.inner[2] + self.bin.wall + 0.05
+            && self.camera_height < 10.0)
+        {
+            return Err(SynthError::param(
+                "camera height",
+                format!(
+                    "{} m must be at least 5 cm above the rim ({} m) and under 10 m",
+                    self.camera_height,
+                    self.bin.inner[2] + self.bin.wall
+                ),
+            ));
+        }
+        if self.models.is_empty() {
+            return Err(SynthError::param("models", "none to drop"));
+        }
+        for m in &self.models {
+            if m.diameter > self.bin.inner[0].min(self.bin.inner[1]) {
+                return Err(SynthError::BadMesh {
+                    name: m.name.clone(),
+                    msg: format!(
+                        "is {:.3} m across, larger than the bin's {:.2} x {:.2} m floor \
+                         (is it in millimetres? use --mesh-unit mm or --mesh-scale)",
+                        m.diameter, self.bin.inner[0], self.bin.inner[1]
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One object's ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectTruth {
+    /// Its id in `instances.png`.
+    pub id: u16,
+    /// The model's name.
+    pub model: String,
+    /// Model to camera, row-major 4x4.
+    pub pose: [[f64; 4]; 4],
+    /// The material.
+    pub material: MaterialKind,
+    /// Visible pixels over the pixels it would cover alone.
+    pub visible_fraction: f64,
+    /// Visible pixels.
+    pub visible_pixels: u64,
+}
+
+/// A built frame: the scene and what is known about it.
+#[derive(Debug, Clone)]
+pub struct FrameScene {
+    /// The scene.
+    pub scene: Scene,
+    /// The frame's seed.
+    pub seed: u64,
+    /// Object instances' indices in `scene.instances`, with their ids and models.
+    pub objects: Vec<(usize, u16, usize)>,
+    /// Spoof poses (camera frame) and the model each shows.
+    pub spoofs: Vec<(Isometry3<f64>, String)>,
+    /// Physics steps run.
+    pub pile_steps: usize,
+    /// Largest penetration between colliders at rest, metres.
+    pub max_penetration: f32,
+}
+
+fn rows(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
+    let m = iso.to_homogeneous();
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+}
+
+/// The pose as row-major 4x4.
+pub fn pose_rows(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
+    rows(iso)
+}
+
+fn merge(parts: &[(TriMesh, Vector3<f32>)]) -> TriMesh {
+    let mut out = TriMesh::default();
+    for (m, off) in parts {
+        let base = out.vertices.len() as u32;
+        out.vertices
+            .extend(m.vertices.iter().map(|p| Point::from(p.coords + off)));
+        out.faces
+            .extend(m.faces.iter().map(|f| f.map(|i| i + base)));
+    }
+    out
+}
+
+fn bin_mesh(b: &BinShape) -> TriMesh {
+    let [lx, ly, lz] = b.inner;
+    let w = b.wall;
+    merge(&[
+        (
+            TriMesh::cuboid(lx / 2.0 + w, ly / 2.0 + w, w / 2.0),
+            Vector3::new(0.0, 0.0, -w / 2.0),
+        ),
+        (
+            TriMesh::cuboid(w / 2.0, ly / 2.0 + w, lz / 2.0),
+            Vector3::new(lx / 2.0 + w / 2.0, 0.0, lz / 2.0),
+        ),
+        (
+            TriMesh::cuboid(w / 2.0, ly / 2.0 + w, lz / 2.0),
+            Vector3::new(-lx / 2.0 - w / 2.0, 0.0, lz / 2.0),
+        ),
+        (
+            TriMesh::cuboid(lx / 2.0, w / 2.0, lz / 2.0),
+            Vector3::new(0.0, ly / 2.0 + w / 2.0, lz / 2.0),
+        ),
+        (
+            TriMesh::cuboid(lx / 2.0, w / 2.0, lz / 2.0),
+            Vector3::new(0.0, -ly / 2.0 - w / 2.0, lz / 2.0),
+        ),
+    ])
+}
+
+fn random_texture(rng: &mut Rng) -> Texture {
+    match rng.below(5) {
+        0 => Texture::Plain,
+        1 => Texture::Noise {
+            amp: rng.range(0.2, 0.6) as f32,
+            freq: rng.range(10.0, 80.0) as f32,
+            seed: rng.next_u64(),
+        },
+        2 => Texture::Checker {
+            size: rng.range(0.02, 0.08) as f32,
+            a: rng.range(0.4, 1.0) as f32,
+            b: rng.range(0.4, 1.0) as f32,
+        },
+        3 => Texture::Stripes {
+            period: rng.range(0.01, 0.06) as f32,
+            a: rng.range(0.5, 1.0) as f32,
+            b: rng.range(0.3, 0.8) as f32,
+        },
+        _ => Texture::Noise {
+            amp: 0.8,
+            freq: rng.range(100.0, 300.0) as f32, // cloth-like grain
+            seed: rng.next_u64(),
+        },
+    }
+}
+
+/// A print-out of a model: its rendered intensity on white paper, and the paper's half size
+/// (life size).
+pub fn spoof_sprite(model: &Arc<Model>, seed: u64) -> Result<Sprite> {
+    let mut rng = Rng::new(seed);
+    let n = 96usize;
+    let f = n as f64 * 1.2;
+    let dist = 1.7 * model.diameter as f64;
+    let q = rng.quaternion();
+    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+    let (lo, hi) = model.mesh.bounds().ok_or_else(|| SynthError::BadMesh {
+        name: model.name.clone(),
+        msg: "has no vertices".into(),
+    })?;
+    let c = ((lo.coords + hi.coords) * 0.5).cast::<f64>();
+    let pose = Isometry3::from_parts(
+        Translation3::from(Vector3::new(0.0, 0.0, dist) - rot * c),
+        rot,
+    );
+    let scene = Scene {
+        camera: Camera {
+            fx: f,
+            fy: f,
+            cx: n as f64 / 2.0,
+            cy: n as f64 / 2.0,
+            width: n,
+            height: n,
+        },
+        instances: vec![Instance {
+            model: model.clone(),
+            pose,
+            material: Material::plastic(rng.range(0.4, 0.8) as f32),
+            texture: Texture::Noise {
+                amp: 0.2,
+                freq: 40.0,
+                seed: rng.next_u64(),
+            },
+            role: Role::Object(1),
+        }],
+        light: Vector3::new(0.05, -0.05, 0.0),
+        light_power: 0.85,
+        ambient: 0.2,
+        env: Environment::default(),
+    };
+    let opts = RenderOptions {
+        image_noise: false,
+        scanner_noise: false,
+        ..RenderOptions::default()
+    };
+    let r = render(&scene, &opts);
+    let g = 2.0 * opts.gain;
+    let data = r
+        .stokes
+        .iter()
+        .zip(&r.ids)
+        .map(|(s, &id)| {
+            if id == 0 {
+                0.92
+            } else {
+                (s[0] / g).clamp(0.0, 1.0)
+            }
+        })
+        .collect();
+    let half = (dist * (n as f64 / 2.0) / f) as f32;
+    Ok(Sprite {
+        width: n,
+        height: n,
+        data,
+        half: [half, half],
+    })
+}
+
+/// Builds frame `frame` of a data set.
+pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
+    cfg.validate()?;
+    let seed = key(&[cfg.seed, frame as u64]);
+    let mut rng = Rng::new(seed);
+    let camera = cfg.camera();
+    let bin_pose = cfg.bin_pose();
+    let mut instances = Vec::new();
+    // The table, under the bin.
+    let table = Arc::new(Model::cuboid("table", [1.5, 1.5, 0.01])?);
+    instances.push(Instance {
+        model: table,
+        pose: bin_pose * Isometry3::translation(0.0, 0.0, -(cfg.bin.wall as f64) - 0.01),
+        material: Material::paper(rng.range(0.25, 0.85) as f32),
+        texture: random_texture(&mut rng),
+        role: Role::Table,
+    });
+    let bin = Arc::new(Model::from_mesh("bin", bin_mesh(&cfg.bin))?);
+    instances.push(Instance {
+        model: bin,
+        pose: bin_pose,
+        material: Material::plastic(rng.range(0.2, 0.7) as f32),
+        texture: if rng.unit() < 0.5 {
+            Texture::Plain
+        } else {
+            Texture::Noise {
+                amp: 0.3,
+                freq: rng.range(20.0, 60.0) as f32,
+                seed: rng.next_u64(),
+            }
+        },
+        role: Role::Bin,
+    });
+    // Spoofs: flat print-outs on the floor.
+    let n_spoofs = cfg.spoofs.unwrap_or(match cfg.preset {
+        Preset::TransparentSpoofs => 2,
+        _ => 0,
+    });
+    let mut obstacles = Vec::new();
+    let mut spoofs = Vec::new();
+    for _ in 0..n_spoofs {
+        let m = &cfg.models[rng.below(cfg.models.len())];
+        let sprite = Arc::new(spoof_sprite(m, rng.next_u64())?);
+        let [hx, hy] = sprite.half;
+        let half = [hx, hy, 0.0005];
+        let (lx, ly) = (cfg.bin.inner[0] / 2.0 - hx, cfg.bin.inner[1] / 2.0 - hy);
+        let x = if lx > 0.0 {
+            rng.range(-lx as f64, lx as f64)
+        } else {
+            0.0
+        };
+        let y = if ly > 0.0 {
+            rng.range(-ly as f64, ly as f64)
+        } else {
+            0.0
+        };
+        let yaw = rng.range(0.0, std::f64::consts::TAU);
+        let in_bin = Isometry3::from_parts(
+            Translation3::new(x, y, 0.0005 + 0.0011 * obstacles.len() as f64),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        obstacles.push(Obstacle { half, pose: in_bin });
+        let paper = Arc::new(Model::cuboid("spoof", half)?);
+        let pose = bin_pose * in_bin;
+        spoofs.push((pose, m.name.clone()));
+        instances.push(Instance {
+            model: paper,
+            pose,
+            material: Material::paper(0.9),
+            texture: Texture::Image(sprite),
+            role: Role::Spoof,
+        });
+    }
+    // The pile.
+    let which: Vec<usize> = (0..cfg.objects)
+        .map(|_| rng.below(cfg.models.len()))
+        .collect();
+    let models: Vec<&Model> = cfg.models.iter().map(|m| m.as_ref()).collect();
+    let pile = drop_pile(
+        &models,
+        &which,
+        &cfg.bin,
+        &obstacles,
+        &cfg.pile,
+        rng.next_u64(),
+    )?;
+    let mut objects = Vec::new();
+    for (n, (k, pose)) in pile.objects.iter().enumerate() {
+        let mi = which[*k];
+        let material = match cfg.preset {
+            Preset::TransparentSpoofs => Material::transparent(),
+            _ => {
+                if rng.unit() < 0.7 {
+                    Material::plastic(rng.range(0.35, 0.85) as f32)
+                } else {
+                    Material::metal(rng.range(0.5, 0.9) as f32)
+                }
+            }
+        };
+        let texture = Texture::Noise {
+            amp: rng.range(0.05, 0.25) as f32,
+            freq: rng.range(20.0, 80.0) as f32,
+            seed: rng.next_u64(),
+        };
+        let id = (n + 1) as u16;
+        objects.push((instances.len(), id, mi));
+        instances.push(Instance {
+            model: cfg.models[mi].clone(),
+            pose: bin_pose * pose,
+            material,
+            texture,
+            role: Role::Object(id),
+        });
+    }
+    let env = Environment {
+        base: rng.range(0.15, 0.4) as f32,
+        panel: rng.range(1.0, 2.2) as f32,
+        period: rng.range(0.4, 0.9) as f32,
+        offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
+    };
+    let light = Vector3::new(rng.range(0.1, 0.2), rng.range(-0.08, 0.08), 0.0);
+    Ok(FrameScene {
+        scene: Scene {
+            camera,
+            instances,
+            light,
+            light_power: rng.range(0.7, 0.95) as f32,
+            ambient: rng.range(0.08, 0.25) as f32,
+            env,
+        },
+        seed,
+        objects,
+        spoofs,
+        pile_steps: pile.steps,
+        max_penetration: pile.max_penetration,
+    })
+}

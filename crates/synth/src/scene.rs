@@ -1,0 +1,329 @@
+//! What is rendered: a pinhole camera, instances of models with materials and textures, a
+//! point light that is also the structured-light projector, and an environment that specular
+//! surfaces reflect.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SynthError};
+use crate::model::Model;
+use crate::rng::fbm;
+
+/// A pinhole camera in OpenCV's frame (x right, y down, z forward; the camera at the origin).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    /// Focal length in pixels, x.
+    pub fx: f64,
+    /// Focal length in pixels, y.
+    pub fy: f64,
+    /// Principal point, x (pixels; pixel centres at integers + 0.5 from the image's corner).
+    pub cx: f64,
+    /// Principal point, y.
+    pub cy: f64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+}
+
+impl Camera {
+    /// Checks the intrinsics.
+    pub fn validate(&self) -> Result<()> {
+        let ok = [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .all(|v| v.is_finite())
+            && self.fx > 0.0
+            && self.fy > 0.0;
+        if !ok {
+            return Err(SynthError::param(
+                "camera",
+                format!(
+                    "fx {} fy {} must be positive and all intrinsics finite",
+                    self.fx, self.fy
+                ),
+            ));
+        }
+        if self.width < 8 || self.height < 8 || self.width > 16384 || self.height > 16384 {
+            return Err(SynthError::param(
+                "camera",
+                format!(
+                    "{} x {} pixels; use 8..=16384 in each direction",
+                    self.width, self.height
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The (unnormalised, z = 1) direction through the centre of pixel `(x, y)`.
+    pub fn ray_dir(&self, x: usize, y: usize) -> Vector3<f64> {
+        Vector3::new(
+            (x as f64 + 0.5 - self.cx) / self.fx,
+            (y as f64 + 0.5 - self.cy) / self.fy,
+            1.0,
+        )
+    }
+
+    /// Pixel coordinates of a camera-frame point (`None` behind the camera).
+    pub fn project(&self, p: &Vector3<f64>) -> Option<(f64, f64)> {
+        (p.z > 1e-9).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+    }
+}
+
+/// The kind of surface, recorded in the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MaterialKind {
+    /// Opaque, mostly diffuse plastic.
+    Plastic,
+    /// Opaque, mostly specular (metal-like): strong, polarized highlights.
+    Metal,
+    /// A transparent dielectric: the background seen through it, plus a weak reflection that is
+    /// strongly polarized.
+    Transparent,
+    /// Matte paper (a print-out spoof, or a background).
+    Paper,
+}
+
+/// Surface parameters. Radiances are relative (1 = the light's full diffuse response).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Material {
+    /// The kind.
+    pub kind: MaterialKind,
+    /// Diffuse albedo (times the texture).
+    pub albedo: f32,
+    /// Strength of the light's specular highlight.
+    pub ks: f32,
+    /// Blinn-Phong exponent of the highlight.
+    pub shininess: f32,
+    /// Strength of the environment's reflection (times Fresnel reflectance over its value at
+    /// normal incidence).
+    pub env: f32,
+    /// Refractive index (polarization and Fresnel).
+    pub ior: f32,
+}
+
+impl Material {
+    /// Plastic of this albedo.
+    pub fn plastic(albedo: f32) -> Material {
+        Material {
+            kind: MaterialKind::Plastic,
+            albedo,
+            ks: 0.15,
+            shininess: 40.0,
+            env: 0.15,
+            ior: 1.5,
+        }
+    }
+
+    /// A metal-like part: dark diffuse, strong highlights.
+    pub fn metal(albedo: f32) -> Material {
+        Material {
+            kind: MaterialKind::Metal,
+            albedo: albedo * 0.4,
+            ks: 0.8,
+            shininess: 60.0,
+            env: 1.2,
+            ior: 1.5,
+        }
+    }
+
+    /// Glass-like.
+    pub fn transparent() -> Material {
+        Material {
+            kind: MaterialKind::Transparent,
+            albedo: 0.0,
+            ks: 2.0,
+            shininess: 300.0,
+            env: 1.0,
+            ior: 1.5,
+        }
+    }
+
+    /// Matte paper.
+    pub fn paper(albedo: f32) -> Material {
+        Material {
+            kind: MaterialKind::Paper,
+            albedo,
+            ks: 0.02,
+            shininess: 10.0,
+            env: 0.03,
+            ior: 1.5,
+        }
+    }
+
+    /// Whether the scanner and the light see it as a surface.
+    pub fn is_opaque(&self) -> bool {
+        self.kind != MaterialKind::Transparent
+    }
+}
+
+/// A grey-level image mapped onto a model's local x-y plane (`[-hx, hx] x [-hy, hy]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sprite {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Values in `[0, 1]`, row-major.
+    pub data: Vec<f32>,
+    /// Half extents of the plane it covers.
+    pub half: [f32; 2],
+}
+
+/// A surface's albedo pattern.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Texture {
+    /// Uniform.
+    Plain,
+    /// Fractal noise in the model frame: `1 + amp (noise - 0.5)`, features `1/freq` m.
+    Noise {
+        /// Relative amplitude.
+        amp: f32,
+        /// Spatial frequency, 1/m.
+        freq: f32,
+        /// Seed.
+        seed: u64,
+    },
+    /// A checkerboard in the model's x-y plane: `a` and `b` times the albedo.
+    Checker {
+        /// Square size, m.
+        size: f32,
+        /// Factor on even squares.
+        a: f32,
+        /// Factor on odd squares.
+        b: f32,
+    },
+    /// Stripes across model x.
+    Stripes {
+        /// Period, m.
+        period: f32,
+        /// Factor on the first half.
+        a: f32,
+        /// Factor on the second half.
+        b: f32,
+    },
+    /// A printed image (a spoof).
+    Image(Arc<Sprite>),
+}
+
+impl Texture {
+    /// The factor at a model-frame point.
+    pub fn factor(&self, p: &Vector3<f32>) -> f32 {
+        match self {
+            Texture::Plain => 1.0,
+            Texture::Noise { amp, freq, seed } => {
+                1.0 + amp * (fbm([p.x * freq, p.y * freq, p.z * freq], *seed) - 0.5) * 2.0
+            }
+            Texture::Checker { size, a, b } => {
+                let i = (p.x / size).floor() as i64 + (p.y / size).floor() as i64;
+                if i.rem_euclid(2) == 0 { *a } else { *b }
+            }
+            Texture::Stripes { period, a, b } => {
+                if (p.x / period).rem_euclid(1.0) < 0.5 {
+                    *a
+                } else {
+                    *b
+                }
+            }
+            Texture::Image(s) => {
+                let u = (p.x / s.half[0] * 0.5 + 0.5) * s.width as f32;
+                let v = (0.5 - p.y / s.half[1] * 0.5) * s.height as f32;
+                let (x, y) = (u.floor(), v.floor());
+                if x < 0.0 || y < 0.0 || x >= s.width as f32 || y >= s.height as f32 {
+                    return 1.0;
+                }
+                s.data[y as usize * s.width + x as usize]
+            }
+        }
+    }
+}
+
+/// What an instance is, for the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// An object to pick, with its id in `instances.png` (1-based).
+    Object(u16),
+    /// The bin.
+    Bin,
+    /// The table or floor under it.
+    Table,
+    /// A print-out spoof (background in the masks).
+    Spoof,
+}
+
+/// One placed model.
+#[derive(Debug, Clone)]
+pub struct Instance {
+    /// The model.
+    pub model: Arc<Model>,
+    /// Model to camera.
+    pub pose: Isometry3<f64>,
+    /// Its surface.
+    pub material: Material,
+    /// Its albedo pattern.
+    pub texture: Texture,
+    /// What it is.
+    pub role: Role,
+}
+
+/// What specular surfaces reflect: a ceiling of bright panels above a dim room.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Environment {
+    /// Radiance between panels.
+    pub base: f32,
+    /// Radiance of a panel.
+    pub panel: f32,
+    /// Panel spacing, in tangent units of the direction (about 0.6).
+    pub period: f32,
+    /// Grid offset.
+    pub offset: [f32; 2],
+}
+
+impl Environment {
+    /// The radiance arriving from direction `d` (camera frame, unit; the camera looks along +z,
+    /// the ceiling is towards -z).
+    pub fn radiance(&self, d: &Vector3<f32>) -> f32 {
+        if d.z > -0.05 {
+            return self.base * 0.5;
+        }
+        let (a, b) = (d.x / -d.z + self.offset[0], d.y / -d.z + self.offset[1]);
+        let fa = (a / self.period).rem_euclid(1.0);
+        let fb = (b / self.period).rem_euclid(1.0);
+        if fa < 0.3 && fb < 0.45 {
+            self.panel
+        } else {
+            self.base
+        }
+    }
+}
+
+impl Default for Environment {
+    fn default() -> Self {
+        Environment {
+            base: 0.25,
+            panel: 1.6,
+            period: 0.6,
+            offset: [0.1, 0.2],
+        }
+    }
+}
+
+/// Everything a frame is rendered from.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The camera.
+    pub camera: Camera,
+    /// Instances (objects, bin, table, spoofs).
+    pub instances: Vec<Instance>,
+    /// The point light and structured-light projector, camera frame, metres.
+    pub light: Vector3<f64>,
+    /// Light strength (diffuse radiance of a white surface facing it).
+    pub light_power: f32,
+    /// Ambient radiance factor.
+    pub ambient: f32,
+    /// The reflected surroundings.
+    pub env: Environment,
+}

@@ -1,0 +1,504 @@
+//! Physics, ground truth, determinism and bad input of the synthetic bins.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use binpick_cloud::io::mesh::TriMesh;
+use binpick_synth::dataset::{FrameTruth, frame_dir, write_dataset};
+use binpick_synth::generate::{Preset, SynthConfig, build_frame};
+use binpick_synth::model::Model;
+use binpick_synth::physics::{aolp_distance, diffuse_dolp, specular_dolp};
+use binpick_synth::render::{RenderOptions, Rendered, render};
+use binpick_synth::scene::{Camera, Environment, Instance, Material, Role, Scene, Texture};
+use nalgebra::{Isometry3, Matrix4, Point3, Vector3};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("binpick-synth-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn quiet() -> RenderOptions {
+    RenderOptions {
+        image_noise: false,
+        scanner_noise: false,
+        ..RenderOptions::default()
+    }
+}
+
+fn sphere_scene(material: Material) -> Scene {
+    let ball = Arc::new(Model::ball("ball", 0.05).expect("ball"));
+    Scene {
+        camera: Camera {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 64.0,
+            cy: 64.0,
+            width: 128,
+            height: 128,
+        },
+        instances: vec![Instance {
+            model: ball,
+            pose: Isometry3::translation(0.0, 0.0, 0.4),
+            material,
+            texture: Texture::Plain,
+            role: Role::Object(1),
+        }],
+        light: Vector3::new(0.0, 0.0, 0.0),
+        light_power: 0.8,
+        ambient: 0.2,
+        env: Environment {
+            base: 0.5,
+            panel: 0.5,
+            period: 1.0,
+            offset: [0.0, 0.0],
+        },
+    }
+}
+
+/// Zenith (angle between normal and the direction to the camera) and azimuth per pixel, from
+/// the normal map and the camera.
+fn angles(r: &Rendered, cam: &Camera, i: usize) -> Option<(f64, f64)> {
+    let n = Vector3::from(r.normals[i]).cast::<f64>();
+    if !n.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let v = -cam.ray_dir(i % r.width, i / r.width).normalize();
+    Some((n.dot(&v).clamp(-1.0, 1.0).acos(), n.y.atan2(n.x)))
+}
+
+fn dolp_aolp(s: &[f32; 3]) -> (f64, f64) {
+    let (s0, s1, s2) = (s[0] as f64, s[1] as f64, s[2] as f64);
+    (
+        if s0 > 0.0 { s1.hypot(s2) / s0 } else { 0.0 },
+        (0.5 * s2.atan2(s1)).rem_euclid(std::f64::consts::PI),
+    )
+}
+
+#[test]
+fn sphere_dolp_and_aolp_follow_the_fresnel_curves() {
+    let n = 1.5;
+    // Diffuse only: DoLP on the diffuse curve, AoLP = azimuth.
+    let diffuse = Material {
+        ks: 0.0,
+        env: 0.0,
+        ..Material::plastic(0.7)
+    };
+    let sc = sphere_scene(diffuse);
+    let r = render(&sc, &quiet());
+    let mut checked = 0;
+    for i in 0..r.ids.len() {
+        if r.ids[i] != 1 {
+            continue;
+        }
+        let Some((th, az)) = angles(&r, &sc.camera, i) else {
+            continue;
+        };
+        let (rho, phi) = dolp_aolp(&r.stokes[i]);
+        assert!(
+            (rho - diffuse_dolp(th, n)).abs() < 1e-4,
+            "pixel {i}: {rho} vs {}",
+            diffuse_dolp(th, n)
+        );
+        if rho > 0.01 {
+            assert!(
+                aolp_distance(phi, az) < 1e-3,
+                "pixel {i}: AoLP {phi} vs azimuth {az}"
+            );
+        }
+        checked += 1;
+    }
+    assert!(
+        checked > 3000,
+        "the ball should cover the image's centre ({checked} px)"
+    );
+    // Specular only (the environment's reflection): the specular curve, AoLP = azimuth + 90°.
+    let specular = Material {
+        albedo: 0.0,
+        ks: 0.0,
+        env: 1.0,
+        ..Material::metal(0.0)
+    };
+    let sc = sphere_scene(specular);
+    let r = render(&sc, &quiet());
+    let mut max_rho: f64 = 0.0;
+    for i in 0..r.ids.len() {
+        let Some((th, az)) = angles(&r, &sc.camera, i).filter(|_| r.ids[i] == 1) else {
+            continue;
+        };
+        let (rho, phi) = dolp_aolp(&r.stokes[i]);
+        assert!((rho - specular_dolp(th, n)).abs() < 1e-4, "pixel {i}");
+        if rho > 0.01 {
+            let want = az + std::f64::consts::FRAC_PI_2;
+            assert!(
+                aolp_distance(phi, want) < 1e-3,
+                "pixel {i}: {phi} vs {want}"
+            );
+        }
+        max_rho = max_rho.max(rho);
+    }
+    // Brewster's angle (56.3°) lies on the sphere's silhouette band: DoLP close to 1 there.
+    assert!(max_rho > 0.98, "max DoLP {max_rho}");
+}
+
+fn frame(
+    preset: Preset,
+    models: Vec<Arc<Model>>,
+    objects: usize,
+    seed: u64,
+) -> (SynthConfig, Rendered, binpick_synth::generate::FrameScene) {
+    let mut cfg = SynthConfig::new(preset, models).expect("config");
+    cfg.width = 240;
+    cfg.height = 180;
+    cfg.objects = objects;
+    cfg.seed = seed;
+    cfg.render = quiet();
+    let fs = build_frame(&cfg, 0).expect("frame");
+    let r = render(&fs.scene, &cfg.render);
+    (cfg, r, fs)
+}
+
+#[test]
+fn no_pixel_is_more_polarized_than_its_specular_or_diffuse_curve() {
+    for preset in [Preset::Procedural, Preset::TransparentSpoofs] {
+        let (cfg, r, _) = frame(preset, vec![], 10, 3);
+        let cam = cfg.camera();
+        let mut n = 0;
+        for i in 0..r.ids.len() {
+            let Some((th, _)) = angles(&r, &cam, i) else {
+                continue;
+            };
+            let (rho, _) = dolp_aolp(&r.stokes[i]);
+            // A mix of specular and diffuse light is at most as polarized as the more polarized
+            // part: the specular curve, except at grazing angles (above about 83° for n = 1.5) where the diffuse
+            // curve overtakes it.
+            let bound = specular_dolp(th, 1.5).max(diffuse_dolp(th, 1.5));
+            assert!(rho <= bound + 1e-4, "{preset:?} pixel {i}: {rho} at {th}");
+            n += 1;
+        }
+        assert!(n > r.ids.len() / 2);
+        // And the polarizer images obey I0 + I90 = I45 + I135 (= s0).
+        for i in 0..r.ids.len() {
+            let c = |k: usize| r.channels[k][i] as f64;
+            assert!((c(0) + c(2) - c(1) - c(3)).abs() < 1e-3 * (1.0 + c(0) + c(2)));
+            assert!((c(0) + c(2) - r.stokes[i][0] as f64).abs() < 1e-3 * (1.0 + c(0) + c(2)));
+        }
+    }
+}
+
+fn point_triangle_distance(
+    p: &Vector3<f64>,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    c: &Vector3<f64>,
+) -> f64 {
+    // Ericson's closest point on a triangle.
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return (p - a).norm();
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return (p - b).norm();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return (p - (a + ab * v)).norm();
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return (p - c).norm();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return (p - (a + ac * w)).norm();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (p - (b + (c - b) * w)).norm();
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let (v, w) = (vb * denom, vc * denom);
+    (p - (a + ab * v + ac * w)).norm()
+}
+
+fn mesh_distance(m: &TriMesh, p: &Vector3<f64>) -> f64 {
+    m.faces
+        .iter()
+        .map(|f| {
+            let v = |k: usize| m.vertices[f[k] as usize].coords.cast::<f64>();
+            point_triangle_distance(p, &v(0), &v(1), &v(2))
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn fandisk() -> Arc<Model> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/meshes/fandisk.obj");
+    let m =
+        binpick_cloud::io::read_mesh(&path, &binpick_cloud::io::mesh::MeshOptions { scale: 0.02 })
+            .expect("fandisk fixture");
+    Arc::new(Model::from_mesh("fandisk", m).expect("model"))
+}
+
+/// Every valid point of instance k, moved by the inverse of its pose, lies on its mesh: exactly
+/// without scanner noise, within the noise model with it.
+#[test]
+fn cloud_points_lie_on_their_meshes() {
+    for noisy in [false, true] {
+        let mut cfg = SynthConfig::new(Preset::Parts, vec![fandisk()]).expect("config");
+        cfg.width = 200;
+        cfg.height = 150;
+        cfg.objects = 6;
+        cfg.render.scanner_noise = noisy;
+        let fs = build_frame(&cfg, 0).expect("frame");
+        let r = render(&fs.scene, &cfg.render);
+        let mut dists = Vec::new();
+        for (i, p) in r.points.iter().enumerate().step_by(3) {
+            let id = r.ids[i];
+            if id == 0 || !p[0].is_finite() {
+                continue;
+            }
+            let &(k, _, _) = fs
+                .objects
+                .iter()
+                .find(|o| o.1 == id)
+                .expect("id of an object");
+            let inst = &fs.scene.instances[k];
+            let local = inst.pose.inverse() * Point3::from(Vector3::from(*p).cast::<f64>());
+            dists.push(mesh_distance(&inst.model.mesh, &local.coords));
+        }
+        assert!(dists.len() > 200, "too few object points ({})", dists.len());
+        dists.sort_by(f64::total_cmp);
+        let q = |f: f64| dists[((dists.len() - 1) as f64 * f) as usize];
+        if noisy {
+            // sigma = 0.2 mm + 0.4 mm z^2 at ~0.7 m: about 0.4 mm; 0.2 % outliers.
+            assert!(q(0.5) < 0.0006, "median {}", q(0.5));
+            assert!(q(0.98) < 0.002, "98th percentile {}", q(0.98));
+        } else {
+            assert!(q(1.0) < 2e-5, "worst {}", q(1.0));
+        }
+    }
+}
+
+fn read_ids(path: &Path) -> (usize, usize, Vec<u16>) {
+    let l = binpick_seg2d::image::read_png(path).expect("ids png");
+    assert_eq!(l.bit_depth, 16);
+    (
+        l.image.width,
+        l.image.height,
+        l.image.data.iter().map(|&v| v as u16).collect(),
+    )
+}
+
+#[test]
+fn coco_masks_boxes_and_visible_fractions_agree_with_the_id_image() {
+    let dir = tmp("coco");
+    let mut cfg = SynthConfig::new(Preset::Procedural, vec![]).expect("config");
+    cfg.width = 200;
+    cfg.height = 150;
+    cfg.objects = 12;
+    let sum = write_dataset(&dir, &cfg, 2, &mut |_, _| {}).expect("dataset");
+    let coco = binpick_seg2d::coco::CocoDataset::load(dir.join("coco.json")).expect("coco loads");
+    assert_eq!(coco.images.len(), 2);
+    assert_eq!(coco.annotations.len(), sum.annotations);
+    assert_eq!(coco.categories.len(), 3);
+    let raw: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("coco.json")).expect("read"))
+            .expect("json");
+    for (f, img) in coco.images.iter().enumerate() {
+        let fd = frame_dir(&dir, f);
+        let (w, h, ids) = read_ids(&fd.join("instances.png"));
+        assert_eq!((w, h), (img.width, img.height));
+        let gt: FrameTruth =
+            serde_json::from_str(&std::fs::read_to_string(fd.join("gt.json")).expect("gt"))
+                .expect("gt json");
+        let anns: Vec<(usize, &binpick_seg2d::coco::CocoAnnotation)> = coco
+            .annotations
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| a.image_id == img.id)
+            .collect();
+        let mut covered = 0u64;
+        for (j, a) in &anns {
+            let id = raw["annotations"][*j]["instance_id"]
+                .as_u64()
+                .expect("instance_id") as u16;
+            let mask = binpick_seg2d::coco::segmentation_mask(a, "coco.json").expect("mask");
+            let want: Vec<bool> = ids.iter().map(|&v| v == id).collect();
+            assert_eq!(mask.bits, want, "mask of instance {id}");
+            assert_eq!(a.bbox, Some(mask.bbox()));
+            assert_eq!(a.area, mask.area() as f64);
+            let o = gt.instances.iter().find(|o| o.id == id).expect("in gt");
+            assert_eq!(o.visible_pixels, mask.area());
+            assert!(o.visible_fraction > 0.0 && o.visible_fraction <= 1.0);
+            covered += mask.area();
+        }
+        assert_eq!(covered, ids.iter().filter(|&&v| v != 0).count() as u64);
+        // Hidden objects have no annotation, visible ones one each.
+        let visible = gt.instances.iter().filter(|o| o.visible_pixels > 0).count();
+        assert_eq!(anns.len(), visible);
+        // Poses are rigid.
+        for o in &gt.instances {
+            let m = Matrix4::from_fn(|i, j| o.pose[i][j]);
+            let r = m.fixed_view::<3, 3>(0, 0);
+            assert!((r.transpose() * r - nalgebra::Matrix3::identity()).norm() < 1e-6);
+        }
+    }
+    // The cell is written with a mesh per model.
+    let cell = std::fs::read_to_string(dir.join("cell.toml")).expect("cell");
+    assert!(cell.contains("[models.ball]") && cell.contains("suction-00"));
+    assert!(dir.join("models/cup.stl").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn all_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let mut es: Vec<_> = std::fs::read_dir(&d)
+            .expect("dir")
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        es.sort();
+        for p in es {
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).expect("prefix").display().to_string();
+                out.push((rel, std::fs::read(&p).expect("file")));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn same_seed_same_bytes_on_one_or_many_threads_and_other_seeds_differ() {
+    let mut cfg = SynthConfig::new(Preset::TransparentSpoofs, vec![]).expect("config");
+    cfg.width = 160;
+    cfg.height = 120;
+    cfg.objects = 6;
+    let write = |dir: &Path, cfg: &SynthConfig, threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| write_dataset(dir, cfg, 1, &mut |_, _| {}))
+            .expect("dataset");
+        all_bytes(dir)
+    };
+    let (a, b, c) = (tmp("det-a"), tmp("det-b"), tmp("det-c"));
+    let one = write(&a, &cfg, 1);
+    let three = write(&b, &cfg, 3);
+    assert_eq!(one.len(), three.len());
+    for (x, y) in one.iter().zip(&three) {
+        assert_eq!(x.0, y.0);
+        assert!(x.1 == y.1, "{} differs between 1 and 3 threads", x.0);
+    }
+    cfg.seed = 2;
+    let other = write(&c, &cfg, 2);
+    let gt = |v: &[(String, Vec<u8>)]| {
+        v.iter()
+            .find(|(n, _)| n.ends_with("gt.json"))
+            .map(|(_, b)| b.clone())
+            .expect("gt.json")
+    };
+    assert_ne!(
+        gt(&one),
+        gt(&other),
+        "another seed should give another pile"
+    );
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn piled_balls_rest_in_contact_without_interpenetrating() {
+    let ball = Arc::new(Model::ball("ball", 0.03).expect("ball"));
+    let r = 0.03f64;
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![ball]).expect("config");
+    cfg.objects = 25;
+    cfg.width = 64;
+    cfg.height = 48;
+    let fs = build_frame(&cfg, 0).expect("frame");
+    assert!(
+        fs.max_penetration < 0.001,
+        "penetration {}",
+        fs.max_penetration
+    );
+    let centres: Vec<Vector3<f64>> = fs
+        .objects
+        .iter()
+        .map(|&(k, _, _)| fs.scene.instances[k].pose.translation.vector)
+        .collect();
+    assert!(
+        centres.len() >= 23,
+        "{} of 25 stayed in the bin",
+        centres.len()
+    );
+    let bin_from_cam = cfg.bin_pose().inverse();
+    let mut touching = 0;
+    for (i, a) in centres.iter().enumerate() {
+        let mut nearest = f64::INFINITY;
+        for (j, b) in centres.iter().enumerate() {
+            if i != j {
+                let d = (a - b).norm();
+                assert!(
+                    d > 2.0 * r - 0.002,
+                    "balls {i} and {j} overlap: centres {d:.4} m apart"
+                );
+                nearest = nearest.min(d);
+            }
+        }
+        let z = (bin_from_cam * Point3::from(*a)).z;
+        // Resting: on the floor (z = r) or on another ball.
+        if (z - r).abs() < 0.003 || nearest < 2.0 * r + 0.003 {
+            touching += 1;
+        }
+    }
+    assert_eq!(
+        touching,
+        centres.len(),
+        "every ball rests on the floor or on another ball"
+    );
+}
+
+#[test]
+fn bad_settings_are_refused_with_a_reason() {
+    let mut cfg = SynthConfig::new(Preset::Procedural, vec![]).expect("config");
+    cfg.width = 4;
+    assert!(build_frame(&cfg, 0).is_err());
+    cfg.width = 64;
+    cfg.objects = 10_000;
+    let e = build_frame(&cfg, 0).map(|_| ()).map_err(|e| e.to_string());
+    assert!(
+        e.as_ref().is_err_and(|m| m.contains("at most 200")),
+        "{e:?}"
+    );
+    cfg.objects = 3;
+    cfg.camera_height = 0.1;
+    assert!(build_frame(&cfg, 0).is_err());
+    // A mesh in millimetres read as metres is too big for the bin.
+    let big = Arc::new(Model::cuboid("big", [5.0, 5.0, 5.0]).expect("box"));
+    let cfg = SynthConfig::new(Preset::Parts, vec![big]).expect("config");
+    let e = build_frame(&cfg, 0).map(|_| ()).map_err(|e| e.to_string());
+    assert!(
+        e.as_ref().is_err_and(|m| m.contains("millimetres")),
+        "{e:?}"
+    );
+    assert!(SynthConfig::new(Preset::Parts, vec![]).is_err());
+    assert!(Preset::parse("glass").is_err());
+    let dir = tmp("count0");
+    let cfg = SynthConfig::new(Preset::Procedural, vec![]).expect("config");
+    assert!(write_dataset(&dir, &cfg, 0, &mut |_, _| {}).is_err());
+}
