@@ -16,3 +16,7 @@ echo "voxel 3 mm:  $($B voxel "$OUT/near.pcd" "$OUT/voxel.pcd" --leaf 0.003 --js
 echo "sor 50/1.0:  $($B sor "$OUT/voxel.pcd" "$OUT/clean.pcd" --k 50 --std 1.0 --json)"
 echo "normals k30: $($B normals "$OUT/clean.pcd" "$OUT/clean_normals.ply" --k 30 --json)"
 echo "wrote $OUT/clean_normals.ply"
+# The whole pick on a bundled rendered frame (8 fandisk parts; fixtures/synth/make.sh).
+echo "pick:"
+$B pick --cell fixtures/synth/fandisk/cell.toml --frame fixtures/synth/fandisk/frames/000000 --out "$OUT/pick"
+echo "wrote $OUT/pick/overlay.png, aligned.ply, result.json"

@@ -12,6 +12,8 @@
 //! # Ok::<(), binpick::cloud::CloudError>(())
 //! ```
 
+pub mod pipeline;
+
 pub use binpick_cloud as cloud;
 pub use binpick_grasp as grasp;
 pub use binpick_pose as pose;

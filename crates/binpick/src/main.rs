@@ -172,6 +172,25 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The whole pick on one frame: segment, choose the closest instance, crop, filter,
+    /// register, plan grasps. Prints the chosen instance, pose, grasp and stage timings.
+    Pick {
+        /// The cell (TOML; `binpick synth` writes one), with its models' meshes.
+        #[arg(long)]
+        cell: PathBuf,
+        /// The frame folder (intensity.png, cloud.pcd; instances.png for the masks segmenter).
+        #[arg(long)]
+        frame: PathBuf,
+        /// Also write overlay.png, aligned.ply and result.json here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override the cell's segmenter (depth or masks).
+        #[arg(long)]
+        segmenter: Option<String>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// FPFH features (PCL's definition), one row of 33 values per finite point.
     Features {
         /// Input cloud (.pcd or .ply).
@@ -781,6 +800,81 @@ fn run(cli: Cli) -> Result<()> {
                 ms,
                 json!({"valid_normals": valid}),
             );
+            Ok(())
+        }
+        Cmd::Pick {
+            cell,
+            frame,
+            out,
+            segmenter,
+            json,
+        } => {
+            use binpick::pipeline::{Frame, Pipeline, aligned_cloud};
+            let mut c = binpick::grasp::Cell::load(&cell)?;
+            if let Some(sg) = segmenter {
+                let t = c.file.pipeline.get_or_insert_with(Default::default);
+                t.insert("segmenter".into(), toml::Value::String(sg));
+            }
+            let p = Pipeline::from_cell(&c)?;
+            let f = Frame::load(&frame)?;
+            let r = p.pick(&f)?;
+            if let Some(dir) = &out {
+                std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
+                write_overlay(&dir.join("overlay.png"), &f, &r, &c)?;
+                let posed = r.transform.zip(r.model.as_ref()).and_then(|(pose, m)| {
+                    p.models.iter().find(|x| &x.name == m).map(|pm| (pose, pm))
+                });
+                if let Some((pose, pm)) = posed {
+                    write(
+                        &dir.join("aligned.ply"),
+                        &aligned_cloud(&f, pm, &pose),
+                        None,
+                        None,
+                    )?;
+                }
+                std::fs::write(dir.join("result.json"), serde_json::to_string_pretty(&r)?)
+                    .with_context(|| dir.display().to_string())?;
+            }
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                match (&r.instance_id, &r.grasp) {
+                    (Some(id), Some(g)) => {
+                        let t = r
+                            .pose
+                            .map(|m| [m[0][3], m[1][3], m[2][3]])
+                            .unwrap_or_default();
+                        println!(
+                            "pick: instance {id} ({}) at [{:.3}, {:.3}, {:.3}] m, fitness {:.3}, grasp {} cost {:.3}",
+                            r.model.as_deref().unwrap_or("?"),
+                            t[0],
+                            t[1],
+                            t[2],
+                            r.fitness.unwrap_or(0.0),
+                            g.name,
+                            g.cost
+                        );
+                    }
+                    _ => println!("pick: {}", r.status),
+                }
+                for a in &r.attempts {
+                    println!(
+                        "  instance {} at {:.3} m: {}",
+                        a.instance_id, a.depth, a.outcome
+                    );
+                }
+                let st: Vec<String> = r
+                    .stages_ms
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.1}"))
+                    .collect();
+                println!(
+                    "  {} instances; ms: {}; total {:.1}",
+                    r.instances,
+                    st.join(", "),
+                    r.compute_ms
+                );
+            }
             Ok(())
         }
         Cmd::Synth {
@@ -1510,4 +1604,85 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The overlay: the intensity image with every mask tinted, the chosen instance in green, and the
+/// grasp's contact point and approach drawn in red.
+fn write_overlay(
+    path: &std::path::Path,
+    f: &binpick::pipeline::Frame,
+    r: &binpick::pipeline::PickResult,
+    cell: &binpick::grasp::Cell,
+) -> Result<()> {
+    let (w, h) = (f.intensity.width, f.intensity.height);
+    let mut rgb: Vec<u8> = f
+        .intensity
+        .data
+        .iter()
+        .flat_map(|&v| {
+            let g = v.clamp(0.0, 255.0) as u8;
+            [g, g, g]
+        })
+        .collect();
+    for (k, m) in r.masks.iter().enumerate() {
+        let chosen = r.instance_id == Some((k + 1) as u32);
+        let col = if chosen {
+            [40u8, 220, 40]
+        } else {
+            [
+                (60 + 53 * k % 190) as u8,
+                (90 + 97 * k % 160) as u8,
+                (200 - 31 * k % 150) as u8,
+            ]
+        };
+        for (i, &b) in m.iter().enumerate() {
+            if b {
+                for c in 0..3 {
+                    let v = rgb[3 * i + c] as u16;
+                    rgb[3 * i + c] = ((v + 2 * col[c] as u16) / 3) as u8;
+                }
+            }
+        }
+    }
+    if let (Some(g), Some(cam)) = (&r.grasp, &cell.file.camera) {
+        let proj = |p: [f64; 3]| -> Option<(i64, i64)> {
+            (p[2] > 1e-6).then(|| {
+                (
+                    (cam.fx * p[0] / p[2] + cam.cx) as i64,
+                    (cam.fy * p[1] / p[2] + cam.cy) as i64,
+                )
+            })
+        };
+        let o = [g.pose[0][3], g.pose[1][3], g.pose[2][3]];
+        let back = [
+            o[0] - 0.05 * g.pose[0][2],
+            o[1] - 0.05 * g.pose[1][2],
+            o[2] - 0.05 * g.pose[2][2],
+        ];
+        let mut dot = |x: i64, y: i64| {
+            if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                let i = 3 * (y as usize * w + x as usize);
+                rgb[i..i + 3].copy_from_slice(&[255, 30, 30]);
+            }
+        };
+        if let (Some(a), Some(b)) = (proj(o), proj(back)) {
+            let n = (a.0 - b.0).abs().max((a.1 - b.1).abs()).max(1);
+            for t in 0..=n {
+                let x = b.0 + (a.0 - b.0) * t / n;
+                let y = b.1 + (a.1 - b.1) * t / n;
+                for d in -1..=1 {
+                    dot(x + d, y);
+                    dot(x, y + d);
+                }
+            }
+            for d in -6..=6 {
+                for e in -1..=1 {
+                    dot(a.0 + d, a.1 + e);
+                    dot(a.0 + e, a.1 + d);
+                }
+            }
+        }
+    }
+    binpick::seg2d::image::write_rgb_png(path, w, h, &rgb)?;
+    Ok(())
 }

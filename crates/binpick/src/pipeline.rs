@@ -1,0 +1,626 @@
+//! The whole pick: segment, choose the closest instance, crop, filter, register, plan grasps.
+//!
+//! [`Pipeline::from_cell`] reads the models' meshes and precomputes their features once;
+//! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. When the closest instance
+//! fails (too few points, a poor registration, no feasible grasp) the next closest is tried, up
+//! to `max_attempts`. An empty bin is a result (`instance_id: None`), not an error.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use binpick_cloud::filter::{StatisticalOutlier, statistical_outlier};
+use binpick_cloud::instance::{
+    ClosestInstance, InstanceImage, crop_instance, instance_depths, rank_by_depth,
+};
+use binpick_cloud::io::mesh::{MeshOptions, TriMesh};
+use binpick_cloud::sample::{MeshSampling, SampleMethod, sample_mesh};
+use binpick_cloud::{OrganizedCloud, Point, PointCloud};
+use binpick_grasp::{Candidate, Cell, Planner, non_maximum_suppression, target_mask};
+use binpick_pose::model::{Model, ModelParams};
+use binpick_pose::register::icp::IcpMethod;
+use binpick_pose::register::pipeline::{RegisterParams, register_model};
+use binpick_seg2d::image::{Image, read_png};
+use binpick_seg2d::segment::{self, PluginConfig, Segmenter};
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+/// What can go wrong building or running the pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The cell's `[pipeline]` table is wrong.
+    #[error("{path}: [pipeline]: {msg}")]
+    Settings {
+        /// The cell file.
+        path: String,
+        /// What is wrong.
+        msg: String,
+    },
+    /// A frame's files are missing or do not fit together.
+    #[error("frame {}: {msg}", dir.display())]
+    Frame {
+        /// The frame folder.
+        dir: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+    /// From the cloud crate.
+    #[error(transparent)]
+    Cloud(#[from] binpick_cloud::CloudError),
+    /// From the pose crate.
+    #[error(transparent)]
+    Pose(#[from] binpick_pose::PoseError),
+    /// From the grasp crate.
+    #[error(transparent)]
+    Grasp(#[from] binpick_grasp::GraspError),
+    /// From seg2d.
+    #[error(transparent)]
+    Seg2d(#[from] binpick_seg2d::Seg2dError),
+}
+
+type Result<T> = std::result::Result<T, PipelineError>;
+
+/// The `[pipeline]` table of a cell (all optional).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineSettings {
+    /// The segmenter plugin (`depth`, or `masks` to read each frame's `instances.png`).
+    pub segmenter: String,
+    /// Registration voxel, metres; 0 picks the model's diameter / 25.
+    pub voxel: f32,
+    /// RANSAC seed.
+    pub seed: u64,
+    /// Registrations below this fitness are rejected (the next instance is tried).
+    pub min_fitness: f64,
+    /// Instances tried before giving up.
+    pub max_attempts: usize,
+    /// Crops with fewer points are skipped.
+    pub min_points: usize,
+    /// Statistical outlier removal on the crop: neighbours (0 = off).
+    pub sor_k: usize,
+    /// ... and the standard-deviation multiplier.
+    pub sor_std: f32,
+    /// Half-size of the depth window at the box centre that ranks instances (paper 2: 8).
+    pub window_radius: usize,
+    /// Points sampled from each model's mesh.
+    pub model_points: usize,
+    /// Alternatives listed besides the chosen grasp.
+    pub alternatives: usize,
+}
+
+impl Default for PipelineSettings {
+    fn default() -> Self {
+        PipelineSettings {
+            segmenter: "depth".into(),
+            voxel: 0.0,
+            seed: 1,
+            min_fitness: 0.3,
+            max_attempts: 3,
+            min_points: 60,
+            sor_k: 20,
+            sor_std: 2.0,
+            window_radius: 8,
+            model_points: 20_000,
+            alternatives: 4,
+        }
+    }
+}
+
+/// One frame: the intensity image and the organized cloud, of the same size.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Intensity (or the mean of I0..I135).
+    pub intensity: Image,
+    /// The scanner's organized cloud, camera frame.
+    pub cloud: OrganizedCloud,
+    /// `instances.png` when the folder has one (the `masks` segmenter reads it).
+    pub ids: Option<PathBuf>,
+}
+
+impl Frame {
+    /// Reads `intensity.png` and `cloud.pcd` from a frame folder (the layout `binpick synth`
+    /// writes).
+    pub fn load(dir: impl AsRef<Path>) -> Result<Frame> {
+        let dir = dir.as_ref();
+        let bad = |msg: String| PipelineError::Frame {
+            dir: dir.to_path_buf(),
+            msg,
+        };
+        let ip = dir.join("intensity.png");
+        if !ip.exists() {
+            return Err(bad("has no intensity.png".into()));
+        }
+        let intensity = read_png(&ip)?.image;
+        let cp = dir.join("cloud.pcd");
+        if !cp.exists() {
+            return Err(bad("has no cloud.pcd".into()));
+        }
+        let loaded = binpick_cloud::io::read_cloud(&cp)?;
+        if !loaded.is_organized() {
+            return Err(bad("cloud.pcd is not organized (width x height)".into()));
+        }
+        let cloud = loaded.into_organized()?;
+        if (cloud.width(), cloud.height()) != (intensity.width, intensity.height) {
+            return Err(bad(format!(
+                "intensity.png is {}x{} but cloud.pcd is {}x{}",
+                intensity.width,
+                intensity.height,
+                cloud.width(),
+                cloud.height()
+            )));
+        }
+        let ids = dir.join("instances.png");
+        Ok(Frame {
+            intensity,
+            cloud,
+            ids: ids.exists().then_some(ids),
+        })
+    }
+}
+
+/// A model ready to register.
+#[derive(Debug, Clone)]
+pub struct PreparedModel {
+    /// Its name in the cell.
+    pub name: String,
+    /// Features, precomputed.
+    pub model: Model,
+    /// Points sampled from the mesh (model frame), to tell the target's scene points.
+    pub points: Vec<Point>,
+    /// Bounding-box diagonal, metres.
+    pub diameter: f64,
+    /// The registration voxel used.
+    pub voxel: f32,
+}
+
+/// Why an instance was not picked.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Attempt {
+    /// The instance (1-based, in segmenter order).
+    pub instance_id: u32,
+    /// Mean depth of its centre window, metres.
+    pub depth: f32,
+    /// What happened.
+    pub outcome: String,
+}
+
+/// The pick.
+#[derive(Debug, Clone, Serialize)]
+pub struct PickResult {
+    /// The chosen instance, `None` when nothing can be picked.
+    pub instance_id: Option<u32>,
+    /// Its model.
+    pub model: Option<String>,
+    /// Model to camera (row-major 4x4).
+    pub pose: Option<[[f64; 4]; 4]>,
+    /// Registration fitness and RMSE.
+    pub fitness: Option<f64>,
+    /// ... RMSE, metres.
+    pub inlier_rmse: Option<f64>,
+    /// The chosen grasp.
+    pub grasp: Option<GraspOut>,
+    /// The next best (feasible first), after suppression.
+    pub alternatives: Vec<GraspOut>,
+    /// Instances found.
+    pub instances: usize,
+    /// Every instance tried, in order.
+    pub attempts: Vec<Attempt>,
+    /// Milliseconds per stage.
+    pub stages_ms: BTreeMap<String, f64>,
+    /// Total milliseconds of library work.
+    pub compute_ms: f64,
+    /// "picked" or why nothing was.
+    pub status: String,
+    /// The instances' masks (not serialised).
+    #[serde(skip)]
+    pub masks: Vec<Vec<bool>>,
+    /// The pose as an isometry (not serialised).
+    #[serde(skip)]
+    pub transform: Option<Isometry3<f64>>,
+}
+
+/// A grasp in the result.
+#[derive(Debug, Clone, Serialize)]
+pub struct GraspOut {
+    /// Its name.
+    pub name: String,
+    /// Tool frame in the camera frame, row-major 4x4.
+    pub pose: [[f64; 4]; 4],
+    /// Weighted cost.
+    pub cost: f64,
+    /// The cost's terms.
+    pub terms: binpick_grasp::Terms,
+    /// Feasible?
+    pub feasible: bool,
+    /// Failed checks.
+    pub reasons: Vec<String>,
+}
+
+fn rows(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
+    let m = iso.to_homogeneous();
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+}
+
+impl From<&Candidate> for GraspOut {
+    fn from(c: &Candidate) -> GraspOut {
+        GraspOut {
+            name: c.name.clone(),
+            pose: rows(&c.pose),
+            cost: c.cost,
+            terms: c.terms,
+            feasible: c.feasible,
+            reasons: c.reasons.clone(),
+        }
+    }
+}
+
+/// The pipeline, built once per cell.
+#[derive(Debug)]
+pub struct Pipeline {
+    /// The cell.
+    pub cell: Cell,
+    /// Its settings.
+    pub settings: PipelineSettings,
+    /// The models.
+    pub models: Vec<PreparedModel>,
+    segmenter_name: String,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl Pipeline {
+    /// Reads the models' meshes (relative to the cell file) and precomputes their features.
+    pub fn from_cell(cell: &Cell) -> Result<Pipeline> {
+        let settings: PipelineSettings = match &cell.file.pipeline {
+            None => PipelineSettings::default(),
+            Some(t) => toml::Value::Table(t.clone())
+                .try_into()
+                .map_err(|e: toml::de::Error| PipelineError::Settings {
+                    path: cell.path.clone(),
+                    msg: e.to_string(),
+                })?,
+        };
+        let bad = |msg: String| PipelineError::Settings {
+            path: cell.path.clone(),
+            msg,
+        };
+        if settings.max_attempts == 0 || !(0.0..=1.0).contains(&settings.min_fitness) {
+            return Err(bad(format!(
+                "max_attempts {} must be at least 1 and min_fitness {} in [0, 1]",
+                settings.max_attempts, settings.min_fitness
+            )));
+        }
+        if !(settings.voxel.is_finite() && settings.voxel >= 0.0) {
+            return Err(bad(format!(
+                "voxel {} must be 0 (auto) or positive",
+                settings.voxel
+            )));
+        }
+        // Check the segmenter's name now, not at the first frame.
+        segment::by_name(
+            &settings.segmenter,
+            &PluginConfig {
+                ids: Some(PathBuf::from("instances.png")),
+                ..Default::default()
+            },
+        )?;
+        let dir = Path::new(&cell.path).parent().unwrap_or(Path::new("."));
+        let mut models = Vec::new();
+        for (name, entry) in &cell.file.models {
+            let Some(mesh) = &entry.mesh else {
+                return Err(bad(format!(
+                    "model `{name}` names no mesh; the pipeline needs one"
+                )));
+            };
+            let m: TriMesh = binpick_cloud::io::read_mesh(
+                dir.join(mesh),
+                &MeshOptions {
+                    scale: entry.mesh_scale,
+                },
+            )?;
+            let (lo, hi) = m
+                .bounds()
+                .ok_or_else(|| bad(format!("model `{name}`: the mesh has no vertices")))?;
+            let diameter = (hi - lo).norm() as f64;
+            let voxel = if settings.voxel > 0.0 {
+                settings.voxel
+            } else {
+                (diameter / 25.0) as f32
+            };
+            let samples = sample_mesh(
+                &m,
+                &MeshSampling {
+                    points: settings.model_points,
+                    method: SampleMethod::Uniform,
+                    seed: settings.seed,
+                    ..Default::default()
+                },
+            )?;
+            let model = Model::from_cloud(
+                &samples,
+                &ModelParams {
+                    voxel,
+                    ..Default::default()
+                },
+            )?;
+            models.push(PreparedModel {
+                name: name.clone(),
+                model,
+                points: samples.points,
+                diameter,
+                voxel,
+            });
+        }
+        if models.is_empty() {
+            return Err(bad("the cell has no models".into()));
+        }
+        Ok(Pipeline {
+            cell: cell.clone(),
+            segmenter_name: settings.segmenter.clone(),
+            settings,
+            models,
+        })
+    }
+
+    fn segmenter(&self, frame: &Frame) -> Result<Box<dyn Segmenter>> {
+        Ok(segment::by_name(
+            &self.segmenter_name,
+            &PluginConfig {
+                ids: frame.ids.clone(),
+                ..Default::default()
+            },
+        )?)
+    }
+
+    /// One frame to one pick.
+    pub fn pick(&self, frame: &Frame) -> Result<PickResult> {
+        let t0 = Instant::now();
+        let s = &self.settings;
+        let mut stages: BTreeMap<String, f64> = BTreeMap::new();
+        let (w, h) = (frame.cloud.width(), frame.cloud.height());
+        if let Some(c) = self
+            .cell
+            .file
+            .camera
+            .filter(|c| (c.width, c.height) != (w, h))
+        {
+            {
+                return Err(PipelineError::Frame {
+                    dir: PathBuf::from("<frame>"),
+                    msg: format!(
+                        "is {w}x{h} but the cell's camera is {}x{}",
+                        c.width, c.height
+                    ),
+                });
+            }
+        }
+        // Segment.
+        let t = Instant::now();
+        // Pass-through in the bin frame: only what lies inside the bin's walls and above its
+        // floor (3 mm margins) is segmented; walls, rim, floor and table become NaN.
+        let inv = self.cell.bin_pose.inverse().cast::<f32>();
+        let [lx, ly, _] = self.cell.file.bin.inner_size.map(|v| v as f32);
+        let margin = 0.003f32;
+        let xyz: Vec<[f32; 3]> = frame
+            .cloud
+            .cloud()
+            .points
+            .iter()
+            .map(|p| {
+                let b = inv * p;
+                let inside =
+                    b.x.abs() < lx / 2.0 - margin && b.y.abs() < ly / 2.0 - margin && b.z > margin;
+                if inside {
+                    [p.x, p.y, p.z]
+                } else {
+                    [f32::NAN; 3]
+                }
+            })
+            .collect();
+        let seg = self.segmenter(frame)?;
+        let inst = seg.segment(&segment::Frame {
+            intensity: &frame.intensity,
+            polar: None,
+            cloud: Some(segment::Points {
+                width: w,
+                height: h,
+                xyz: &xyz,
+            }),
+        })?;
+        stages.insert("segment".into(), ms(t));
+        // Choose: rank by the mean depth of a window at each box centre.
+        let t = Instant::now();
+        let mut ids = vec![0u32; w * h];
+        for (k, i) in inst.iter().enumerate() {
+            for (v, &b) in ids.iter_mut().zip(&i.mask.bits) {
+                if b {
+                    *v = (k + 1) as u32;
+                }
+            }
+        }
+        let idimg = InstanceImage::new(w, h, ids)?;
+        let ranked = rank_by_depth(instance_depths(
+            &frame.cloud,
+            &idimg,
+            &ClosestInstance {
+                window_radius: s.window_radius,
+                same_instance_only: true,
+            },
+        )?);
+        stages.insert("choose".into(), ms(t));
+        let scene_pts: Vec<Point> = frame
+            .cloud
+            .cloud()
+            .points
+            .iter()
+            .copied()
+            .filter(binpick_cloud::is_finite)
+            .collect();
+        let mut result = PickResult {
+            instance_id: None,
+            model: None,
+            pose: None,
+            fitness: None,
+            inlier_rmse: None,
+            grasp: None,
+            alternatives: vec![],
+            instances: inst.len(),
+            attempts: vec![],
+            stages_ms: BTreeMap::new(),
+            compute_ms: 0.0,
+            status: if inst.is_empty() {
+                "nothing to pick: no instances found".into()
+            } else {
+                "nothing to pick: no instance could be registered and grasped".into()
+            },
+            masks: inst.iter().map(|i| i.mask.bits.clone()).collect(),
+            transform: None,
+        };
+        let add = |st: &mut BTreeMap<String, f64>, k: &str, v: f64| {
+            *st.entry(k.to_string()).or_insert(0.0) += v;
+        };
+        for cand in ranked.iter().take(s.max_attempts) {
+            let depth = cand.mean_z.unwrap_or(f32::NAN);
+            let attempt = |outcome: String, r: &mut PickResult| {
+                r.attempts.push(Attempt {
+                    instance_id: cand.id,
+                    depth,
+                    outcome,
+                })
+            };
+            // Crop and filter.
+            let t = Instant::now();
+            let (crop, _) = crop_instance(&frame.cloud, &idimg, cand.id)?;
+            add(&mut stages, "crop", ms(t));
+            let t = Instant::now();
+            let crop = if s.sor_k > 0 && crop.len() > s.sor_k + 1 {
+                statistical_outlier(
+                    &crop,
+                    &StatisticalOutlier {
+                        k: s.sor_k,
+                        std_mul: s.sor_std,
+                        negative: false,
+                    },
+                )?
+            } else {
+                crop
+            };
+            add(&mut stages, "filter", ms(t));
+            if crop.len() < s.min_points {
+                attempt(
+                    format!(
+                        "{} points after filtering, fewer than {}",
+                        crop.len(),
+                        s.min_points
+                    ),
+                    &mut result,
+                );
+                continue;
+            }
+            // Pose: every model, best fitness.
+            let t = Instant::now();
+            let mut best: Option<(usize, binpick_pose::register::pipeline::Registration)> = None;
+            for (k, m) in self.models.iter().enumerate() {
+                let params = RegisterParams {
+                    voxel: m.voxel,
+                    seed: s.seed,
+                    icp: IcpMethod::PointToPlane,
+                    ..Default::default()
+                };
+                match register_model(&m.model, &crop, &params, None) {
+                    Ok(r) => {
+                        if best
+                            .as_ref()
+                            .is_none_or(|b| r.icp.fitness > b.1.icp.fitness)
+                        {
+                            best = Some((k, r));
+                        }
+                    }
+                    Err(e) => attempt(format!("{}: registration failed: {e}", m.name), &mut result),
+                }
+            }
+            add(&mut stages, "pose", ms(t));
+            let Some((mk, reg)) = best else {
+                continue;
+            };
+            if reg.icp.fitness < s.min_fitness {
+                attempt(
+                    format!(
+                        "registration fitness {:.3} below {}",
+                        reg.icp.fitness, s.min_fitness
+                    ),
+                    &mut result,
+                );
+                continue;
+            }
+            // Grasp.
+            let t = Instant::now();
+            let m = &self.models[mk];
+            let pose = reg.transform;
+            let posed: Vec<Point> = m.points.iter().map(|p| pose.cast::<f32>() * p).collect();
+            let mask = target_mask(&scene_pts, &posed, self.cell.file.checks.target_distance)?;
+            let planner = Planner::new(&self.cell, &scene_pts, &mask)?;
+            let cands = planner.plan(&m.name, &pose)?;
+            let chk = &self.cell.file.checks;
+            let top = non_maximum_suppression(
+                &cands,
+                chk.nms_translation,
+                chk.nms_rotation_deg,
+                s.alternatives + 1,
+            );
+            add(&mut stages, "grasp", ms(t));
+            let Some(g) = top.first().filter(|c| c.feasible) else {
+                let why = cands
+                    .first()
+                    .map(|c| c.reasons.join("; "))
+                    .unwrap_or_default();
+                attempt(
+                    format!("no feasible grasp of {} (best: {why})", cands.len()),
+                    &mut result,
+                );
+                continue;
+            };
+            attempt("picked".into(), &mut result);
+            result.instance_id = Some(cand.id);
+            result.model = Some(m.name.clone());
+            result.pose = Some(rows(&pose));
+            result.transform = Some(pose);
+            result.fitness = Some(reg.icp.fitness);
+            result.inlier_rmse = Some(reg.icp.inlier_rmse);
+            result.grasp = Some(g.into());
+            result.alternatives = top.iter().skip(1).map(GraspOut::from).collect();
+            result.status = "picked".into();
+            break;
+        }
+        for k in ["crop", "filter", "pose", "grasp"] {
+            stages.entry(k.to_string()).or_insert(0.0);
+        }
+        result.stages_ms = stages;
+        result.compute_ms = ms(t0);
+        Ok(result)
+    }
+}
+
+/// The scene with the posed model's points added (for `aligned.ply`): scene points grey, model
+/// points red.
+pub fn aligned_cloud(frame: &Frame, model: &PreparedModel, pose: &Isometry3<f64>) -> PointCloud {
+    let mut points: Vec<Point> = frame
+        .cloud
+        .cloud()
+        .points
+        .iter()
+        .copied()
+        .filter(binpick_cloud::is_finite)
+        .collect();
+    let mut colors = vec![[160u8, 160, 160]; points.len()];
+    let p32 = pose.cast::<f32>();
+    points.extend(model.points.iter().map(|p| p32 * p));
+    colors.resize(points.len(), [230, 40, 40]);
+    PointCloud {
+        points,
+        colors: Some(colors),
+        ..Default::default()
+    }
+}
