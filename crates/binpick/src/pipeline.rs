@@ -1,9 +1,11 @@
 //! The whole pick: segment, choose the closest instance, crop, filter, register, plan grasps.
 //!
 //! [`Pipeline::from_cell`] reads the models' meshes and precomputes their features once;
-//! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. When the closest instance
-//! fails (too few points, a poor registration, no feasible grasp) the next closest is tried, up
-//! to `max_attempts`. An empty bin is a result (`instance_id: None`), not an error.
+//! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. The closest instances are
+//! tried nearest first (up to `max_attempts`): one that registers with fitness `accept_fitness`
+//! or more and has a feasible grasp is picked at once; otherwise the best-registered feasible one
+//! of those tried. An instance fails on too few points, a fitness below `min_fitness` or no
+//! feasible grasp. An empty bin is a result (`instance_id: None`), not an error.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -66,21 +68,32 @@ type Result<T> = std::result::Result<T, PipelineError>;
 pub struct PipelineSettings {
     /// The segmenter plugin (`depth`, or `masks` to read each frame's `instances.png`).
     pub segmenter: String,
-    /// Registration voxel, metres; 0 picks the model's diameter / 25.
+    /// Registration voxel, metres; 0 picks the model's diameter / 40. A registration below
+    /// `min_fitness` is retried at 0.6 x the voxel.
     pub voxel: f32,
     /// RANSAC seed.
     pub seed: u64,
     /// Registrations below this fitness are rejected (the next instance is tried).
     pub min_fitness: f64,
-    /// Instances tried before giving up.
+    /// The closest instances tried, nearest first. The first whose registration reaches
+    /// `accept_fitness` with a feasible grasp is picked at once; otherwise the best fitness
+    /// among those that registered with a feasible grasp.
     pub max_attempts: usize,
+    /// See `max_attempts`.
+    pub accept_fitness: f64,
+    /// A pose is rejected when more than this fraction of the posed model's points that fall
+    /// inside the image lie in front of the surface the camera sees there (free space).
+    pub max_violation: f64,
     /// Crops with fewer points are skipped.
     pub min_points: usize,
     /// Statistical outlier removal on the crop: neighbours (0 = off).
     pub sor_k: usize,
     /// ... and the standard-deviation multiplier.
     pub sor_std: f32,
-    /// Half-size of the depth window at the box centre that ranks instances (paper 2: 8).
+    /// How instances are ranked by closeness: `window` (the mean depth of a window at the box
+    /// centre, paper 2) or `mean` (the mean depth of all the instance's pixels).
+    pub rank_by: String,
+    /// Half-size of the `window` ranking's window (paper 2: 8).
     pub window_radius: usize,
     /// Points sampled from each model's mesh.
     pub model_points: usize,
@@ -96,9 +109,12 @@ impl Default for PipelineSettings {
             seed: 1,
             min_fitness: 0.3,
             max_attempts: 3,
+            accept_fitness: 0.9,
+            max_violation: 0.05,
             min_points: 60,
             sor_k: 20,
             sor_std: 2.0,
+            rank_by: "window".into(),
             window_radius: 8,
             model_points: 20_000,
             alternatives: 4,
@@ -171,6 +187,9 @@ pub struct PreparedModel {
     pub diameter: f64,
     /// The registration voxel used.
     pub voxel: f32,
+    /// The same model at 0.6 x the voxel, tried when the first registration is poor (small or
+    /// featureless crops).
+    pub fine: Model,
 }
 
 /// Why an instance was not picked.
@@ -292,6 +311,12 @@ impl Pipeline {
                 settings.max_attempts, settings.min_fitness
             )));
         }
+        if !matches!(settings.rank_by.as_str(), "window" | "mean") {
+            return Err(bad(format!(
+                "rank_by `{}`; use window or mean",
+                settings.rank_by
+            )));
+        }
         if !(settings.voxel.is_finite() && settings.voxel >= 0.0) {
             return Err(bad(format!(
                 "voxel {} must be 0 (auto) or positive",
@@ -327,7 +352,7 @@ impl Pipeline {
             let voxel = if settings.voxel > 0.0 {
                 settings.voxel
             } else {
-                (diameter / 25.0) as f32
+                (diameter / 40.0) as f32
             };
             let samples = sample_mesh(
                 &m,
@@ -345,12 +370,20 @@ impl Pipeline {
                     ..Default::default()
                 },
             )?;
+            let fine = Model::from_cloud(
+                &samples,
+                &ModelParams {
+                    voxel: 0.6 * voxel,
+                    ..Default::default()
+                },
+            )?;
             models.push(PreparedModel {
                 name: name.clone(),
                 model,
                 points: samples.points,
                 diameter,
                 voxel,
+                fine,
             });
         }
         if models.is_empty() {
@@ -441,14 +474,31 @@ impl Pipeline {
             }
         }
         let idimg = InstanceImage::new(w, h, ids)?;
-        let ranked = rank_by_depth(instance_depths(
+        let mut depths = instance_depths(
             &frame.cloud,
             &idimg,
             &ClosestInstance {
                 window_radius: s.window_radius,
                 same_instance_only: true,
             },
-        )?);
+        )?;
+        if s.rank_by == "mean" {
+            // The mean depth of each instance's own valid pixels.
+            let mut acc = vec![(0.0f64, 0usize); inst.len() + 1];
+            for (i, &id) in idimg.ids().iter().enumerate() {
+                let p = frame.cloud.cloud().points[i];
+                if id > 0 && binpick_cloud::is_finite(&p) {
+                    acc[id as usize].0 += p.z as f64;
+                    acc[id as usize].1 += 1;
+                }
+            }
+            for d in &mut depths {
+                let (sum, n) = acc[d.id as usize];
+                d.mean_z = (n > 0).then(|| (sum / n as f64) as f32);
+                d.valid = n;
+            }
+        }
+        let ranked = rank_by_depth(depths);
         stages.insert("choose".into(), ms(t));
         let scene_pts: Vec<Point> = frame
             .cloud
@@ -481,6 +531,16 @@ impl Pipeline {
         let add = |st: &mut BTreeMap<String, f64>, k: &str, v: f64| {
             *st.entry(k.to_string()).or_insert(0.0) += v;
         };
+        struct Chosen {
+            id: u32,
+            model: String,
+            pose: Isometry3<f64>,
+            fitness: f64,
+            rmse: f64,
+            grasp: GraspOut,
+            alternatives: Vec<GraspOut>,
+        }
+        let mut chosen: Option<Chosen> = None;
         for cand in ranked.iter().take(s.max_attempts) {
             let depth = cand.mean_z.unwrap_or(f32::NAN);
             let attempt = |outcome: String, r: &mut PickResult| {
@@ -521,35 +581,95 @@ impl Pipeline {
             }
             // Pose: every model, best fitness.
             let t = Instant::now();
-            let mut best: Option<(usize, binpick_pose::register::pipeline::Registration)> = None;
+            let mut best: Option<(
+                usize,
+                binpick_pose::register::pipeline::Registration,
+                f64,
+                f64,
+            )> = None;
             for (k, m) in self.models.iter().enumerate() {
-                let params = RegisterParams {
-                    voxel: m.voxel,
-                    seed: s.seed,
-                    icp: IcpMethod::PointToPlane,
-                    ..Default::default()
-                };
-                match register_model(&m.model, &crop, &params, None) {
-                    Ok(r) => {
-                        if best
-                            .as_ref()
-                            .is_none_or(|b| r.icp.fitness > b.1.icp.fitness)
-                        {
-                            best = Some((k, r));
+                // Coarse then fine voxel, then another RANSAC seed: until a registration fits
+                // and does not contradict the camera (see `free_space_violation`).
+                let tries = (0..4u64).flat_map(|k| {
+                    [
+                        (&m.model, m.voxel, s.seed.wrapping_add(k)),
+                        (&m.fine, 0.6 * m.voxel, s.seed.wrapping_add(k)),
+                    ]
+                });
+                for (model, voxel, seed) in tries {
+                    let params = RegisterParams {
+                        voxel,
+                        seed,
+                        icp: IcpMethod::PointToPlane,
+                        ..Default::default()
+                    };
+                    match register_model(model, &crop, &params, None) {
+                        Ok(r) => {
+                            let viol = free_space_violation(
+                                frame,
+                                self.cell.file.camera.as_ref(),
+                                &m.points,
+                                &r.transform,
+                                (2.0 * voxel).max(0.003),
+                            );
+                            let score = r.icp.fitness - viol;
+                            let ok = r.icp.fitness >= s.min_fitness && viol <= s.max_violation;
+                            if best.as_ref().is_none_or(|b| score > b.2) {
+                                best = Some((k, r, score, viol));
+                            }
+                            if ok {
+                                break;
+                            }
+                        }
+                        Err(e) => {
+                            attempt(format!("{}: registration failed: {e}", m.name), &mut result)
                         }
                     }
-                    Err(e) => attempt(format!("{}: registration failed: {e}", m.name), &mut result),
+                }
+            }
+            // A crop that shows one face of a part (a flange, a lid) fits the model flipped over
+            // as well: when the camera contradicts the pose, try it turned half a turn about each
+            // principal axis of the crop's plane, refined by ICP alone.
+            let flip_from = best
+                .as_ref()
+                .filter(|b| b.3 > s.max_violation)
+                .map(|b| (b.0, b.1.transform));
+            if let Some((k, pose)) = flip_from {
+                let m = &self.models[k];
+                for flip in half_turns(&crop) {
+                    let params = RegisterParams {
+                        voxel: 0.6 * m.voxel,
+                        seed: s.seed,
+                        icp: IcpMethod::PointToPlane,
+                        ..Default::default()
+                    };
+                    if let Ok(r2) = register_model(&m.fine, &crop, &params, Some(flip * pose)) {
+                        let v2 = free_space_violation(
+                            frame,
+                            self.cell.file.camera.as_ref(),
+                            &m.points,
+                            &r2.transform,
+                            (1.2 * m.voxel).max(0.003),
+                        );
+                        let score = r2.icp.fitness - v2;
+                        if best.as_ref().is_none_or(|b| score > b.2) {
+                            best = Some((k, r2, score, v2));
+                        }
+                    }
                 }
             }
             add(&mut stages, "pose", ms(t));
-            let Some((mk, reg)) = best else {
+            let Some((mk, reg, _, viol)) = best else {
                 continue;
             };
-            if reg.icp.fitness < s.min_fitness {
+            if reg.icp.fitness < s.min_fitness || viol > s.max_violation {
                 attempt(
                     format!(
-                        "registration fitness {:.3} below {}",
-                        reg.icp.fitness, s.min_fitness
+                        "registration fitness {:.3} (at least {}), {:.0} % of the posed model in front of what the camera sees (at most {:.0} %)",
+                        reg.icp.fitness,
+                        s.min_fitness,
+                        100.0 * viol,
+                        100.0 * s.max_violation
                     ),
                     &mut result,
                 );
@@ -582,17 +702,41 @@ impl Pipeline {
                 );
                 continue;
             };
-            attempt("picked".into(), &mut result);
-            result.instance_id = Some(cand.id);
-            result.model = Some(m.name.clone());
-            result.pose = Some(rows(&pose));
-            result.transform = Some(pose);
-            result.fitness = Some(reg.icp.fitness);
-            result.inlier_rmse = Some(reg.icp.inlier_rmse);
-            result.grasp = Some(g.into());
-            result.alternatives = top.iter().skip(1).map(GraspOut::from).collect();
+            let fit = reg.icp.fitness;
+            attempt(
+                format!("registered (fitness {fit:.3}) with a feasible grasp"),
+                &mut result,
+            );
+            if chosen.as_ref().is_none_or(|c: &Chosen| fit > c.fitness) {
+                chosen = Some(Chosen {
+                    id: cand.id,
+                    model: m.name.clone(),
+                    pose,
+                    fitness: fit,
+                    rmse: reg.icp.inlier_rmse,
+                    grasp: g.into(),
+                    alternatives: top.iter().skip(1).map(GraspOut::from).collect(),
+                });
+            }
+            if fit >= s.accept_fitness {
+                break;
+            }
+        }
+        if let Some(c) = chosen {
+            for a in result.attempts.iter_mut().filter(|a| a.instance_id == c.id) {
+                if a.outcome.starts_with("registered") {
+                    a.outcome = format!("picked (fitness {:.3})", c.fitness);
+                }
+            }
+            result.instance_id = Some(c.id);
+            result.model = Some(c.model);
+            result.pose = Some(rows(&c.pose));
+            result.transform = Some(c.pose);
+            result.fitness = Some(c.fitness);
+            result.inlier_rmse = Some(c.rmse);
+            result.grasp = Some(c.grasp);
+            result.alternatives = c.alternatives;
             result.status = "picked".into();
-            break;
         }
         for k in ["crop", "filter", "pose", "grasp"] {
             stages.entry(k.to_string()).or_insert(0.0);
@@ -623,4 +767,79 @@ pub fn aligned_cloud(frame: &Frame, model: &PreparedModel, pose: &Isometry3<f64>
         colors: Some(colors),
         ..Default::default()
     }
+}
+
+/// The fraction of the posed model's points (every 10th sample) that project into the image onto
+/// a pixel whose observed point is more than `tol` farther than the model point: the camera sees
+/// through where the model would be, so the pose is wrong. 0 without a camera in the cell.
+pub fn free_space_violation(
+    frame: &Frame,
+    cam: Option<&binpick_grasp::cell::CameraIntrinsics>,
+    points: &[Point],
+    pose: &Isometry3<f64>,
+    tol: f32,
+) -> f64 {
+    let Some(cam) = cam else {
+        return 0.0;
+    };
+    let (w, h) = (frame.cloud.width(), frame.cloud.height());
+    let p32 = pose.cast::<f32>();
+    let (mut seen, mut bad) = (0usize, 0usize);
+    for p in points.iter().step_by(10) {
+        let q = p32 * p;
+        if q.z <= 1e-6 {
+            continue;
+        }
+        let u = (cam.fx as f32 * q.x / q.z + cam.cx as f32).floor();
+        let v = (cam.fy as f32 * q.y / q.z + cam.cy as f32).floor();
+        if u < 0.0 || v < 0.0 || u >= w as f32 || v >= h as f32 {
+            continue;
+        }
+        let o = frame.cloud.cloud().points[v as usize * w + u as usize];
+        if !binpick_cloud::is_finite(&o) {
+            continue;
+        }
+        seen += 1;
+        if o.z > q.z + tol {
+            bad += 1;
+        }
+    }
+    if seen == 0 {
+        0.0
+    } else {
+        bad as f64 / seen as f64
+    }
+}
+
+/// Half turns about the two in-plane principal axes of a crop, through its centroid.
+fn half_turns(crop: &PointCloud) -> Vec<Isometry3<f64>> {
+    let pts: Vec<nalgebra::Vector3<f64>> = crop
+        .points
+        .iter()
+        .filter(|p| binpick_cloud::is_finite(p))
+        .map(|p| p.coords.cast::<f64>())
+        .collect();
+    if pts.len() < 3 {
+        return vec![];
+    }
+    let c = pts.iter().sum::<nalgebra::Vector3<f64>>() / pts.len() as f64;
+    let cov = pts
+        .iter()
+        .map(|p| (p - c) * (p - c).transpose())
+        .sum::<nalgebra::Matrix3<f64>>();
+    let eig = nalgebra::SymmetricEigen::new(cov);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    order[..2]
+        .iter()
+        .filter_map(|&i| {
+            let axis = nalgebra::Unit::try_new(eig.eigenvectors.column(i).into_owned(), 1e-9)?;
+            let rot = nalgebra::UnitQuaternion::from_axis_angle(&axis, std::f64::consts::PI);
+            // Rotate about the axis through c: x -> R (x - c) + c.
+            Some(Isometry3::from_parts(
+                nalgebra::Translation3::from(c - rot * c),
+                rot,
+            ))
+        })
+        .collect()
 }

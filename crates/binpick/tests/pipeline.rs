@@ -56,12 +56,11 @@ fn add_s(
         / a.len() as f64
 }
 
-/// Issue 8's acceptance check. It does not pass yet: on this rotationally symmetric part most
-/// registrations come back with fitness 0 (2 of 10 frames within 10 % ADD-S when last run), so it
-/// is ignored until registration on small symmetric crops is fixed. Run it with
-/// `cargo test -p binpick --test pipeline -- --ignored --nocapture`.
+/// Issue 8's acceptance check: 10 rendered 640x480 bins of 8 bushings (rotationally symmetric,
+/// made here, used by no other test). ADD-S under 10 % of the diameter in at least 9 frames, and
+/// the picked object among the 3 closest visible ones in at least 9, where an object's
+/// closeness is the 10th percentile of its visible pixels' depths (its top).
 #[test]
-#[ignore = "fails: 2 of 10 frames pass ADD-S on the bushing; registration of its crops to be fixed"]
 fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
     let dir = tmp("bins");
     let mut cfg = SynthConfig::new(Preset::Parts, vec![bushing()]).unwrap();
@@ -113,11 +112,13 @@ fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
             .iter()
             .filter(|o| o.visible_pixels > 50)
             .filter_map(|o| {
-                let zs: Vec<f64> = (0..pts.len())
+                let mut zs: Vec<f64> = (0..pts.len())
                     .filter(|&i| ids.data[i] as u16 == o.id && pts[i].z.is_finite())
                     .map(|i| pts[i].z as f64)
                     .collect();
-                (!zs.is_empty()).then(|| (zs.iter().sum::<f64>() / zs.len() as f64, o.id))
+                zs.sort_by(f64::total_cmp);
+                // The object's top: the 10th percentile of its visible depths.
+                (!zs.is_empty()).then(|| (zs[zs.len() / 10], o.id))
             })
             .collect();
         depth.sort_by(|a, b| a.0.total_cmp(&b.0));

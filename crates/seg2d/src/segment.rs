@@ -149,6 +149,9 @@ pub struct DepthParams {
     pub min_pixels: usize,
     /// RANSAC seed for the floor plane.
     pub seed: u64,
+    /// Also join across convex edges (an object's own corners) whatever the normals' angle;
+    /// only concave creases (where two objects meet) and depth steps separate regions.
+    pub join_convex: bool,
 }
 
 impl Default for DepthParams {
@@ -159,6 +162,7 @@ impl Default for DepthParams {
             floor_distance: 0.004,
             min_pixels: 50,
             seed: 1,
+            join_convex: true,
         }
     }
 }
@@ -304,7 +308,14 @@ impl Segmenter for DepthSegmenter {
                 return false;
             }
             match (normals[a], normals[b]) {
-                (Some(na), Some(nb)) => dot(na, nb) >= cos_max,
+                (Some(na), Some(nb)) => {
+                    if dot(na, nb) >= cos_max {
+                        return true;
+                    }
+                    // The normals point away from the camera; the edge is convex when the
+                    // outward normals (their negatives) diverge along the step from a to b.
+                    p.join_convex && dot(sub(pts[b], pts[a]), sub(na, nb)) > 0.0
+                }
                 _ => true,
             }
         };

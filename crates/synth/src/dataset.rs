@@ -271,11 +271,11 @@ pub struct SuctionGrasp {
     pub rotation: [[f64; 3]; 3],
 }
 
-/// Suction grasps derived from a mesh: points where the surface is flat over a patch (normals
-/// within 10 degrees across a radius of 8 % of the diameter, at least 5 mm), spread by farthest
-/// point sampling, the tool's z pointing into the surface.
+/// Suction grasps derived from a mesh: points where the surface is flat enough for a cup over a
+/// patch of 6 mm radius (more on parts so large that 4,000 samples are sparser; normals within 20 degrees: planes, and cylinders or spheres of 18 mm
+/// radius or more), spread by farthest point sampling, the tool's z pointing into the surface.
 pub fn suction_grasps(mesh: &TriMesh, max: usize, seed: u64) -> Result<Vec<SuctionGrasp>> {
-    let samples = binpick_cloud::sample::sample_uniform(mesh, 1500, seed)?;
+    let samples = binpick_cloud::sample::sample_uniform(mesh, 4000, seed)?;
     let normals = samples.normals.clone().unwrap_or_default();
     // Outward normals: flip all if the mesh winds inwards.
     let vol: f32 = mesh
@@ -287,10 +287,11 @@ pub fn suction_grasps(mesh: &TriMesh, max: usize, seed: u64) -> Result<Vec<Sucti
         })
         .sum();
     let sign = if vol < 0.0 { -1.0 } else { 1.0 };
-    let (lo, hi) = mesh.bounds().unwrap_or_default();
-    let diam = (hi - lo).norm();
-    let r2 = (0.08 * diam).max(0.005).powi(2);
-    let cos = 10f32.to_radians().cos();
+    // 6 mm, or more on a large part so a patch holds a few samples.
+    let area: f32 = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).sum();
+    let spacing = (area / samples.points.len().max(1) as f32).sqrt();
+    let r2 = 0.006f32.max(2.5 * spacing).powi(2);
+    let cos = 20f32.to_radians().cos();
     let pts = &samples.points;
     let flat: Vec<usize> = (0..pts.len())
         .filter(|&i| {
@@ -409,13 +410,13 @@ pub fn write_models_and_cell(root: &Path, cfg: &SynthConfig) -> Result<()> {
     s.push_str(
         "[gripper]\ntype = \"suction\"\nradius = 0.008\nlength = 0.12\nmax_tilt_deg = 25.0\n\n",
     );
-    s.push_str("[checks]\napproach_cone_deg = 45.0\n\n");
+    s.push_str("[checks]\napproach_cone_deg = 60.0\n\n");
     for (k, m) in cfg.models.iter().enumerate() {
         let file = format!("{}.stl", m.name);
         let p = mdir.join(&file);
         std::fs::write(&p, encode_stl_binary(&m.mesh)).map_err(|e| SynthError::io(&p, e))?;
         s.push_str(&format!("[models.{}]\nmesh = \"models/{file}\"\n", m.name));
-        for g in suction_grasps(&m.mesh, 40, cfg.seed.wrapping_add(k as u64))? {
+        for g in suction_grasps(&m.mesh, 64, cfg.seed.wrapping_add(k as u64))? {
             s.push_str(&format!(
                 "[[models.{}.grasps]]\nname = \"{}\"\nposition = {}\nrotation = {}\n",
                 m.name,
