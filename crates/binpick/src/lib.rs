@@ -12,6 +12,7 @@
 //! # Ok::<(), binpick::cloud::CloudError>(())
 //! ```
 
+pub mod eval;
 pub mod pipeline;
 
 pub use binpick_cloud as cloud;

@@ -172,6 +172,26 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Evaluate the whole pick over a data set with ground truth (`binpick synth`'s layout):
+    /// detection precision, recall, F1, mask IoU and mAP; pose success (ADD-S under 10 % of the
+    /// diameter); pick success; per-stage timings.
+    Eval {
+        /// The cell.
+        #[arg(long)]
+        cell: PathBuf,
+        /// The data set folder (coco.json, frames/).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Write report.md, report.json and add_s.png here.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Evaluate only the first N frames.
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Print one JSON object (the report without per-frame rows).
+        #[arg(long)]
+        json: bool,
+    },
     /// The whole pick on one frame: segment, choose the closest instance, crop, filter,
     /// register, plan grasps. Prints the chosen instance, pose, grasp and stage timings.
     Pick {
@@ -352,9 +372,17 @@ enum Cmd {
         #[arg(long)]
         segmenter: String,
         /// The frame folder.
+        #[arg(long, required_unless_present = "dataset", conflicts_with = "dataset")]
+        frame: Option<PathBuf>,
+        /// A data set (coco.json and frames/, as `binpick synth` writes): segment every image
+        /// and write COCO results with the data set's image ids to --out (a .json file).
         #[arg(long)]
-        frame: PathBuf,
-        /// Output folder (created).
+        dataset: Option<PathBuf>,
+        /// With --dataset: the cell whose bin limits the segmented volume (default:
+        /// DATASET/cell.toml when it exists; otherwise the whole cloud).
+        #[arg(long)]
+        cell: Option<PathBuf>,
+        /// Output folder (created), or with --dataset the results file.
         #[arg(long)]
         out: PathBuf,
         /// masks: the id image (default: FRAME/ids.png).
@@ -800,6 +828,70 @@ fn run(cli: Cli) -> Result<()> {
                 ms,
                 json!({"valid_normals": valid}),
             );
+            Ok(())
+        }
+        Cmd::Eval {
+            cell,
+            dataset,
+            report,
+            frames,
+            json,
+        } => {
+            let c = binpick::grasp::Cell::load(&cell)?;
+            let p = binpick::pipeline::Pipeline::from_cell(&c)?;
+            let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            let mut bar = |done: usize, total: usize| {
+                let w = 30 * done / total.max(1);
+                let line = format!(
+                    "eval [{}{}] {done}/{total} frames",
+                    "#".repeat(w),
+                    " ".repeat(30 - w)
+                );
+                if tty {
+                    eprint!("\r{line}");
+                    if done == total {
+                        eprintln!();
+                    }
+                } else if done == total || done.is_multiple_of(10) {
+                    eprintln!("{line}");
+                }
+            };
+            let r = binpick::eval::evaluate(&p, &dataset, frames, &mut bar)?;
+            if let Some(dir) = &report {
+                let d = p.models.first().map_or(0.1, |m| m.diameter);
+                binpick::eval::write_report(dir, &r, d)?;
+            }
+            if json {
+                let mut v = serde_json::to_value(&r)?;
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("per_frame");
+                }
+                println!("{v}");
+            } else {
+                println!(
+                    "detection: precision {:.3}, recall {:.3}, F1 {:.3}, mask IoU {:.3}, mAP.5:.7 {:.3}, mAP.75:.9 {:.3}, AP {:.3}",
+                    r.precision,
+                    r.recall,
+                    r.f1,
+                    r.mask_iou,
+                    r.mask_map_50_70,
+                    r.mask_map_75_90,
+                    r.mask_ap
+                );
+                println!(
+                    "pose success {:.0} %, pick success {:.0} % ({} of {} frames picked)",
+                    100.0 * r.pose_success,
+                    100.0 * r.pick_success,
+                    r.picked,
+                    r.frames
+                );
+                for (k, t) in &r.stages_ms {
+                    println!(
+                        "  {k:8} mean {:7.1} ms, median {:7.1}, p95 {:7.1}",
+                        t.mean, t.median, t.p95
+                    );
+                }
+            }
             Ok(())
         }
         Cmd::Pick {
@@ -1422,13 +1514,90 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Segment {
             segmenter,
+            frame: None,
+            dataset: Some(dataset),
+            cell,
+            out,
+            ids: _,
+            image_id: _,
+            json,
+        } => {
+            use binpick::pipeline::{Frame, segment_frame};
+            use binpick::seg2d::{coco, segment};
+            let gt = coco::CocoDataset::load(dataset.join("coco.json"))?;
+            let cell_path = cell.or_else(|| Some(dataset.join("cell.toml")).filter(|p| p.exists()));
+            let cell = cell_path.map(binpick::grasp::Cell::load).transpose()?;
+            let t = Instant::now();
+            let mut preds = Vec::new();
+            for img in &gt.images {
+                let dir = dataset.join(
+                    std::path::Path::new(&img.file_name)
+                        .parent()
+                        .with_context(|| format!("image {}: file_name has no folder", img.id))?,
+                );
+                let f = Frame::load(&dir)?;
+                let seg = segment::by_name(
+                    &segmenter,
+                    &segment::PluginConfig {
+                        ids: f.ids.clone(),
+                        ..Default::default()
+                    },
+                )?;
+                let inst = match &cell {
+                    Some(c) => segment_frame(c, seg.as_ref(), &f)?,
+                    None => {
+                        let xyz: Vec<[f32; 3]> = f
+                            .cloud
+                            .cloud()
+                            .points
+                            .iter()
+                            .map(|p| [p.x, p.y, p.z])
+                            .collect();
+                        seg.segment(&segment::Frame {
+                            intensity: &f.intensity,
+                            polar: None,
+                            cloud: Some(segment::Points {
+                                width: f.cloud.width(),
+                                height: f.cloud.height(),
+                                xyz: &xyz,
+                            }),
+                        })?
+                    }
+                };
+                let (w, h) = (f.cloud.width(), f.cloud.height());
+                for i in &inst {
+                    preds.push(json!({"image_id": img.id, "category_id": i.class, "score": i.score, "bbox": i.bbox,
+                        "segmentation": {"size": [h, w], "counts": i.mask.to_rle().to_string_form()}}));
+                }
+            }
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            std::fs::write(&out, serde_json::Value::Array(preds.clone()).to_string())
+                .with_context(|| out.display().to_string())?;
+            let v = json!({"segmenter": segmenter, "images": gt.images.len(), "predictions": preds.len(), "compute_ms": ms});
+            if json {
+                println!("{v}");
+            } else {
+                eprintln!(
+                    "segment: {} predictions on {} images -> {}",
+                    preds.len(),
+                    gt.images.len(),
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+        Cmd::Segment {
+            segmenter,
             frame,
+            dataset: _,
+            cell: _,
             out,
             ids,
             image_id,
             json,
         } => {
             use binpick::seg2d::{image, segment};
+            let frame = frame.context("give --frame DIR or --dataset D")?;
             let intensity = image::read_png(frame.join("intensity.png"))?.image;
             let cloud_path = frame.join("cloud.pcd");
             let xyz: Option<Vec<[f32; 3]>> = if cloud_path.exists() {

@@ -397,6 +397,27 @@ impl Pipeline {
         })
     }
 
+    /// How far from its contact point the gripper, swept back along the approach, can reach.
+    fn reach(&self) -> f64 {
+        let sweep = self.cell.file.checks.approach_distance;
+        sweep
+            + match self.cell.file.gripper {
+                binpick_grasp::cell::Gripper::Suction { radius, length, .. } => length + radius,
+                binpick_grasp::cell::Gripper::ParallelJaw {
+                    finger,
+                    palm,
+                    max_opening,
+                    ..
+                } => {
+                    finger[2]
+                        + palm[2]
+                        + (max_opening / 2.0 + finger[0]).max(palm[0] / 2.0)
+                        + finger[1]
+                        + palm[1]
+                }
+            }
+    }
+
     fn segmenter(&self, frame: &Frame) -> Result<Box<dyn Segmenter>> {
         Ok(segment::by_name(
             &self.segmenter_name,
@@ -431,37 +452,7 @@ impl Pipeline {
         }
         // Segment.
         let t = Instant::now();
-        // Pass-through in the bin frame: only what lies inside the bin's walls and above its
-        // floor (3 mm margins) is segmented; walls, rim, floor and table become NaN.
-        let inv = self.cell.bin_pose.inverse().cast::<f32>();
-        let [lx, ly, _] = self.cell.file.bin.inner_size.map(|v| v as f32);
-        let margin = 0.003f32;
-        let xyz: Vec<[f32; 3]> = frame
-            .cloud
-            .cloud()
-            .points
-            .iter()
-            .map(|p| {
-                let b = inv * p;
-                let inside =
-                    b.x.abs() < lx / 2.0 - margin && b.y.abs() < ly / 2.0 - margin && b.z > margin;
-                if inside {
-                    [p.x, p.y, p.z]
-                } else {
-                    [f32::NAN; 3]
-                }
-            })
-            .collect();
-        let seg = self.segmenter(frame)?;
-        let inst = seg.segment(&segment::Frame {
-            intensity: &frame.intensity,
-            polar: None,
-            cloud: Some(segment::Points {
-                width: w,
-                height: h,
-                xyz: &xyz,
-            }),
-        })?;
+        let inst = segment_frame(&self.cell, self.segmenter(frame)?.as_ref(), frame)?;
         stages.insert("segment".into(), ms(t));
         // Choose: rank by the mean depth of a window at each box centre.
         let t = Instant::now();
@@ -680,8 +671,12 @@ impl Pipeline {
             let m = &self.models[mk];
             let pose = reg.transform;
             let posed: Vec<Point> = m.points.iter().map(|p| pose.cast::<f32>() * p).collect();
-            let mask = target_mask(&scene_pts, &posed, self.cell.file.checks.target_distance)?;
-            let planner = Planner::new(&self.cell, &scene_pts, &mask)?;
+            // Only scene points the gripper can reach matter (the bin's walls are checked
+            // analytically): those within the object's radius plus the gripper's reach and the
+            // approach sweep of its centre.
+            let local = near_points(&scene_pts, &posed, m.diameter / 2.0 + self.reach());
+            let mask = target_mask(&local, &posed, self.cell.file.checks.target_distance)?;
+            let planner = Planner::new(&self.cell, &local, &mask)?;
             let cands = planner.plan(&m.name, &pose)?;
             let chk = &self.cell.file.checks;
             let top = non_maximum_suppression(
@@ -841,5 +836,61 @@ fn half_turns(crop: &PointCloud) -> Vec<Isometry3<f64>> {
                 rot,
             ))
         })
+        .collect()
+}
+
+/// The organized cloud with everything outside the bin's inner volume (bin frame: inside the
+/// walls and above the floor, 3 mm margins) set to NaN: walls, rim, floor and table.
+pub fn bin_passthrough(cell: &Cell, cloud: &OrganizedCloud) -> Vec<[f32; 3]> {
+    let inv = cell.bin_pose.inverse().cast::<f32>();
+    let [lx, ly, _] = cell.file.bin.inner_size.map(|v| v as f32);
+    let margin = 0.003f32;
+    cloud
+        .cloud()
+        .points
+        .iter()
+        .map(|p| {
+            let b = inv * p;
+            let inside =
+                b.x.abs() < lx / 2.0 - margin && b.y.abs() < ly / 2.0 - margin && b.z > margin;
+            if inside {
+                [p.x, p.y, p.z]
+            } else {
+                [f32::NAN; 3]
+            }
+        })
+        .collect()
+}
+
+/// Segments a frame after [`bin_passthrough`].
+pub fn segment_frame(
+    cell: &Cell,
+    seg: &dyn Segmenter,
+    frame: &Frame,
+) -> Result<Vec<segment::Instance>> {
+    let xyz = bin_passthrough(cell, &frame.cloud);
+    Ok(seg.segment(&segment::Frame {
+        intensity: &frame.intensity,
+        polar: None,
+        cloud: Some(segment::Points {
+            width: frame.cloud.width(),
+            height: frame.cloud.height(),
+            xyz: &xyz,
+        }),
+    })?)
+}
+
+/// The points within `radius` of the centroid of `object`.
+fn near_points(scene: &[Point], object: &[Point], radius: f64) -> Vec<Point> {
+    let n = object.len().max(1) as f32;
+    let c = object
+        .iter()
+        .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+        / n;
+    let r2 = (radius * radius) as f32;
+    scene
+        .iter()
+        .copied()
+        .filter(|p| (p.coords - c).norm_squared() <= r2)
         .collect()
 }

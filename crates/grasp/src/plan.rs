@@ -81,9 +81,22 @@ pub fn target_mask(scene: &[Point], target: &[Point], distance: f64) -> Result<V
     }
     let tree = KdTree::build(&finite)?;
     let d2 = (distance * distance) as f32;
+    // Points outside the target's box grown by `distance` cannot be near it; testing the box
+    // first spares the tree the far queries, which are its slowest.
+    let d = distance as f32;
+    let (mut lo, mut hi) = (finite[0].coords, finite[0].coords);
+    for p in &finite {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    let (lo, hi) = (lo.add_scalar(-d), hi.add_scalar(d));
     Ok(scene
         .par_iter()
-        .map(|p| binpick_cloud::is_finite(p) && tree.nearest_one(p).dist2 <= d2)
+        .map(|p| {
+            binpick_cloud::is_finite(p)
+                && (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a])
+                && tree.nearest_one(p).dist2 <= d2
+        })
         .collect())
 }
 

@@ -1,0 +1,441 @@
+//! Evaluation over a data set with ground truth (the layout `binpick synth` writes): detection
+//! (COCO AP and paper 1's mAP ranges, and paper 2's precision, recall, F1 and mask IoU at IoU
+//! 0.5), pose success (ADD-S under 10 % of the diameter), pick success (the chosen grasp is
+//! feasible against the true scene and the true pose), and per-stage timings.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use binpick_grasp::{Planner, target_mask};
+use binpick_seg2d::coco::{CocoAnnotation, CocoCategory, CocoDataset, Counts, Segmentation};
+use binpick_seg2d::mask::{Mask, iou};
+use binpick_seg2d::metrics;
+use nalgebra::{Isometry3, Matrix4, Point3};
+use serde::Serialize;
+
+use crate::pipeline::{Frame, Pipeline, PipelineError};
+
+type Result<T> = std::result::Result<T, PipelineError>;
+
+/// One frame's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameEval {
+    /// The frame folder.
+    pub frame: String,
+    /// Something was picked.
+    pub picked: bool,
+    /// The picked object's id in `instances.png` (by mask overlap).
+    pub object: Option<u16>,
+    /// ADD-S of the estimated pose, metres.
+    pub add_s: Option<f64>,
+    /// ADD-S under 10 % of the diameter.
+    pub pose_ok: bool,
+    /// Rotation error, degrees (not symmetry-aware; ADD-S is).
+    pub rotation_deg: Option<f64>,
+    /// Translation error, metres.
+    pub translation: Option<f64>,
+    /// The chosen grasp is feasible against the true scene and pose.
+    pub pick_ok: bool,
+    /// Detections matched at IoU 0.5, false detections, missed objects.
+    pub tp: usize,
+    /// False detections.
+    pub fp: usize,
+    /// Missed objects.
+    pub fn_: usize,
+    /// Per-stage milliseconds.
+    pub stages_ms: BTreeMap<String, f64>,
+    /// Total milliseconds.
+    pub compute_ms: f64,
+}
+
+/// Timing of one stage over the frames.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageTiming {
+    /// Mean, ms.
+    pub mean: f64,
+    /// Median, ms.
+    pub median: f64,
+    /// 95th percentile, ms.
+    pub p95: f64,
+}
+
+/// The whole evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Frames evaluated.
+    pub frames: usize,
+    /// Mask AP over IoU .5:.95 (COCO).
+    pub mask_ap: f64,
+    /// Mask AP at IoU .5.
+    pub mask_ap50: f64,
+    /// Mask mAP over IoU .5:.7 (paper 1).
+    pub mask_map_50_70: f64,
+    /// Mask mAP over IoU .75:.9 (paper 1).
+    pub mask_map_75_90: f64,
+    /// Precision at IoU 0.5 (paper 2's AP column is this, per detection).
+    pub precision: f64,
+    /// Recall at IoU 0.5.
+    pub recall: f64,
+    /// F1 at IoU 0.5.
+    pub f1: f64,
+    /// Mean mask IoU of the matched detections.
+    pub mask_iou: f64,
+    /// Frames with a pick.
+    pub picked: usize,
+    /// Fraction of frames whose pick has a correct pose (ADD-S < 10 % of the diameter).
+    pub pose_success: f64,
+    /// Fraction of frames whose chosen grasp is feasible against the truth.
+    pub pick_success: f64,
+    /// Per-stage timing.
+    pub stages_ms: BTreeMap<String, StageTiming>,
+    /// Per frame.
+    pub per_frame: Vec<FrameEval>,
+}
+
+fn iso(m: &[[f64; 4]; 4]) -> Option<Isometry3<f64>> {
+    nalgebra::try_convert(Matrix4::from_fn(|i, j| m[i][j]))
+}
+
+/// ADD-S: the mean distance from each model point at `est` to the nearest model point at `gt`.
+pub fn add_s(points: &[Point3<f32>], est: &Isometry3<f64>, gt: &Isometry3<f64>) -> f64 {
+    let step = (points.len() / 1000).max(1);
+    let s: Vec<Point3<f64>> = points.iter().step_by(step).map(|p| p.cast()).collect();
+    let b: Vec<Point3<f64>> = s.iter().map(|p| gt * p).collect();
+    let sum: f64 = s
+        .iter()
+        .map(|p| {
+            let q = est * p;
+            b.iter()
+                .map(|r| (q - r).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        })
+        .sum();
+    sum / s.len().max(1) as f64
+}
+
+fn pct(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Runs the pipeline on every frame of `dataset` (a folder with `coco.json` and `frames/`) and
+/// scores it. `progress(done, total)` after each frame.
+pub fn evaluate(
+    pipe: &Pipeline,
+    dataset: &Path,
+    limit: Option<usize>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Report> {
+    let bad = |msg: String| PipelineError::Frame {
+        dir: dataset.to_path_buf(),
+        msg,
+    };
+    let mut coco = CocoDataset::load(dataset.join("coco.json"))?;
+    // The depth segmenter is class-agnostic: every object is category 1.
+    for a in &mut coco.annotations {
+        a.category_id = 1;
+    }
+    coco.categories = vec![CocoCategory {
+        id: 1,
+        name: "object".into(),
+    }];
+    let images: Vec<_> = coco
+        .images
+        .iter()
+        .take(limit.unwrap_or(usize::MAX))
+        .cloned()
+        .collect();
+    if images.is_empty() {
+        return Err(bad("coco.json lists no images".into()));
+    }
+    coco.images = images.clone();
+    let ids: Vec<u64> = images.iter().map(|i| i.id).collect();
+    coco.annotations.retain(|a| ids.contains(&a.image_id));
+    let mut results: Vec<CocoAnnotation> = Vec::new();
+    let mut per_frame = Vec::new();
+    let (mut ious, mut tp_all, mut fp_all, mut fn_all) = (Vec::new(), 0, 0, 0);
+    for (n, img) in images.iter().enumerate() {
+        let dir: PathBuf = dataset.join(
+            Path::new(&img.file_name)
+                .parent()
+                .ok_or_else(|| bad(format!("image {}: no frame folder", img.id)))?,
+        );
+        let frame = Frame::load(&dir)?;
+        let gt_text = std::fs::read_to_string(dir.join("gt.json"))
+            .map_err(|e| bad(format!("{}: {e}", dir.join("gt.json").display())))?;
+        let gt: serde_json::Value = serde_json::from_str(&gt_text)
+            .map_err(|e| bad(format!("{}: {e}", dir.join("gt.json").display())))?;
+        let truth_ids = binpick_seg2d::image::read_png(dir.join("instances.png"))?.image;
+        let (w, h) = (frame.cloud.width(), frame.cloud.height());
+        let r = pipe.pick(&frame)?;
+        // Detections.
+        let gt_masks: Vec<(u16, Mask)> = coco
+            .annotations
+            .iter()
+            .filter(|a| a.image_id == img.id)
+            .filter_map(|a| {
+                let m = binpick_seg2d::coco::segmentation_mask(a, "coco.json").ok()?;
+                let id = (a.id % 1000) as u16;
+                Some((id, m))
+            })
+            .collect();
+        let det: Vec<Mask> = r
+            .masks
+            .iter()
+            .map(|b| Mask {
+                width: w,
+                height: h,
+                bits: b.clone(),
+            })
+            .collect();
+        for d in &det {
+            let rle = d.to_rle();
+            results.push(CocoAnnotation {
+                id: 0,
+                image_id: img.id,
+                category_id: 1,
+                segmentation: Some(Segmentation::Rle {
+                    size: [h, w],
+                    counts: Counts::Compressed(rle.to_string_form()),
+                }),
+                bbox: Some(d.bbox()),
+                area: 0.0,
+                iscrowd: 0,
+                score: Some(1.0),
+            });
+        }
+        // Greedy matching at IoU 0.5 for precision, recall, F1 and mask IoU.
+        let mut pairs = Vec::new();
+        for (i, d) in det.iter().enumerate() {
+            for (j, (_, g)) in gt_masks.iter().enumerate() {
+                let v = iou(d, g, false)?;
+                if v >= 0.5 {
+                    pairs.push((v, i, j));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let (mut used_d, mut used_g) = (vec![false; det.len()], vec![false; gt_masks.len()]);
+        let mut tp = 0;
+        for (v, i, j) in pairs {
+            if !used_d[i] && !used_g[j] {
+                used_d[i] = true;
+                used_g[j] = true;
+                tp += 1;
+                ious.push(v);
+            }
+        }
+        let (fp, fneg) = (det.len() - tp, gt_masks.len() - tp);
+        tp_all += tp;
+        fp_all += fp;
+        fn_all += fneg;
+        // Pose and pick.
+        let mut fe = FrameEval {
+            frame: dir.display().to_string(),
+            picked: r.instance_id.is_some(),
+            object: None,
+            add_s: None,
+            pose_ok: false,
+            rotation_deg: None,
+            translation: None,
+            pick_ok: false,
+            tp,
+            fp,
+            fn_: fneg,
+            stages_ms: r.stages_ms.clone(),
+            compute_ms: r.compute_ms,
+        };
+        if let (Some(id), Some(pose), Some(model)) = (r.instance_id, r.transform, &r.model) {
+            let mask = &r.masks[id as usize - 1];
+            let mut votes: BTreeMap<u16, usize> = BTreeMap::new();
+            for (i, &b) in mask.iter().enumerate() {
+                let t = truth_ids.data[i] as u16;
+                if b && t > 0 {
+                    *votes.entry(t).or_insert(0) += 1;
+                }
+            }
+            let obj = votes.iter().max_by_key(|(_, v)| **v).map(|(k, _)| *k);
+            let truth = obj.and_then(|o| {
+                gt["instances"]
+                    .as_array()?
+                    .iter()
+                    .find(|x| x["id"].as_u64() == Some(o as u64))
+                    .cloned()
+            });
+            let pm = pipe.models.iter().find(|m| &m.name == model);
+            if let (Some(t), Some(pm)) = (truth, pm) {
+                let rows: Option<[[f64; 4]; 4]> = serde_json::from_value(t["pose"].clone()).ok();
+                let same_model = t["model"].as_str() == Some(model.as_str());
+                if let (Some(gp), true) = (rows.as_ref().and_then(iso), same_model) {
+                    fe.object = obj;
+                    let e = add_s(&pm.points, &pose, &gp);
+                    fe.add_s = Some(e);
+                    fe.pose_ok = e < 0.1 * pm.diameter;
+                    fe.rotation_deg =
+                        Some((pose.rotation.inverse() * gp.rotation).angle().to_degrees());
+                    fe.translation = Some((pose.translation.vector - gp.translation.vector).norm());
+                    // The chosen grasp against the true scene, with the true target.
+                    if let Some(g) = &r.grasp {
+                        let scene: Vec<_> = frame
+                            .cloud
+                            .cloud()
+                            .points
+                            .iter()
+                            .copied()
+                            .filter(binpick_cloud::is_finite)
+                            .collect();
+                        let g32 = gp.cast::<f32>();
+                        let posed: Vec<_> = pm.points.iter().map(|p| g32 * p).collect();
+                        let tm =
+                            target_mask(&scene, &posed, pipe.cell.file.checks.target_distance)?;
+                        let planner = Planner::new(&pipe.cell, &scene, &tm)?;
+                        let tool: Option<Isometry3<f64>> = iso(&g.pose);
+                        fe.pick_ok = tool.is_some_and(|t| planner.evaluate(&g.name, &t).feasible);
+                    }
+                }
+            }
+        }
+        per_frame.push(fe);
+        progress(n + 1, images.len());
+    }
+    let all = metrics::evaluate(
+        &coco,
+        &results,
+        metrics::IouType::Segm,
+        &metrics::Params::default(),
+    )?;
+    let lo = metrics::evaluate(
+        &coco,
+        &results,
+        metrics::IouType::Segm,
+        &metrics::Params::with_thresholds(&metrics::linspace(0.5, 0.7, 5)),
+    )?;
+    let hi = metrics::evaluate(
+        &coco,
+        &results,
+        metrics::IouType::Segm,
+        &metrics::Params::with_thresholds(&metrics::linspace(0.75, 0.9, 4)),
+    )?;
+    let precision = tp_all as f64 / (tp_all + fp_all).max(1) as f64;
+    let recall = tp_all as f64 / (tp_all + fn_all).max(1) as f64;
+    let f1 = if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
+    };
+    let n = per_frame.len();
+    let mut stages: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for f in &per_frame {
+        for (k, v) in &f.stages_ms {
+            stages.entry(k.clone()).or_default().push(*v);
+        }
+        stages.entry("total".into()).or_default().push(f.compute_ms);
+    }
+    let stages_ms = stages
+        .into_iter()
+        .map(|(k, mut v)| {
+            let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let median = pct(&mut v, 0.5);
+            let p95 = pct(&mut v, 0.95);
+            (k, StageTiming { mean, median, p95 })
+        })
+        .collect();
+    Ok(Report {
+        frames: n,
+        mask_ap: all.ap[0],
+        mask_ap50: all.ap[1],
+        mask_map_50_70: lo.ap[0],
+        mask_map_75_90: hi.ap[0],
+        precision,
+        recall,
+        f1,
+        mask_iou: if ious.is_empty() {
+            0.0
+        } else {
+            ious.iter().sum::<f64>() / ious.len() as f64
+        },
+        picked: per_frame.iter().filter(|f| f.picked).count(),
+        pose_success: per_frame.iter().filter(|f| f.pose_ok).count() as f64 / n.max(1) as f64,
+        pick_success: per_frame.iter().filter(|f| f.pick_ok).count() as f64 / n.max(1) as f64,
+        stages_ms,
+        per_frame,
+    })
+}
+
+/// Writes `report.md`, `report.json`, and `add_s.png` (ADD-S per frame as bars, the 10 %
+/// threshold as a line).
+pub fn write_report(dir: &Path, r: &Report, diameter: f64) -> Result<()> {
+    let io = |e: std::io::Error| PipelineError::Frame {
+        dir: dir.to_path_buf(),
+        msg: e.to_string(),
+    };
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let mut md = String::new();
+    md.push_str(&format!("# binpick eval: {} frames\n\n", r.frames));
+    md.push_str("## Detection (class-agnostic masks)\n\n| metric | value |\n|---|---|\n");
+    for (k, v) in [
+        ("precision @ IoU 0.5", r.precision),
+        ("recall @ IoU 0.5", r.recall),
+        ("F1 @ IoU 0.5", r.f1),
+        ("mean mask IoU (matched)", r.mask_iou),
+        ("mask AP (COCO .5:.95)", r.mask_ap),
+        ("mask AP50", r.mask_ap50),
+        ("mask mAP .5:.7", r.mask_map_50_70),
+        ("mask mAP .75:.9", r.mask_map_75_90),
+    ] {
+        md.push_str(&format!("| {k} | {v:.3} |\n"));
+    }
+    md.push_str(&format!(
+        "\n## Pose and pick\n\n| metric | value |\n|---|---|\n| frames with a pick | {} / {} |\n| pose success (ADD-S < 10 % of the diameter) | {:.0} % |\n| pick success (grasp feasible against the truth) | {:.0} % |\n",
+        r.picked,
+        r.frames,
+        100.0 * r.pose_success,
+        100.0 * r.pick_success
+    ));
+    md.push_str(
+        "\n## Timing per stage (ms)\n\n| stage | mean | median | p95 |\n|---|---|---|---|\n",
+    );
+    for (k, t) in &r.stages_ms {
+        md.push_str(&format!(
+            "| {k} | {:.1} | {:.1} | {:.1} |\n",
+            t.mean, t.median, t.p95
+        ));
+    }
+    md.push_str("\n![ADD-S per frame](add_s.png)\n");
+    std::fs::write(dir.join("report.md"), md).map_err(io)?;
+    let js = serde_json::to_string_pretty(r).map_err(|e| io(std::io::Error::other(e)))?;
+    std::fs::write(dir.join("report.json"), js).map_err(io)?;
+    // Bars: ADD-S per frame (red when over the threshold, grey when nothing was picked).
+    let (bw, h) = (24usize, 200usize);
+    let w = (bw * r.per_frame.len()).max(bw) + 20;
+    let mut rgb = vec![255u8; w * h * 3];
+    let limit = 0.1 * diameter;
+    let top = r
+        .per_frame
+        .iter()
+        .filter_map(|f| f.add_s)
+        .fold(2.0 * limit, f64::max);
+    let y_of = |v: f64| h - 1 - ((v / top).min(1.0) * (h - 10) as f64) as usize;
+    for (k, f) in r.per_frame.iter().enumerate() {
+        let (v, col) = match f.add_s {
+            Some(v) if v < limit => (v, [60u8, 160, 60]),
+            Some(v) => (v, [200, 50, 50]),
+            None => (top * 0.05, [170, 170, 170]),
+        };
+        for y in y_of(v)..h {
+            for x in 10 + k * bw + 3..10 + (k + 1) * bw - 3 {
+                rgb[3 * (y * w + x)..3 * (y * w + x) + 3].copy_from_slice(&col);
+            }
+        }
+    }
+    let yl = y_of(limit);
+    for x in 0..w {
+        rgb[3 * (yl * w + x)..3 * (yl * w + x) + 3].copy_from_slice(&[30, 30, 200]);
+    }
+    binpick_seg2d::image::write_rgb_png(dir.join("add_s.png"), w, h, &rgb)?;
+    Ok(())
+}
