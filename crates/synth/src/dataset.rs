@@ -297,9 +297,11 @@ pub fn suction_grasps(mesh: &TriMesh, max: usize, seed: u64) -> Result<Vec<Sucti
         .filter(|&i| {
             let (mut near, mut good) = (0, 0);
             for j in 0..pts.len() {
-                if (pts[j] - pts[i]).norm_squared() <= r2 {
+                // Facing away: the other side of a thin wall, not this surface.
+                let c = normals[j].dot(&normals[i]);
+                if c > 0.0 && (pts[j] - pts[i]).norm_squared() <= r2 {
                     near += 1;
-                    if normals[j].dot(&normals[i]) > cos {
+                    if c > cos {
                         good += 1;
                     }
                 }
@@ -415,8 +417,12 @@ pub fn write_models_and_cell(root: &Path, cfg: &SynthConfig) -> Result<()> {
         let file = format!("{}.stl", m.name);
         let p = mdir.join(&file);
         std::fs::write(&p, encode_stl_binary(&m.mesh)).map_err(|e| SynthError::io(&p, e))?;
+        let grasps = suction_grasps(&m.mesh, 96, cfg.seed.wrapping_add(k as u64))?;
         s.push_str(&format!("[models.{}]\nmesh = \"models/{file}\"\n", m.name));
-        for g in suction_grasps(&m.mesh, 64, cfg.seed.wrapping_add(k as u64))? {
+        if grasps.is_empty() {
+            s.push_str("grasps = []   # no patch flat enough for a suction cup\n");
+        }
+        for g in grasps {
             s.push_str(&format!(
                 "[[models.{}.grasps]]\nname = \"{}\"\nposition = {}\nrotation = {}\n",
                 m.name,
