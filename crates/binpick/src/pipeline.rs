@@ -91,7 +91,8 @@ pub struct PipelineSettings {
     /// ... and the standard-deviation multiplier.
     pub sor_std: f32,
     /// How instances are ranked by closeness: `window` (the mean depth of a window at the box
-    /// centre, paper 2) or `mean` (the mean depth of all the instance's pixels).
+    /// centre, paper 2) or `mean` (the mean depth of all the instance's pixels; the default:
+    /// a window at the centre of a fragment or a hollow part measures little of the object).
     pub rank_by: String,
     /// Half-size of the `window` ranking's window (paper 2: 8).
     pub window_radius: usize,
@@ -114,7 +115,7 @@ impl Default for PipelineSettings {
             min_points: 60,
             sor_k: 20,
             sor_std: 2.0,
-            rank_by: "window".into(),
+            rank_by: "mean".into(),
             window_radius: 8,
             model_points: 20_000,
             alternatives: 4,

@@ -145,8 +145,16 @@ pub struct DepthParams {
     pub max_normal_deg: f32,
     /// Points within this distance of the dominant plane are floor, metres (0 keeps the floor).
     pub floor_distance: f32,
-    /// Smaller regions are dropped.
+    /// The dominant plane is floor only when it holds at least this fraction of the valid
+    /// points (so that, with the floor already cut away, an object's large face is not
+    /// mistaken for it).
+    pub floor_min_fraction: f32,
+    /// Smaller regions are dropped...
     pub min_pixels: usize,
+    /// ... and regions under this fraction of the image (fragments: caps, rims, edges).
+    pub min_fraction: f32,
+    /// Half-width of the central differences that estimate normals, pixels.
+    pub normal_step: usize,
     /// RANSAC seed for the floor plane.
     pub seed: u64,
     /// Also join across convex edges (an object's own corners) whatever the normals' angle;
@@ -160,7 +168,10 @@ impl Default for DepthParams {
             max_jump: 0.01,
             max_normal_deg: 35.0,
             floor_distance: 0.004,
+            floor_min_fraction: 0.25,
             min_pixels: 50,
+            min_fraction: 0.001,
+            normal_step: 3,
             seed: 1,
             join_convex: true,
         }
@@ -278,8 +289,13 @@ impl Segmenter for DepthSegmenter {
         if p.floor_distance > 0.0 {
             let valid: Vec<usize> = (0..w * h).filter(|&i| keep[i]).collect();
             if let Some((n, d)) = dominant_plane(pts, &valid, p.floor_distance, p.seed) {
-                for &i in &valid {
-                    if (dot(n, pts[i]) + d).abs() <= p.floor_distance {
+                let on: Vec<usize> = valid
+                    .iter()
+                    .copied()
+                    .filter(|&i| (dot(n, pts[i]) + d).abs() <= p.floor_distance)
+                    .collect();
+                if on.len() as f32 >= p.floor_min_fraction * valid.len() as f32 {
+                    for i in on {
                         keep[i] = false;
                     }
                 }
@@ -287,15 +303,23 @@ impl Segmenter for DepthSegmenter {
         }
         // Normals by central differences (one-sided at the edges), unit length or NaN.
         let at = |x: usize, y: usize| pts[y * w + x];
+        // The stencil reaches `normal_step` pixels (range noise swamps 1-pixel differences at
+        // high resolution), falling back to 1 pixel where the wider one leaves the surface.
+        let st = p.normal_step.max(1);
         let normal = |x: usize, y: usize| -> Option<[f32; 3]> {
-            let (l, r) = (at(x.saturating_sub(1), y), at((x + 1).min(w - 1), y));
-            let (u, d) = (at(x, y.saturating_sub(1)), at(x, (y + 1).min(h - 1)));
-            if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
-                return None;
+            for s in [st, 1] {
+                let (l, r) = (at(x.saturating_sub(s), y), at((x + s).min(w - 1), y));
+                let (u, d) = (at(x, y.saturating_sub(s)), at(x, (y + s).min(h - 1)));
+                if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
+                    continue;
+                }
+                let n = cross(sub(r, l), sub(d, u));
+                let len = dot(n, n).sqrt();
+                if len > 0.0 {
+                    return Some([n[0] / len, n[1] / len, n[2] / len]);
+                }
             }
-            let n = cross(sub(r, l), sub(d, u));
-            let len = dot(n, n).sqrt();
-            (len > 0.0).then(|| [n[0] / len, n[1] / len, n[2] / len])
+            None
         };
         let normals: Vec<Option<[f32; 3]>> = (0..w * h).map(|i| normal(i % w, i / w)).collect();
         let cos_max = p.max_normal_deg.to_radians().cos();
@@ -351,7 +375,10 @@ impl Segmenter for DepthSegmenter {
         }
         let mut out: Vec<(f32, Instance)> = regions
             .into_values()
-            .filter(|px| px.len() >= p.min_pixels.max(1))
+            .filter(|px| {
+                px.len() >= p.min_pixels.max(1)
+                    && px.len() as f32 >= p.min_fraction * (w * h) as f32
+            })
             .map(|px| {
                 let z = px.iter().map(|&i| pts[i][2]).sum::<f32>() / px.len() as f32;
                 let mut mask = Mask::empty(w, h);
