@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use binpick_grasp::{Planner, target_mask};
 use binpick_seg2d::coco::{CocoAnnotation, CocoCategory, CocoDataset, Counts, Segmentation};
-use binpick_seg2d::mask::{Mask, iou};
+use binpick_seg2d::mask::Mask;
 use binpick_seg2d::metrics;
 use nalgebra::{Isometry3, Matrix4, Point3};
 use serde::Serialize;
@@ -41,6 +41,7 @@ pub struct FrameEval {
     /// False detections.
     pub fp: usize,
     /// Missed objects.
+    #[serde(rename = "fn")]
     pub fn_: usize,
     /// Per-stage milliseconds.
     pub stages_ms: BTreeMap<String, f64>,
@@ -157,7 +158,7 @@ pub fn evaluate(
     coco.annotations.retain(|a| ids.contains(&a.image_id));
     let mut results: Vec<CocoAnnotation> = Vec::new();
     let mut per_frame = Vec::new();
-    let (mut ious, mut tp_all, mut fp_all, mut fn_all) = (Vec::new(), 0, 0, 0);
+    let (mut iou_sum, mut tp_all, mut fp_all, mut fn_all) = (0.0f64, 0, 0, 0);
     for (n, img) in images.iter().enumerate() {
         let dir: PathBuf = dataset.join(
             Path::new(&img.file_name)
@@ -172,35 +173,21 @@ pub fn evaluate(
         let truth_ids = binpick_seg2d::image::read_png(dir.join("instances.png"))?.image;
         let (w, h) = (frame.cloud.width(), frame.cloud.height());
         let r = pipe.pick(&frame)?;
-        // Detections.
-        let gt_masks: Vec<(u16, Mask)> = coco
-            .annotations
-            .iter()
-            .filter(|a| a.image_id == img.id)
-            .filter_map(|a| {
-                let m = binpick_seg2d::coco::segmentation_mask(a, "coco.json").ok()?;
-                let id = (a.id % 1000) as u16;
-                Some((id, m))
-            })
-            .collect();
-        let det: Vec<Mask> = r
-            .masks
-            .iter()
-            .map(|b| Mask {
+        // Detections, matched one-to-one at IoU 0.5.
+        let mut frame_results = Vec::new();
+        for b in &r.masks {
+            let d = Mask {
                 width: w,
                 height: h,
                 bits: b.clone(),
-            })
-            .collect();
-        for d in &det {
-            let rle = d.to_rle();
-            results.push(CocoAnnotation {
+            };
+            frame_results.push(CocoAnnotation {
                 id: 0,
                 image_id: img.id,
                 category_id: 1,
                 segmentation: Some(Segmentation::Rle {
                     size: [h, w],
-                    counts: Counts::Compressed(rle.to_string_form()),
+                    counts: Counts::Compressed(d.to_rle().to_string_form()),
                 }),
                 bbox: Some(d.bbox()),
                 area: 0.0,
@@ -208,31 +195,23 @@ pub fn evaluate(
                 score: Some(1.0),
             });
         }
-        // Greedy matching at IoU 0.5 for precision, recall, F1 and mask IoU.
-        let mut pairs = Vec::new();
-        for (i, d) in det.iter().enumerate() {
-            for (j, (_, g)) in gt_masks.iter().enumerate() {
-                let v = iou(d, g, false)?;
-                if v >= 0.5 {
-                    pairs.push((v, i, j));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let (mut used_d, mut used_g) = (vec![false; det.len()], vec![false; gt_masks.len()]);
-        let mut tp = 0;
-        for (v, i, j) in pairs {
-            if !used_d[i] && !used_g[j] {
-                used_d[i] = true;
-                used_g[j] = true;
-                tp += 1;
-                ious.push(v);
-            }
-        }
-        let (fp, fneg) = (det.len() - tp, gt_masks.len() - tp);
+        let one = CocoDataset {
+            images: vec![img.clone()],
+            annotations: coco
+                .annotations
+                .iter()
+                .filter(|a| a.image_id == img.id)
+                .cloned()
+                .collect(),
+            categories: coco.categories.clone(),
+        };
+        let m = metrics::match_at(&one, &frame_results, 0.5, 0.0)?;
+        let (tp, fp, fneg) = (m.tp, m.fp, m.fn_);
+        iou_sum += m.mean_iou * tp as f64;
         tp_all += tp;
         fp_all += fp;
         fn_all += fneg;
+        results.extend(frame_results);
         // Pose and pick.
         let mut fe = FrameEval {
             frame: dir.display().to_string(),
@@ -353,10 +332,10 @@ pub fn evaluate(
         precision,
         recall,
         f1,
-        mask_iou: if ious.is_empty() {
-            0.0
+        mask_iou: if tp_all > 0 {
+            iou_sum / tp_all as f64
         } else {
-            ious.iter().sum::<f64>() / ious.len() as f64
+            0.0
         },
         picked: per_frame.iter().filter(|f| f.picked).count(),
         pose_success: per_frame.iter().filter(|f| f.pose_ok).count() as f64 / n.max(1) as f64,

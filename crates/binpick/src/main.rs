@@ -1726,6 +1726,9 @@ fn run(cli: Cli) -> Result<()> {
                 m.insert("mAP_75_90".into(), json!(hi.ap[0]));
                 out.insert(key.into(), serde_json::Value::Object(m));
             }
+            // Paper 2's per-detection figures: one-to-one matches at IoU 0.5.
+            let m = metrics::match_at(&gt, &res, 0.5, 0.0)?;
+            out.insert("match_50".into(), serde_json::to_value(m)?);
             let ms = t.elapsed().as_secs_f64() * 1e3;
             out.insert("predictions".into(), json!(res.len()));
             out.insert("images".into(), json!(gt.images.len()));
@@ -1733,7 +1736,7 @@ fn run(cli: Cli) -> Result<()> {
             if json {
                 println!("{}", serde_json::Value::Object(out));
             } else {
-                for key in ["segm", "bbox"] {
+                for key in ["segm", "bbox", "match_50"] {
                     if let Some(serde_json::Value::Object(m)) = out.get(key) {
                         let line: Vec<String> = m
                             .iter()

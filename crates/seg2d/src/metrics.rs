@@ -352,3 +352,119 @@ pub fn evaluate(
         ar: [ar(0, 0), ar(0, 1), ar(0, 2), ar(1, 2), ar(2, 2), ar(3, 2)],
     })
 }
+
+/// Detections matched one-to-one to ground truth at an IoU threshold (paper 2's precision,
+/// recall, F1 and mask IoU).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Matching {
+    /// Matched detections.
+    pub tp: usize,
+    /// Unmatched detections.
+    pub fp: usize,
+    /// Unmatched ground truths.
+    #[serde(rename = "fn")]
+    pub fn_: usize,
+    /// `tp / (tp + fp)` (0 without detections).
+    pub precision: f64,
+    /// `tp / (tp + fn)` (0 without ground truth).
+    pub recall: f64,
+    /// Harmonic mean of precision and recall.
+    pub f1: f64,
+    /// Mean IoU of the matched pairs.
+    pub mean_iou: f64,
+}
+
+/// Greedy one-to-one matching per image and category, highest IoU first, pairs at `threshold`
+/// or more; detections scoring below `min_score` are dropped. Masks when both sides have them,
+/// boxes otherwise. Crowd ground truths are left out (neither matched nor missed).
+pub fn match_at(
+    gt: &CocoDataset,
+    results: &[CocoAnnotation],
+    threshold: f64,
+    min_score: f64,
+) -> Result<Matching> {
+    let path = "<coco>";
+    // (ground truths, detections) per (image, category).
+    type Pair<'a> = (Vec<&'a CocoAnnotation>, Vec<&'a CocoAnnotation>);
+    let mut groups: BTreeMap<(u64, u32), Pair<'_>> = BTreeMap::new();
+    let images: std::collections::BTreeSet<u64> = gt.images.iter().map(|i| i.id).collect();
+    for a in gt.annotations.iter().filter(|a| a.iscrowd == 0) {
+        groups
+            .entry((a.image_id, a.category_id))
+            .or_default()
+            .0
+            .push(a);
+    }
+    for r in results
+        .iter()
+        .filter(|r| r.score.unwrap_or(1.0) >= min_score && images.contains(&r.image_id))
+    {
+        groups
+            .entry((r.image_id, r.category_id))
+            .or_default()
+            .1
+            .push(r);
+    }
+    let (mut tp, mut fp, mut fneg, mut ious) = (0, 0, 0, Vec::new());
+    for (g, d) in groups.values() {
+        let gm: Vec<Option<Mask>> = g.iter().map(|a| segmentation_mask(a, path).ok()).collect();
+        let dm: Vec<Option<Mask>> = d.iter().map(|a| segmentation_mask(a, path).ok()).collect();
+        let mut pairs = Vec::new();
+        for (i, dd) in d.iter().enumerate() {
+            for (j, gg) in g.iter().enumerate() {
+                let v = match (&dm[i], &gm[j]) {
+                    (Some(a), Some(b)) => mask_iou(a, b, false)?,
+                    _ => box_iou(
+                        &dd.bbox.unwrap_or([0.0; 4]),
+                        &gg.bbox.unwrap_or([0.0; 4]),
+                        false,
+                    ),
+                };
+                if v >= threshold {
+                    pairs.push((v, i, j));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let (mut ud, mut ug) = (vec![false; d.len()], vec![false; g.len()]);
+        let mut m = 0;
+        for (v, i, j) in pairs {
+            if !ud[i] && !ug[j] {
+                ud[i] = true;
+                ug[j] = true;
+                m += 1;
+                ious.push(v);
+            }
+        }
+        tp += m;
+        fp += d.len() - m;
+        fneg += g.len() - m;
+    }
+    let precision = if tp + fp > 0 {
+        tp as f64 / (tp + fp) as f64
+    } else {
+        0.0
+    };
+    let recall = if tp + fneg > 0 {
+        tp as f64 / (tp + fneg) as f64
+    } else {
+        0.0
+    };
+    Ok(Matching {
+        tp,
+        fp,
+        fn_: fneg,
+        precision,
+        recall,
+        f1: if precision + recall > 0.0 {
+            2.0 * precision * recall / (precision + recall)
+        } else {
+            0.0
+        },
+        mean_iou: if ious.is_empty() {
+            0.0
+        } else {
+            ious.iter().sum::<f64>() / ious.len() as f64
+        },
+    })
+}
