@@ -2,7 +2,7 @@
 //! (`image_id`, `category_id`, `segmentation`, `bbox`, `score`), with RLE masks (compressed
 //! strings or raw counts). Results are completed as pycocotools' `loadRes` does: ids 1..n,
 //! `iscrowd` 0, and `area` the box's `w x h` when a box is given (else the mask's area).
-//! Polygon segmentations are refused with a message (convert them to RLE first).
+//! Polygon segmentations of a data set's annotations are rasterized as pycocotools does.
 
 use std::path::Path;
 
@@ -154,8 +154,19 @@ pub fn complete_results(r: &mut [CocoAnnotation], path: &str) -> Result<()> {
     Ok(())
 }
 
-/// The annotation's mask.
+/// The annotation's mask (RLE only: a polygon needs the image's size, see
+/// [`segmentation_mask_in`]).
 pub fn segmentation_mask(a: &CocoAnnotation, path: &str) -> Result<Mask> {
+    segmentation_mask_in(a, None, path)
+}
+
+/// The annotation's mask; polygons are rasterized as pycocotools does
+/// ([`crate::mask::polygon_mask`], parts merged) in an image of `size = (height, width)`.
+pub fn segmentation_mask_in(
+    a: &CocoAnnotation,
+    size: Option<(usize, usize)>,
+    path: &str,
+) -> Result<Mask> {
     let fmt = |msg: String| Seg2dError::Format {
         path: path.to_string(),
         msg,
@@ -174,10 +185,23 @@ pub fn segmentation_mask(a: &CocoAnnotation, path: &str) -> Result<Mask> {
             rle.to_mask()
                 .map_err(|e| fmt(format!("annotation {}: {e}", a.id)))
         }
-        Some(Segmentation::Polygons(_)) => Err(fmt(format!(
-            "annotation {}: polygon segmentations are not supported yet; convert them to RLE",
-            a.id
-        ))),
+        Some(Segmentation::Polygons(parts)) => {
+            let Some((h, w)) = size else {
+                return Err(fmt(format!(
+                    "annotation {}: a polygon needs its image's size (the image id {} is not in the data set)",
+                    a.id, a.image_id
+                )));
+            };
+            let mut m = Mask::empty(w, h);
+            for p in parts {
+                let pm = crate::mask::polygon_mask(p, h, w)
+                    .map_err(|e| fmt(format!("annotation {}: {e}", a.id)))?;
+                for (x, y) in m.bits.iter_mut().zip(&pm.bits) {
+                    *x |= *y;
+                }
+            }
+            Ok(m)
+        }
         None => Err(fmt(format!("annotation {} has no segmentation", a.id))),
     }
 }

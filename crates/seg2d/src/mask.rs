@@ -223,3 +223,111 @@ pub fn iou(d: &Mask, g: &Mask, crowd: bool) -> Result<f64> {
     };
     Ok(if u > 0.0 { i / u } else { 0.0 })
 }
+
+/// Rasterizes one COCO polygon `[x0, y0, x1, y1, ...]` (pixel coordinates, at least 3 points) into
+/// an `h x w` mask exactly as pycocotools' `rleFrPoly` does: the boundary is walked on a 5x
+/// upsampled grid and a pixel is inside when its centre lies below a crossing of its column.
+pub fn polygon_mask(xy: &[f64], h: usize, w: usize) -> Result<Mask> {
+    if xy.len() < 6 || !xy.len().is_multiple_of(2) || xy.iter().any(|v| !v.is_finite()) {
+        return Err(Seg2dError::BadInput {
+            op: "polygon",
+            msg: format!(
+                "{} coordinates; a polygon needs an even number, at least 6, all finite",
+                xy.len()
+            ),
+        });
+    }
+    let k = xy.len() / 2;
+    let scale = 5.0f64;
+    let mut x: Vec<i64> = (0..k).map(|j| (scale * xy[2 * j] + 0.5) as i64).collect();
+    let mut y: Vec<i64> = (0..k)
+        .map(|j| (scale * xy[2 * j + 1] + 0.5) as i64)
+        .collect();
+    x.push(x[0]);
+    y.push(y[0]);
+    let (mut u, mut v) = (Vec::new(), Vec::new());
+    for j in 0..k {
+        let (mut xs, mut xe, mut ys, mut ye) = (x[j], x[j + 1], y[j], y[j + 1]);
+        let dx = (xe - xs).abs();
+        let dy = (ys - ye).abs();
+        let flip = (dx >= dy && xs > xe) || (dx < dy && ys > ye);
+        if flip {
+            std::mem::swap(&mut xs, &mut xe);
+            std::mem::swap(&mut ys, &mut ye);
+        }
+        let s = if dx >= dy {
+            if dx == 0 {
+                0.0
+            } else {
+                (ye - ys) as f64 / dx as f64
+            }
+        } else {
+            (xe - xs) as f64 / dy as f64
+        };
+        if dx >= dy {
+            for d in 0..=dx {
+                let t = if flip { dx - d } else { d };
+                u.push(t + xs);
+                v.push((ys as f64 + s * t as f64 + 0.5) as i64);
+            }
+        } else {
+            for d in 0..=dy {
+                let t = if flip { dy - d } else { d };
+                v.push(t + ys);
+                u.push((xs as f64 + s * t as f64 + 0.5) as i64);
+            }
+        }
+    }
+    // Points along the y-boundary, downsampled.
+    let mut a: Vec<u64> = Vec::new();
+    for j in 1..u.len() {
+        if u[j] != u[j - 1] {
+            let xd = if u[j] < u[j - 1] { u[j] } else { u[j] - 1 } as f64;
+            let xd = (xd + 0.5) / scale - 0.5;
+            if xd.floor() != xd || xd < 0.0 || xd > (w as f64 - 1.0) {
+                continue;
+            }
+            let yd = if v[j] < v[j - 1] { v[j] } else { v[j - 1] } as f64;
+            let mut yd = (yd + 0.5) / scale - 0.5;
+            if yd < 0.0 {
+                yd = 0.0;
+            } else if yd > h as f64 {
+                yd = h as f64;
+            }
+            let yd = yd.ceil();
+            a.push(xd as u64 * h as u64 + yd as u64);
+        }
+    }
+    a.push((h * w) as u64);
+    a.sort_unstable();
+    let mut p = 0u64;
+    for e in a.iter_mut() {
+        let t = *e;
+        *e -= p;
+        p = t;
+    }
+    let mut b: Vec<u64> = Vec::with_capacity(a.len());
+    let mut j = 0;
+    b.push(a[j]);
+    j += 1;
+    while j < a.len() {
+        if a[j] > 0 {
+            b.push(a[j]);
+            j += 1;
+        } else {
+            j += 1;
+            if j < a.len() {
+                if let Some(last) = b.last_mut() {
+                    *last += a[j];
+                }
+                j += 1;
+            }
+        }
+    }
+    Rle {
+        height: h,
+        width: w,
+        counts: b.iter().map(|&c| c as u32).collect(),
+    }
+    .to_mask()
+}

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use crate::coco::{CocoAnnotation, CocoDataset, segmentation_mask};
+use crate::coco::{CocoAnnotation, CocoDataset, segmentation_mask_in};
 use crate::error::Result;
 use crate::mask::{Mask, iou as mask_iou};
 
@@ -125,13 +125,22 @@ pub fn evaluate(
     p: &Params,
 ) -> Result<Summary> {
     let path = "<coco>";
+    let sizes: BTreeMap<u64, (usize, usize)> = gt
+        .images
+        .iter()
+        .map(|i| (i.id, (i.height, i.width)))
+        .collect();
     let to_obj = |a: &CocoAnnotation, is_gt: bool| -> Result<Obj> {
         Ok(Obj {
             area: a.area,
             crowd: is_gt && a.iscrowd != 0,
             score: a.score.unwrap_or(0.0),
             mask: match kind {
-                IouType::Segm => Some(segmentation_mask(a, path)?),
+                IouType::Segm => Some(segmentation_mask_in(
+                    a,
+                    sizes.get(&a.image_id).copied(),
+                    path,
+                )?),
                 IouType::Bbox => None,
             },
             bbox: a.bbox.unwrap_or([0.0; 4]),
@@ -388,6 +397,11 @@ pub fn match_at(
     type Pair<'a> = (Vec<&'a CocoAnnotation>, Vec<&'a CocoAnnotation>);
     let mut groups: BTreeMap<(u64, u32), Pair<'_>> = BTreeMap::new();
     let images: std::collections::BTreeSet<u64> = gt.images.iter().map(|i| i.id).collect();
+    let sizes: BTreeMap<u64, (usize, usize)> = gt
+        .images
+        .iter()
+        .map(|i| (i.id, (i.height, i.width)))
+        .collect();
     for a in gt.annotations.iter().filter(|a| a.iscrowd == 0) {
         groups
             .entry((a.image_id, a.category_id))
@@ -407,8 +421,11 @@ pub fn match_at(
     }
     let (mut tp, mut fp, mut fneg, mut ious) = (0, 0, 0, Vec::new());
     for (g, d) in groups.values() {
-        let gm: Vec<Option<Mask>> = g.iter().map(|a| segmentation_mask(a, path).ok()).collect();
-        let dm: Vec<Option<Mask>> = d.iter().map(|a| segmentation_mask(a, path).ok()).collect();
+        let mask = |a: &CocoAnnotation| {
+            segmentation_mask_in(a, sizes.get(&a.image_id).copied(), path).ok()
+        };
+        let gm: Vec<Option<Mask>> = g.iter().map(|a| mask(a)).collect();
+        let dm: Vec<Option<Mask>> = d.iter().map(|a| mask(a)).collect();
         let mut pairs = Vec::new();
         for (i, dd) in d.iter().enumerate() {
             for (j, gg) in g.iter().enumerate() {
