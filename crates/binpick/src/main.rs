@@ -839,23 +839,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let c = binpick::grasp::Cell::load(&cell)?;
             let p = binpick::pipeline::Pipeline::from_cell(&c)?;
-            let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-            let mut bar = |done: usize, total: usize| {
-                let w = 30 * done / total.max(1);
-                let line = format!(
-                    "eval [{}{}] {done}/{total} frames",
-                    "#".repeat(w),
-                    " ".repeat(30 - w)
-                );
-                if tty {
-                    eprint!("\r{line}");
-                    if done == total {
-                        eprintln!();
-                    }
-                } else if done == total || done.is_multiple_of(10) {
-                    eprintln!("{line}");
-                }
-            };
+            let mut bar = progress_bar("eval");
             let r = binpick::eval::evaluate(&p, &dataset, frames, &mut bar)?;
             if let Some(dir) = &report {
                 let d = p.models.first().map_or(0.1, |m| m.diameter);
@@ -1025,23 +1009,7 @@ fn run(cli: Cli) -> Result<()> {
                 cfg.render.image_noise = false;
                 cfg.render.scanner_noise = false;
             }
-            let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-            let mut bar = |done: usize, total: usize| {
-                let w = 30 * done / total.max(1);
-                let line = format!(
-                    "synth [{}{}] {done}/{total} frames",
-                    "#".repeat(w),
-                    " ".repeat(30 - w)
-                );
-                if tty {
-                    eprint!("\r{line}");
-                    if done == total {
-                        eprintln!();
-                    }
-                } else if done == total || done.is_multiple_of(10) {
-                    eprintln!("{line}");
-                }
-            };
+            let mut bar = progress_bar("synth");
             let sum = dataset::write_dataset(&out, &cfg, count, &mut bar)?;
             if json {
                 let mut v = serde_json::to_value(&sum)?;
@@ -1857,4 +1825,25 @@ fn write_overlay(
     }
     binpick::seg2d::image::write_rgb_png(path, w, h, &rgb)?;
     Ok(())
+}
+
+/// A frame counter on stderr: redrawn in place on a terminal, a line every 10 frames otherwise.
+fn progress_bar(label: &'static str) -> impl FnMut(usize, usize) {
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    move |done: usize, total: usize| {
+        let w = 30 * done / total.max(1);
+        let line = format!(
+            "{label} [{}{}] {done}/{total} frames",
+            "#".repeat(w),
+            " ".repeat(30 - w)
+        );
+        if tty {
+            eprint!("\r{line}");
+            if done == total {
+                eprintln!();
+            }
+        } else if done == total || done.is_multiple_of(10) {
+            eprintln!("{line}");
+        }
+    }
 }

@@ -11,7 +11,7 @@ use binpick::pipeline::{Frame, Pipeline};
 use binpick::synth::dataset::{FrameTruth, frame_dir, write_dataset};
 use binpick::synth::generate::{Preset, SynthConfig};
 use binpick::synth::model::{Model, lathe};
-use nalgebra::{Matrix4, Point3};
+use nalgebra::Matrix4;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("binpick-pipe-{}-{name}", std::process::id()));
@@ -36,30 +36,6 @@ fn iso(m: &[[f64; 4]; 4]) -> nalgebra::Isometry3<f64> {
     nalgebra::try_convert(h).unwrap()
 }
 
-/// Mean distance from each posed model point to the nearest point of the model at the true pose
-/// (symmetric objects handled by construction).
-fn add_s(
-    points: &[Point3<f32>],
-    est: &nalgebra::Isometry3<f64>,
-    gt: &nalgebra::Isometry3<f64>,
-) -> f64 {
-    let sample: Vec<Point3<f64>> = points.iter().step_by(20).map(|p| p.cast::<f64>()).collect();
-    let a: Vec<Point3<f64>> = sample.iter().map(|p| est * p).collect();
-    let b: Vec<Point3<f64>> = sample.iter().map(|p| gt * p).collect();
-    a.iter()
-        .map(|p| {
-            b.iter()
-                .map(|q| (p - q).norm())
-                .fold(f64::INFINITY, f64::min)
-        })
-        .sum::<f64>()
-        / a.len() as f64
-}
-
-/// Issue 8's acceptance check: 10 rendered 640x480 bins of 8 bushings (rotationally symmetric,
-/// made here, used by no other test). ADD-S under 10 % of the diameter in at least 9 frames, and
-/// the picked object among the 3 closest visible ones in at least 9, where an object's
-/// closeness is the 10th percentile of its visible pixels' depths (its top).
 #[test]
 fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
     let dir = tmp("bins");
@@ -101,7 +77,7 @@ fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
             continue;
         };
         let truth = gt.instances.iter().find(|o| o.id == gid).unwrap();
-        let err = add_s(&pm.points, &pose, &iso(&truth.pose));
+        let err = binpick::eval::add_s(&pm.points, &pose, &iso(&truth.pose));
         if err < 0.1 * diameter {
             good += 1;
         }
