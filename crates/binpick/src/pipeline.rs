@@ -256,10 +256,7 @@ pub struct GraspOut {
     pub reasons: Vec<String>,
 }
 
-fn rows(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
-    let m = iso.to_homogeneous();
-    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-}
+use binpick_pose::se3::to_rows as rows;
 
 impl From<&Candidate> for GraspOut {
     fn from(c: &Candidate) -> GraspOut {
