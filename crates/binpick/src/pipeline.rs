@@ -22,6 +22,7 @@ use binpick_grasp::{Candidate, Cell, Planner, non_maximum_suppression, target_ma
 use binpick_pose::model::{Model, ModelParams};
 use binpick_pose::register::icp::IcpMethod;
 use binpick_pose::register::pipeline::{RegisterParams, register_model};
+use binpick_pose::se3::to_rows as rows;
 use binpick_seg2d::image::{Image, read_png};
 use binpick_seg2d::segment::{self, PluginConfig, Segmenter};
 use nalgebra::Isometry3;
@@ -255,8 +256,6 @@ pub struct GraspOut {
     /// Failed checks.
     pub reasons: Vec<String>,
 }
-
-use binpick_pose::se3::to_rows as rows;
 
 impl From<&Candidate> for GraspOut {
     fn from(c: &Candidate) -> GraspOut {
