@@ -4,24 +4,10 @@
 //! benchmark's setup. Run: `cargo bench -p binpick-benches --bench pick`.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-use std::sync::Arc;
-
 use binpick::pipeline::{Frame, Pipeline};
 use binpick_synth::dataset::{frame_dir, write_dataset};
 use binpick_synth::generate::{Preset, SynthConfig};
-use binpick_synth::model::Model;
 use criterion::{Criterion, criterion_group, criterion_main};
-
-fn fandisk() -> Arc<Model> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../fixtures/meshes/fandisk.obj"
-    );
-    let m =
-        binpick_cloud::io::read_mesh(path, &binpick_cloud::io::mesh::MeshOptions { scale: 0.02 })
-            .unwrap();
-    Arc::new(Model::from_mesh("fandisk", m).unwrap())
-}
 
 fn pick(c: &mut Criterion) {
     let mut g = c.benchmark_group("pick");
@@ -29,7 +15,11 @@ fn pick(c: &mut Criterion) {
     for (w, h) in [(640usize, 480usize), (1920, 1080)] {
         let dir = std::env::temp_dir().join(format!("binpick-bench-pick-{w}x{h}"));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut cfg = SynthConfig::new(Preset::Parts, vec![fandisk()]).unwrap();
+        let mut cfg = SynthConfig::new(
+            Preset::Parts,
+            vec![binpick_benches::fandisk_model().unwrap()],
+        )
+        .unwrap();
         cfg.width = w;
         cfg.height = h;
         cfg.objects = 8;

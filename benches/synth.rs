@@ -4,28 +4,18 @@
 //! Run: `cargo bench -p binpick-benches --bench synth`.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-use std::sync::Arc;
-
 use binpick_synth::generate::{Preset, SynthConfig, build_frame};
-use binpick_synth::model::Model;
 use binpick_synth::render::render;
 use criterion::{Criterion, criterion_group, criterion_main};
-
-fn fandisk() -> Arc<Model> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../fixtures/meshes/fandisk.obj"
-    );
-    let m =
-        binpick_cloud::io::read_mesh(path, &binpick_cloud::io::mesh::MeshOptions { scale: 0.02 })
-            .unwrap();
-    Arc::new(Model::from_mesh("fandisk", m).unwrap())
-}
 
 fn synth(c: &mut Criterion) {
     let mut g = c.benchmark_group("synth");
     g.sample_size(10);
-    let mut parts = SynthConfig::new(Preset::Parts, vec![fandisk()]).unwrap();
+    let mut parts = SynthConfig::new(
+        Preset::Parts,
+        vec![binpick_benches::fandisk_model().unwrap()],
+    )
+    .unwrap();
     parts.width = 1024;
     parts.height = 768;
     parts.objects = 30;

@@ -134,3 +134,17 @@ pub fn mesh_view(
         .collect();
     PointCloud::from_points(pts)
 }
+
+/// The fandisk fixture mesh scaled to a ~10 cm part (`--mesh-scale 0.02`), as a synth model.
+pub fn fandisk_model()
+-> Result<std::sync::Arc<binpick_synth::model::Model>, Box<dyn std::error::Error>> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/meshes/fandisk.obj"
+    );
+    let m =
+        binpick_cloud::io::read_mesh(path, &binpick_cloud::io::mesh::MeshOptions { scale: 0.02 })?;
+    Ok(std::sync::Arc::new(binpick_synth::model::Model::from_mesh(
+        "fandisk", m,
+    )?))
+}

@@ -259,14 +259,7 @@ pub fn evaluate(
                     fe.translation = Some((pose.translation.vector - gp.translation.vector).norm());
                     // The chosen grasp against the true scene, with the true target.
                     if let Some(g) = &r.grasp {
-                        let scene: Vec<_> = frame
-                            .cloud
-                            .cloud()
-                            .points
-                            .iter()
-                            .copied()
-                            .filter(binpick_cloud::is_finite)
-                            .collect();
+                        let scene = frame.finite_points();
                         let g32 = gp.cast::<f32>();
                         let posed: Vec<_> = pm.points.iter().map(|p| g32 * p).collect();
                         let tm =

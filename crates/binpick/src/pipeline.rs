@@ -174,6 +174,17 @@ impl Frame {
             ids: ids.exists().then_some(ids),
         })
     }
+
+    /// The cloud's finite points (the scanner's readings, NaNs dropped).
+    pub fn finite_points(&self) -> Vec<Point> {
+        self.cloud
+            .cloud()
+            .points
+            .iter()
+            .copied()
+            .filter(binpick_cloud::is_finite)
+            .collect()
+    }
 }
 
 /// A model ready to register.
@@ -488,14 +499,7 @@ impl Pipeline {
         }
         let ranked = rank_by_depth(depths);
         stages.insert("choose".into(), ms(t));
-        let scene_pts: Vec<Point> = frame
-            .cloud
-            .cloud()
-            .points
-            .iter()
-            .copied()
-            .filter(binpick_cloud::is_finite)
-            .collect();
+        let scene_pts = frame.finite_points();
         let mut result = PickResult {
             instance_id: None,
             model: None,
@@ -742,14 +746,7 @@ impl Pipeline {
 /// The scene with the posed model's points added (for `aligned.ply`): scene points grey, model
 /// points red.
 pub fn aligned_cloud(frame: &Frame, model: &PreparedModel, pose: &Isometry3<f64>) -> PointCloud {
-    let mut points: Vec<Point> = frame
-        .cloud
-        .cloud()
-        .points
-        .iter()
-        .copied()
-        .filter(binpick_cloud::is_finite)
-        .collect();
+    let mut points = frame.finite_points();
     let mut colors = vec![[160u8, 160, 160]; points.len()];
     let p32 = pose.cast::<f32>();
     points.extend(model.points.iter().map(|p| p32 * p));

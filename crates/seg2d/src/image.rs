@@ -190,22 +190,37 @@ fn write_png(
 
 /// Writes `img` as a NumPy `.npy` array of little-endian `f32`, shape `(height, width)`.
 pub fn write_npy(path: impl AsRef<Path>, img: &Image) -> Result<()> {
+    write_npy_f32(path, &[img.height, img.width], &img.data)
+}
+
+/// Writes C-ordered little-endian `f32` values as a `.npy` array of any `shape` (whose product
+/// must be `data.len()`).
+pub fn write_npy_f32(path: impl AsRef<Path>, shape: &[usize], data: &[f32]) -> Result<()> {
     let p = path.as_ref();
-    let mut header = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
-        img.height, img.width
-    );
+    if shape.iter().product::<usize>() != data.len() {
+        return Err(Seg2dError::BadInput {
+            op: "write .npy",
+            msg: format!("shape {shape:?} does not hold {} values", data.len()),
+        });
+    }
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let dims = if dims.len() == 1 {
+        format!("{},", dims[0])
+    } else {
+        dims.join(", ")
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({dims}), }}");
     // Magic (6) + version (2) + length (2) + header + '\n', padded to a multiple of 64.
     let total = 10 + header.len() + 1;
     header.push_str(&" ".repeat((64 - total % 64) % 64));
     header.push('\n');
     let f = std::fs::File::create(p).map_err(io_err(p))?;
     let mut w = BufWriter::new(f);
-    let mut out = Vec::with_capacity(10 + header.len() + 4 * img.data.len());
+    let mut out = Vec::with_capacity(10 + header.len() + 4 * data.len());
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    for v in &img.data {
+    for v in data {
         out.extend_from_slice(&v.to_le_bytes());
     }
     w.write_all(&out).map_err(io_err(p))?;

@@ -49,23 +49,12 @@ fn clamp_img(w: usize, h: usize, v: impl Iterator<Item = f32>) -> Result<Image> 
 }
 
 fn write_normals(path: &Path, r: &Rendered) -> Result<()> {
-    let mut header = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, 3), }}",
-        r.height, r.width
-    );
-    let total = 10 + header.len() + 1;
-    header.push_str(&" ".repeat((64 - total % 64) % 64));
-    header.push('\n');
-    let mut bytes = Vec::with_capacity(header.len() + 10 + r.normals.len() * 12);
-    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    for n in &r.normals {
-        for v in n {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    std::fs::write(path, bytes).map_err(|e| SynthError::io(path, e))
+    let flat: Vec<f32> = r.normals.iter().flatten().copied().collect();
+    Ok(binpick_seg2d::image::write_npy_f32(
+        path,
+        &[r.height, r.width, 3],
+        &flat,
+    )?)
 }
 
 /// Renders and writes one frame; returns its truth.
