@@ -1,11 +1,12 @@
 //! # binpick-seg2d
 //!
-//! Everything between the camera's images and instance masks that needs no neural network. So
-//! far: polarization ([`polar`]: demosaicing quarter and bilinear, Stokes, intensity, DoLP,
+//! Everything between the camera's images and instance masks: polarization ([`polar`]: demosaicing quarter and bilinear, Stokes, intensity, DoLP,
 //! AoLP), AoLP-aware geometric augmentation ([`augment`]), NLM denoising and CLAHE at 8 and 16
 //! bits ([`preprocess`]), COCO masks and RLE ([`mask`], equal to pycocotools'), the
-//! [`segment::Segmenter`] interface with the `masks` plugin ([`segment`]), image files
-//! ([`image`]: 8/16-bit PNG, `.npy`) and preview colour maps ([`colormap`]).
+//! [`segment::Segmenter`] interface with the `masks` and `depth` plugins ([`segment`]), COCO
+//! files and metrics ([`coco`], [`metrics`]), image files ([`image`]: 8/16-bit PNG, `.npy`) and
+//! preview colour maps ([`colormap`]). With the feature `torch`, `net`: Mask R-CNN (intensity,
+//! concatenated and polarized with attention fusion) on libtorch, its training and weights.
 //!
 //! ```
 //! use binpick_seg2d::image::Image;
@@ -25,6 +26,8 @@ pub mod error;
 pub mod image;
 pub mod mask;
 pub mod metrics;
+#[cfg(feature = "torch")]
+pub mod net;
 pub mod polar;
 pub mod preprocess;
 pub mod segment;

@@ -1,6 +1,7 @@
 //! The segmenter interface: a frame (intensity image, optionally the polarization channels and
 //! the organized cloud) in, instances (mask, box, score, class) out. Plugins are chosen by name
-//! ([`by_name`]); the network segmenters of the Mask R-CNN issue implement the same trait.
+//! ([`by_name`]): `masks`, `depth`, and `mask-rcnn` (feature `torch`; `crate::net`, with a
+//! weights file that names its architecture).
 //!
 //! Plugins here, neither needing training:
 //! - `masks` ([`IdImage`]): instances read from an id image another tool wrote (16- or 8-bit
@@ -415,6 +416,8 @@ pub struct PluginConfig {
     pub class: Option<u32>,
     /// `depth`: its parameters.
     pub depth: DepthParams,
+    /// `mask-rcnn`: the weights file (`binpick train` writes it; it names its architecture).
+    pub weights: Option<std::path::PathBuf>,
 }
 
 /// The segmenter called `name` (as a cell config names it).
@@ -430,11 +433,34 @@ pub fn by_name(name: &str, cfg: &PluginConfig) -> Result<Box<dyn Segmenter>> {
             Ok(Box::new(IdImage::load(p, cfg.class.unwrap_or(1))?))
         }
         "depth" => Ok(Box::new(DepthSegmenter { params: cfg.depth })),
+        "mask-rcnn" => {
+            let Some(w) = &cfg.weights else {
+                return Err(Seg2dError::BadInput {
+                    op: "segmenter",
+                    msg: "the `mask-rcnn` segmenter needs a weights file (`binpick train` writes one; fixtures/models has trained ones)".into(),
+                });
+            };
+            mask_rcnn(w)
+        }
         other => Err(Seg2dError::BadInput {
             op: "segmenter",
-            msg: format!(
-                "no segmenter `{other}`; available: masks, depth (the Mask R-CNN ones are to come)"
-            ),
+            msg: format!("no segmenter `{other}`; available: masks, depth, mask-rcnn"),
         }),
     }
+}
+
+#[cfg(feature = "torch")]
+fn mask_rcnn(weights: &Path) -> Result<Box<dyn Segmenter>> {
+    Ok(Box::new(crate::net::NetSegmenter::load(weights)?))
+}
+
+#[cfg(not(feature = "torch"))]
+fn mask_rcnn(weights: &Path) -> Result<Box<dyn Segmenter>> {
+    Err(Seg2dError::BadInput {
+        op: "segmenter",
+        msg: format!(
+            "{}: the `mask-rcnn` segmenter needs binpick built with `--features torch` (libtorch: `bash scripts/setup-libtorch.sh`)",
+            weights.display()
+        ),
+    })
 }

@@ -1,0 +1,340 @@
+//! The pieces of Mask R-CNN that are not layers: boxes and their IoU, the box coder, anchors,
+//! the matcher and sampler, batched NMS, RoIAlign (on `grid_sampler_2d`) and mask pasting.
+//!
+//! Boxes are `[x1, y1, x2, y2]` in input pixels, continuous coordinates: pixel `(i, j)` covers
+//! `[i, i + 1) x [j, j + 1)`.
+
+use tch::{Kind, Tensor};
+
+use crate::error::{Result, Seg2dError};
+use crate::mask::Mask;
+
+/// A box `[x1, y1, x2, y2]`.
+pub type Bbox = [f32; 4];
+
+/// Area of a box (0 when inverted).
+pub fn area(b: &Bbox) -> f32 {
+    (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0)
+}
+
+/// Intersection over union of two boxes.
+pub fn iou(a: &Bbox, b: &Bbox) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let union = area(a) + area(b) - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+/// Box coder weights (RPN: 1, 1, 1, 1; box head: 10, 10, 5, 5).
+#[derive(Debug, Clone, Copy)]
+pub struct Coder {
+    /// Weights on dx, dy, dw, dh.
+    pub weights: [f32; 4],
+}
+
+/// The largest log-scale change a delta may ask for (torchvision's `log(1000 / 16)`).
+const MAX_DWH: f32 = 4.135_166_6;
+
+impl Coder {
+    /// Deltas taking `anchor` to `target`.
+    pub fn encode(&self, anchor: &Bbox, target: &Bbox) -> [f32; 4] {
+        let (aw, ah) = (
+            (anchor[2] - anchor[0]).max(1e-3),
+            (anchor[3] - anchor[1]).max(1e-3),
+        );
+        let (ax, ay) = (anchor[0] + 0.5 * aw, anchor[1] + 0.5 * ah);
+        let (tw, th) = (
+            (target[2] - target[0]).max(1e-3),
+            (target[3] - target[1]).max(1e-3),
+        );
+        let (tx, ty) = (target[0] + 0.5 * tw, target[1] + 0.5 * th);
+        let w = self.weights;
+        [
+            w[0] * (tx - ax) / aw,
+            w[1] * (ty - ay) / ah,
+            w[2] * (tw / aw).ln(),
+            w[3] * (th / ah).ln(),
+        ]
+    }
+
+    /// The box `deltas` make of `anchor`.
+    pub fn decode(&self, anchor: &Bbox, d: &[f32]) -> Bbox {
+        let (aw, ah) = (anchor[2] - anchor[0], anchor[3] - anchor[1]);
+        let (ax, ay) = (anchor[0] + 0.5 * aw, anchor[1] + 0.5 * ah);
+        let w = self.weights;
+        let (dx, dy) = (d[0] / w[0], d[1] / w[1]);
+        let dw = (d[2] / w[2]).clamp(-MAX_DWH, MAX_DWH);
+        let dh = (d[3] / w[3]).clamp(-MAX_DWH, MAX_DWH);
+        let (cx, cy) = (ax + dx * aw, ay + dy * ah);
+        let (bw, bh) = (aw * dw.exp(), ah * dh.exp());
+        [cx - 0.5 * bw, cy - 0.5 * bh, cx + 0.5 * bw, cy + 0.5 * bh]
+    }
+}
+
+/// Clips a box to a `w x h` image.
+pub fn clip(b: &Bbox, w: f32, h: f32) -> Bbox {
+    [
+        b[0].clamp(0.0, w),
+        b[1].clamp(0.0, h),
+        b[2].clamp(0.0, w),
+        b[3].clamp(0.0, h),
+    ]
+}
+
+/// Anchors of one feature level, in the order of a `[A, H, W]` map flattened as `(y, x, a)`:
+/// centred on the level's pixels, one per aspect ratio (`h / w`), of area `size²`.
+pub fn anchors(fh: usize, fw: usize, stride: f32, size: f32, ratios: &[f32]) -> Vec<Bbox> {
+    let mut out = Vec::with_capacity(fh * fw * ratios.len());
+    for y in 0..fh {
+        for x in 0..fw {
+            let (cx, cy) = ((x as f32 + 0.5) * stride, (y as f32 + 0.5) * stride);
+            for &r in ratios {
+                let (w, h) = (size / r.sqrt(), size * r.sqrt());
+                out.push([cx - 0.5 * w, cy - 0.5 * h, cx + 0.5 * w, cy + 0.5 * h]);
+            }
+        }
+    }
+    out
+}
+
+/// A small seeded generator (SplitMix64) for the samplers and augmentation.
+#[derive(Debug, Clone)]
+pub struct Rng(pub u64);
+
+impl Rng {
+    /// The next 64 bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `[0, 1)`.
+    pub fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Uniform in `0..n` (`n > 0`).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.unit() * n as f64) as usize % n.max(1)
+    }
+    /// Shuffles in place (Fisher-Yates).
+    pub fn shuffle<T>(&mut self, v: &mut [T]) {
+        for i in (1..v.len()).rev() {
+            let j = self.below(i + 1);
+            v.swap(i, j);
+        }
+    }
+}
+
+/// For each box in `items`, the best-overlapping box of `truth` and that IoU (`(-1, 0)` when
+/// `truth` is empty).
+pub fn best_match(items: &[Bbox], truth: &[Bbox]) -> Vec<(isize, f32)> {
+    items
+        .iter()
+        .map(|b| {
+            let mut best = (-1isize, 0.0f32);
+            for (k, t) in truth.iter().enumerate() {
+                let v = iou(b, t);
+                if v > best.1 {
+                    best = (k as isize, v);
+                }
+            }
+            best
+        })
+        .collect()
+}
+
+/// Picks at most `total` of the labelled items, at most `total * fraction` of them positive
+/// (label 1), the rest negative (label 0); -1 is ignored. Returns (positives, negatives).
+pub fn sample(
+    labels: &[i8],
+    total: usize,
+    fraction: f32,
+    rng: &mut Rng,
+) -> (Vec<usize>, Vec<usize>) {
+    let mut pos: Vec<usize> = (0..labels.len()).filter(|&i| labels[i] == 1).collect();
+    let mut neg: Vec<usize> = (0..labels.len()).filter(|&i| labels[i] == 0).collect();
+    rng.shuffle(&mut pos);
+    rng.shuffle(&mut neg);
+    pos.truncate(((total as f32 * fraction) as usize).max(1));
+    neg.truncate(total.saturating_sub(pos.len()));
+    (pos, neg)
+}
+
+/// Greedy NMS over boxes grouped by `group` (boxes of different groups never suppress each
+/// other): indices kept, best score first, at most `keep`.
+pub fn batched_nms(
+    boxes: &[Bbox],
+    scores: &[f32],
+    group: &[usize],
+    thresh: f32,
+    keep: usize,
+) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..boxes.len()).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    let mut kept: Vec<usize> = Vec::new();
+    let mut dead = vec![false; boxes.len()];
+    for (n, &i) in order.iter().enumerate() {
+        if dead[i] {
+            continue;
+        }
+        kept.push(i);
+        if kept.len() == keep {
+            break;
+        }
+        for &j in &order[n + 1..] {
+            if !dead[j] && group[j] == group[i] && iou(&boxes[i], &boxes[j]) > thresh {
+                dead[j] = true;
+            }
+        }
+    }
+    kept
+}
+
+/// RoIAlign on `grid_sampler_2d`: for each box (input pixels), `out x out` bins, each the mean of
+/// `ratio x ratio` bilinear samples of the zero-padded feature map (`spatial_scale` = 1 /
+/// stride). `features` is `[1, C, H, W]` (every box samples it) or `[R, C, H, W]` (box `r`
+/// samples map `r`). Returns `[R, C, out, out]`.
+pub fn roi_align(
+    features: &Tensor,
+    boxes: &[Bbox],
+    spatial_scale: f32,
+    out: usize,
+    ratio: usize,
+) -> Tensor {
+    let size = features.size();
+    let (n, c, h, w) = (size[0], size[1], size[2], size[3]);
+    let r = boxes.len() as i64;
+    if r == 0 {
+        return Tensor::zeros(
+            [0, c, out as i64, out as i64],
+            (Kind::Float, features.device()),
+        );
+    }
+    let s = out * ratio;
+    let mut grid = Vec::with_capacity(boxes.len() * s * s * 2);
+    for b in boxes {
+        let (x1, y1) = (b[0] * spatial_scale, b[1] * spatial_scale);
+        let bw = ((b[2] - b[0]) * spatial_scale).max(1e-3) / out as f32;
+        let bh = ((b[3] - b[1]) * spatial_scale).max(1e-3) / out as f32;
+        for iy in 0..s {
+            // Sample centre in the map's edge coordinates (pixel k spans [k, k + 1)).
+            let y = y1 + bh * ((iy / ratio) as f32 + ((iy % ratio) as f32 + 0.5) / ratio as f32);
+            for ix in 0..s {
+                let x =
+                    x1 + bw * ((ix / ratio) as f32 + ((ix % ratio) as f32 + 0.5) / ratio as f32);
+                // align_corners = false: -1 and 1 are the map's outer edges.
+                grid.push(2.0 * x / w as f32 - 1.0);
+                grid.push(2.0 * y / h as f32 - 1.0);
+            }
+        }
+    }
+    let grid = Tensor::from_slice(&grid).to_device(features.device());
+    let sampled = if n == 1 && r != 1 {
+        let g = grid.view([1, r * s as i64, s as i64, 2]);
+        features
+            .grid_sampler_2d(&g, 0, 0, false)
+            .view([c, r, s as i64, s as i64])
+            .permute([1, 0, 2, 3])
+    } else {
+        let g = grid.view([r, s as i64, s as i64, 2]);
+        features.grid_sampler_2d(&g, 0, 0, false)
+    };
+    if ratio == 1 {
+        sampled.contiguous()
+    } else {
+        let k = ratio as i64;
+        sampled.avg_pool2d([k, k], [k, k], [0, 0], false, true, None::<i64>)
+    }
+}
+
+/// The brute-force RoIAlign [`roi_align`] must equal: the same samples, bilinear by hand, zero
+/// outside the map. `map` is one `h x w` channel, row-major.
+pub fn roi_align_reference(
+    map: &[f32],
+    w: usize,
+    h: usize,
+    b: &Bbox,
+    spatial_scale: f32,
+    out: usize,
+    ratio: usize,
+) -> Vec<f32> {
+    let at = |x: i64, y: i64| -> f32 {
+        if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+            0.0
+        } else {
+            map[y as usize * w + x as usize]
+        }
+    };
+    let bw = ((b[2] - b[0]) * spatial_scale).max(1e-3) / out as f32;
+    let bh = ((b[3] - b[1]) * spatial_scale).max(1e-3) / out as f32;
+    let mut res = vec![0.0f32; out * out];
+    for oy in 0..out {
+        for ox in 0..out {
+            let mut sum = 0.0f64;
+            for sy in 0..ratio {
+                for sx in 0..ratio {
+                    let ye =
+                        b[1] * spatial_scale + bh * (oy as f32 + (sy as f32 + 0.5) / ratio as f32);
+                    let xe =
+                        b[0] * spatial_scale + bw * (ox as f32 + (sx as f32 + 0.5) / ratio as f32);
+                    // Edge coordinates to pixel-centre coordinates.
+                    let (xc, yc) = (xe as f64 - 0.5, ye as f64 - 0.5);
+                    let (x0, y0) = (xc.floor() as i64, yc.floor() as i64);
+                    let (fx, fy) = (xc - x0 as f64, yc - y0 as f64);
+                    sum += (1.0 - fx) * (1.0 - fy) * at(x0, y0) as f64
+                        + fx * (1.0 - fy) * at(x0 + 1, y0) as f64
+                        + (1.0 - fx) * fy * at(x0, y0 + 1) as f64
+                        + fx * fy * at(x0 + 1, y0 + 1) as f64;
+                }
+            }
+            res[oy * out + ox] = (sum / (ratio * ratio) as f64) as f32;
+        }
+    }
+    res
+}
+
+/// Pastes an `m x m` mask probability map (row-major) predicted for box `b` into a `w x h`
+/// image: each pixel inside the box samples the map bilinearly (edges clamped) and is set when
+/// the probability is at least `thresh`.
+pub fn paste_mask(probs: &[f32], m: usize, b: &Bbox, w: usize, h: usize, thresh: f32) -> Mask {
+    let mut mask = Mask::empty(w, h);
+    let (bw, bh) = ((b[2] - b[0]).max(1e-3), (b[3] - b[1]).max(1e-3));
+    let x0 = b[0].floor().max(0.0) as usize;
+    let y0 = b[1].floor().max(0.0) as usize;
+    let x1 = (b[2].ceil().max(0.0) as usize).min(w);
+    let y1 = (b[3].ceil().max(0.0) as usize).min(h);
+    let at = |x: usize, y: usize| probs[y * m + x];
+    for y in y0..y1 {
+        let v = ((y as f32 + 0.5 - b[1]) / bh * m as f32 - 0.5).clamp(0.0, m as f32 - 1.0);
+        let (vy, fy) = (v.floor() as usize, v - v.floor());
+        let vy1 = (vy + 1).min(m - 1);
+        for x in x0..x1 {
+            let u = ((x as f32 + 0.5 - b[0]) / bw * m as f32 - 0.5).clamp(0.0, m as f32 - 1.0);
+            let (ux, fx) = (u.floor() as usize, u - u.floor());
+            let ux1 = (ux + 1).min(m - 1);
+            let p = (1.0 - fx) * (1.0 - fy) * at(ux, vy)
+                + fx * (1.0 - fy) * at(ux1, vy)
+                + (1.0 - fx) * fy * at(ux, vy1)
+                + fx * fy * at(ux1, vy1);
+            // Only pixels whose centre lies in the box.
+            let (cx, cy) = (x as f32 + 0.5, y as f32 + 0.5);
+            if p >= thresh && cx >= b[0] && cx <= b[2] && cy >= b[1] && cy <= b[3] {
+                mask.bits[y * w + x] = true;
+            }
+        }
+    }
+    mask
+}
+
+/// A tensor's values as a flat `Vec<f32>`.
+pub fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+    Vec::<f32>::try_from(&t.to_kind(Kind::Float).flatten(0, -1).contiguous()).map_err(|e| {
+        Seg2dError::BadInput {
+            op: "tensor",
+            msg: e.to_string(),
+        }
+    })
+}

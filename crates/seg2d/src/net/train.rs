@@ -1,0 +1,387 @@
+//! Training on a COCO data set as `binpick synth` writes it (`coco.json`, and per image
+//! `intensity.png` with `i0.png .. i135.png` beside it), seeded, with AoLP-aware geometric
+//! augmentation ([`crate::augment`]): the polarizer channels are flipped and rotated through
+//! their Stokes vectors, so DoLP and AoLP come out as a rotated camera would have seen them.
+//!
+//! Sample order and augmentation depend only on the seed and the step, so a run resumed from a
+//! checkpoint sees the same images as one that was not interrupted (Adam's moments restart).
+
+use std::path::Path;
+
+use tch::nn::{self, OptimizerConfig};
+use tch::{Kind, Tensor};
+
+use super::ops::{Bbox, Rng, to_vec};
+use super::{Arch, Category, Input, MaskRcnn, Target, bad, make_input};
+use crate::augment::{Transform, transform_channels, transform_image, transform_mask};
+use crate::coco::{CocoDataset, segmentation_mask_in};
+use crate::error::{Result, Seg2dError};
+use crate::image::{Image, read_png};
+use crate::mask::Mask;
+use crate::polar::{Channels, products};
+
+/// One training image.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// The intensity image.
+    pub intensity: Image,
+    /// I0..I135 (for `concat` and `polarized`).
+    pub polar: Option<Channels>,
+    /// Instance masks.
+    pub masks: Vec<Mask>,
+    /// Index into the categories, per mask.
+    pub categories: Vec<usize>,
+}
+
+/// A loaded data set.
+#[derive(Debug, Clone)]
+pub struct TrainSet {
+    /// The images.
+    pub samples: Vec<Sample>,
+    /// Categories (COCO ids and names), in the order the network's logits use.
+    pub categories: Vec<Category>,
+}
+
+/// Reads a data set folder; with `limit`, only its first images. Polarizer channels are read
+/// when `arch` needs them (and their absence is an error).
+pub fn load_dataset(dir: &Path, arch: Arch, limit: Option<usize>) -> Result<TrainSet> {
+    let coco_path = dir.join("coco.json");
+    let coco = CocoDataset::load(&coco_path)?;
+    let p = coco_path.display().to_string();
+    if coco.categories.is_empty() {
+        return Err(Seg2dError::Format {
+            path: p,
+            msg: "no categories".into(),
+        });
+    }
+    let mut cats: Vec<Category> = coco
+        .categories
+        .iter()
+        .map(|c| Category {
+            id: c.id,
+            name: c.name.clone(),
+        })
+        .collect();
+    cats.sort_by_key(|c| c.id);
+    let mut samples = Vec::new();
+    for img in coco.images.iter().take(limit.unwrap_or(usize::MAX)) {
+        let ipath = dir.join(&img.file_name);
+        let intensity = read_png(&ipath)?.image;
+        if intensity.width != img.width || intensity.height != img.height {
+            return Err(Seg2dError::Format {
+                path: ipath.display().to_string(),
+                msg: format!(
+                    "is {} x {}; coco.json says {} x {}",
+                    intensity.width, intensity.height, img.width, img.height
+                ),
+            });
+        }
+        let polar = if arch.needs_polar() {
+            let folder = ipath.parent().unwrap_or(dir);
+            let ch = |a: &str| -> Result<Image> {
+                let f = folder.join(format!("i{a}.png"));
+                if !f.exists() {
+                    return Err(bad(
+                        "train",
+                        format!(
+                            "{}: missing; the {} network trains on I0..I135 (binpick synth writes them)",
+                            f.display(),
+                            arch.name()
+                        ),
+                    ));
+                }
+                Ok(read_png(&f)?.image)
+            };
+            Some(Channels {
+                i0: ch("0")?,
+                i45: ch("45")?,
+                i90: ch("90")?,
+                i135: ch("135")?,
+            })
+        } else {
+            None
+        };
+        let mut masks = Vec::new();
+        let mut categories = Vec::new();
+        for a in coco
+            .annotations
+            .iter()
+            .filter(|a| a.image_id == img.id && a.iscrowd == 0)
+        {
+            let Some(ci) = cats.iter().position(|c| c.id == a.category_id) else {
+                return Err(Seg2dError::Format {
+                    path: p.clone(),
+                    msg: format!("annotation {} has unknown category {}", a.id, a.category_id),
+                });
+            };
+            let m = segmentation_mask_in(a, Some((img.height, img.width)), &p)?;
+            if m.width != img.width || m.height != img.height {
+                return Err(Seg2dError::Format {
+                    path: p.clone(),
+                    msg: format!("annotation {}: mask size differs from its image", a.id),
+                });
+            }
+            if m.area() > 0 {
+                masks.push(m);
+                categories.push(ci);
+            }
+        }
+        samples.push(Sample {
+            intensity,
+            polar,
+            masks,
+            categories,
+        });
+    }
+    if samples.is_empty() {
+        return Err(Seg2dError::Format {
+            path: p,
+            msg: "no images".into(),
+        });
+    }
+    Ok(TrainSet {
+        samples,
+        categories: cats,
+    })
+}
+
+/// Training settings.
+#[derive(Debug, Clone)]
+pub struct TrainConfig {
+    /// Steps (one image each).
+    pub steps: usize,
+    /// Peak learning rate (Adam).
+    pub lr: f64,
+    /// Linear warm-up steps.
+    pub warmup: usize,
+    /// Weight decay.
+    pub weight_decay: f64,
+    /// Gradient norm clip.
+    pub clip: f64,
+    /// Seed for sample order, sampling and augmentation.
+    pub seed: u64,
+    /// Random horizontal flips and rotations up to `rotate_deg`.
+    pub augment: bool,
+    /// Largest rotation, degrees.
+    pub rotate_deg: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            steps: 3000,
+            lr: 2e-3,
+            warmup: 200,
+            weight_decay: 1e-4,
+            clip: 10.0,
+            seed: 1,
+            augment: true,
+            rotate_deg: 30.0,
+        }
+    }
+}
+
+/// The losses of one step, as numbers.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StepLog {
+    /// 1-based step.
+    pub step: usize,
+    /// Sum of the five.
+    pub total: f32,
+    /// RPN objectness.
+    pub rpn_obj: f32,
+    /// RPN boxes.
+    pub rpn_box: f32,
+    /// Classification.
+    pub cls: f32,
+    /// Box regression.
+    pub bbox: f32,
+    /// Masks.
+    pub mask: f32,
+    /// Learning rate used.
+    pub lr: f64,
+}
+
+/// The learning rate at `step` (0-based): warm-up, then cosine to 2 % of the peak.
+pub fn lr_at(cfg: &TrainConfig, step: usize) -> f64 {
+    if step < cfg.warmup {
+        return cfg.lr * (0.1 + 0.9 * step as f64 / cfg.warmup.max(1) as f64);
+    }
+    let t = (step - cfg.warmup) as f64 / (cfg.steps.saturating_sub(cfg.warmup)).max(1) as f64;
+    cfg.lr * (0.02 + 0.98 * 0.5 * (1.0 + (std::f64::consts::PI * t.min(1.0)).cos()))
+}
+
+fn mask_image(m: &Mask) -> Image {
+    Image {
+        width: m.width,
+        height: m.height,
+        data: m.bits.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect(),
+    }
+}
+
+fn box_of(m: &Mask) -> Bbox {
+    let b = m.bbox();
+    // COCO [x, y, w, h] of whole pixels: the box runs to x + w.
+    [
+        b[0] as f32,
+        b[1] as f32,
+        (b[0] + b[2]) as f32,
+        (b[1] + b[3]) as f32,
+    ]
+}
+
+/// The network input and target for one sample under `t` (none: as it is).
+pub fn prepare(arch: Arch, s: &Sample, t: &[Transform]) -> Result<(Input, Target)> {
+    let mut intensity = s.intensity.clone();
+    let mut polar = s.polar.clone();
+    let mut masks: Vec<Image> = s.masks.iter().map(mask_image).collect();
+    for tr in t {
+        intensity = transform_image(&intensity, tr);
+        polar = polar.map(|c| transform_channels(&c, tr));
+        masks = masks.iter().map(|m| transform_mask(m, tr)).collect();
+    }
+    let prods = match (&polar, arch.needs_polar()) {
+        (Some(c), true) => Some(products(c)?),
+        (None, true) => {
+            return Err(bad(
+                "train",
+                format!("the {} network needs I0..I135", arch.name()),
+            ));
+        }
+        _ => None,
+    };
+    let input = make_input(arch, &intensity, prods.as_ref())?;
+    let (w, h) = (intensity.width, intensity.height);
+    let mut boxes = Vec::new();
+    let mut categories = Vec::new();
+    let mut data: Vec<f32> = Vec::new();
+    for (m, &c) in masks.iter().zip(&s.categories) {
+        let mk = Mask {
+            width: w,
+            height: h,
+            bits: m.data.iter().map(|&v| v >= 0.5).collect(),
+        };
+        if mk.area() < 4 {
+            continue;
+        }
+        boxes.push(box_of(&mk));
+        categories.push(c);
+        data.extend(mk.bits.iter().map(|&b| if b { 1.0f32 } else { 0.0 }));
+    }
+    let masks = Tensor::from_slice(&data).view([boxes.len() as i64, 1, h as i64, w as i64]);
+    Ok((
+        input,
+        Target {
+            boxes,
+            categories,
+            masks,
+        },
+    ))
+}
+
+/// The transforms for `step`.
+fn transforms(cfg: &TrainConfig, rng: &mut Rng) -> Vec<Transform> {
+    let mut t = Vec::new();
+    if !cfg.augment {
+        return t;
+    }
+    if rng.unit() < 0.5 {
+        t.push(Transform::FlipHorizontal);
+    }
+    if rng.unit() < 0.5 && cfg.rotate_deg > 0.0 {
+        t.push(Transform::Rotate {
+            degrees: (rng.unit() * 2.0 - 1.0) * cfg.rotate_deg,
+        });
+    }
+    t
+}
+
+/// Which sample step `step` trains on: a fresh permutation each epoch.
+fn sample_at(seed: u64, n: usize, step: usize) -> usize {
+    let epoch = step / n;
+    let mut perm: Vec<usize> = (0..n).collect();
+    Rng(seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407)).shuffle(&mut perm);
+    perm[step % n]
+}
+
+/// Trains `net` from step `start` (0-based) to `cfg.steps`. `on_step` sees every step's
+/// losses; `checkpoint(net, steps_done)` is called when it returns true from `want`, and at the
+/// end.
+pub fn train(
+    net: &mut MaskRcnn,
+    set: &TrainSet,
+    cfg: &TrainConfig,
+    start: usize,
+    mut on_step: impl FnMut(&StepLog),
+    mut checkpoint: impl FnMut(&MaskRcnn, usize) -> Result<()>,
+    checkpoint_every: usize,
+) -> Result<Vec<StepLog>> {
+    if set.categories != net.config().categories {
+        return Err(bad(
+            "train",
+            "the data set's categories differ from the network's (resume on the data set it was trained on)".into(),
+        ));
+    }
+    if !(cfg.lr.is_finite() && cfg.lr > 0.0 && cfg.lr < 1.0) {
+        return Err(bad(
+            "train",
+            format!("learning rate {} is not in (0, 1)", cfg.lr),
+        ));
+    }
+    if !(cfg.rotate_deg.is_finite() && (0.0..=180.0).contains(&cfg.rotate_deg)) {
+        return Err(bad(
+            "train",
+            format!("rotation {} is not in [0, 180] degrees", cfg.rotate_deg),
+        ));
+    }
+    let arch = net.config().arch;
+    let mut opt = nn::Adam {
+        wd: cfg.weight_decay,
+        ..Default::default()
+    }
+    .build(net.var_store(), lr_at(cfg, start))
+    .map_err(|e| super::tch_err("train", e))?;
+    let mut logs = Vec::new();
+    for step in start..cfg.steps {
+        let mut rng = Rng(cfg
+            .seed
+            .wrapping_mul(0x9E37_79B9)
+            .wrapping_add((step as u64).wrapping_mul(0x2545_F491_4F6C_DD1D)));
+        let s = &set.samples[sample_at(cfg.seed, set.samples.len(), step)];
+        let t = transforms(cfg, &mut rng);
+        let (input, target) = prepare(arch, s, &t)?;
+        let lr = lr_at(cfg, step);
+        opt.set_lr(lr);
+        let l = net.losses(&input, &target, &mut rng)?;
+        let total = l.total();
+        let v = to_vec(&Tensor::stack(
+            &[&total, &l.rpn_obj, &l.rpn_box, &l.cls, &l.bbox, &l.mask]
+                .map(|t| t.detach().to_kind(Kind::Float)),
+            0,
+        ))?;
+        if !v[0].is_finite() {
+            return Err(bad(
+                "train",
+                format!("the loss became {} at step {} (lower --lr)", v[0], step + 1),
+            ));
+        }
+        opt.backward_step_clip_norm(&total, cfg.clip);
+        let log = StepLog {
+            step: step + 1,
+            total: v[0],
+            rpn_obj: v[1],
+            rpn_box: v[2],
+            cls: v[3],
+            bbox: v[4],
+            mask: v[5],
+            lr,
+        };
+        on_step(&log);
+        logs.push(log);
+        if checkpoint_every > 0 && (step + 1) % checkpoint_every == 0 && step + 1 < cfg.steps {
+            checkpoint(net, step + 1)?;
+        }
+    }
+    checkpoint(net, cfg.steps)?;
+    Ok(logs)
+}

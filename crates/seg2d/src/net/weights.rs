@@ -1,0 +1,267 @@
+//! Weights as safetensors, with the network's [`NetConfig`] (and, for checkpoints, the training
+//! state) in the header's `__metadata__`, so that a file alone says which network it is.
+//!
+//! Layout (the safetensors format): 8 bytes little-endian header length, the JSON header
+//! (`{"__metadata__": {...}, name: {"dtype": "F32", "shape": [...], "data_offsets": [a, b]}}`),
+//! then the tensors' bytes.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde_json::{Value, json};
+use tch::Tensor;
+
+use super::{MaskRcnn, NetConfig, ops::to_vec};
+use crate::error::{Result, Seg2dError};
+
+/// `__metadata__.format` of a binpick network.
+pub const FORMAT: &str = "binpick-maskrcnn";
+/// The layout version written.
+pub const VERSION: &str = "1";
+
+fn fmt_err(path: &Path, msg: impl Into<String>) -> Seg2dError {
+    Seg2dError::Format {
+        path: path.display().to_string(),
+        msg: msg.into(),
+    }
+}
+
+/// Writes the network, with `train` (any JSON, e.g. the step reached) as training state.
+pub fn save(net: &MaskRcnn, path: impl AsRef<Path>, train: Option<&Value>) -> Result<()> {
+    let path = path.as_ref();
+    let vars: BTreeMap<String, Tensor> = net.var_store().variables().into_iter().collect();
+    let mut header = serde_json::Map::new();
+    let mut meta = serde_json::Map::new();
+    meta.insert("format".into(), json!(FORMAT));
+    meta.insert("version".into(), json!(VERSION));
+    meta.insert(
+        "config".into(),
+        json!(serde_json::to_string(net.config()).map_err(|e| fmt_err(path, e.to_string()))?),
+    );
+    if let Some(t) = train {
+        meta.insert("train".into(), json!(t.to_string()));
+    }
+    header.insert("__metadata__".into(), Value::Object(meta));
+    let mut data: Vec<u8> = Vec::new();
+    for (name, t) in &vars {
+        let v = to_vec(t)?;
+        let start = data.len();
+        for x in &v {
+            data.extend_from_slice(&x.to_le_bytes());
+        }
+        header.insert(
+            name.clone(),
+            json!({"dtype": "F32", "shape": t.size(), "data_offsets": [start, data.len()]}),
+        );
+    }
+    let mut h = Value::Object(header).to_string().into_bytes();
+    while !h.len().is_multiple_of(8) {
+        h.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + h.len() + data.len());
+    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h);
+    out.extend_from_slice(&data);
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| Seg2dError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+    }
+    // Write then rename, so an interrupted save never leaves half a checkpoint.
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, &out).map_err(|source| Seg2dError::Io {
+        path: tmp.display().to_string(),
+        source,
+    })?;
+    std::fs::rename(&tmp, path).map_err(|source| Seg2dError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// The header of a weights file: its config and training state.
+pub fn read_header(path: impl AsRef<Path>) -> Result<(NetConfig, Option<Value>)> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|source| Seg2dError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let (cfg, train, _, _) = parse(path, &bytes)?;
+    Ok((cfg, train))
+}
+
+type Parsed<'a> = (
+    NetConfig,
+    Option<Value>,
+    serde_json::Map<String, Value>,
+    &'a [u8],
+);
+
+fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<Parsed<'a>> {
+    if bytes.len() < 8 {
+        return Err(fmt_err(
+            path,
+            "too short for a safetensors file (truncated?)",
+        ));
+    }
+    let mut n = [0u8; 8];
+    n.copy_from_slice(&bytes[..8]);
+    let n = u64::from_le_bytes(n);
+    if n > (bytes.len() - 8) as u64 || n > 100 << 20 {
+        return Err(fmt_err(
+            path,
+            format!(
+                "header length {n} runs past the file's {} bytes (truncated, or not safetensors)",
+                bytes.len()
+            ),
+        ));
+    }
+    let n = n as usize;
+    let header: Value = serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| {
+        fmt_err(
+            path,
+            format!("header is not JSON ({e}): not a safetensors file"),
+        )
+    })?;
+    let Value::Object(mut header) = header else {
+        return Err(fmt_err(path, "header is not a JSON object"));
+    };
+    let meta = header.remove("__metadata__");
+    let format = meta
+        .as_ref()
+        .and_then(|m| m.get("format"))
+        .and_then(Value::as_str);
+    if format != Some(FORMAT) {
+        return Err(fmt_err(
+            path,
+            "a safetensors file without binpick's network metadata (not written by `binpick train`); its architecture is unknown",
+        ));
+    }
+    let meta = meta.unwrap_or(Value::Null);
+    let version = meta.get("version").and_then(Value::as_str).unwrap_or("?");
+    if version != VERSION {
+        return Err(fmt_err(
+            path,
+            format!("layout version {version}; this binpick reads version {VERSION}"),
+        ));
+    }
+    let cfg: NetConfig = meta
+        .get("config")
+        .and_then(Value::as_str)
+        .ok_or_else(|| fmt_err(path, "metadata has no `config`"))
+        .and_then(|s| {
+            serde_json::from_str(s).map_err(|e| fmt_err(path, format!("metadata `config`: {e}")))
+        })?;
+    cfg.validate()
+        .map_err(|e| fmt_err(path, format!("metadata `config`: {e}")))?;
+    let train = meta
+        .get("train")
+        .and_then(Value::as_str)
+        .map(|s| {
+            serde_json::from_str(s).map_err(|e| fmt_err(path, format!("metadata `train`: {e}")))
+        })
+        .transpose()?;
+    Ok((cfg, train, header, &bytes[8 + n..]))
+}
+
+/// Loads a weights file: builds the network its metadata describes and fills it. Every tensor
+/// must be present, F32 and of the expected shape, and no other tensor may be in the file.
+pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|source| Seg2dError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let (cfg, train, mut header, data) = parse(path, &bytes)?;
+    let net = MaskRcnn::new(cfg)?;
+    let arch = net.config().arch.name();
+    let vars = net.var_store().variables();
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
+    tch::no_grad(|| -> Result<()> {
+        for name in names {
+            let entry = header.remove(name.as_str()).ok_or_else(|| {
+                fmt_err(path, format!("tensor `{name}` of the {arch} network is missing: the file does not fit its own architecture"))
+            })?;
+            let mut t = vars[name].shallow_clone();
+            let want = t.size();
+            let shape: Vec<i64> = entry
+                .get("shape")
+                .and_then(Value::as_array)
+                .map(|a| a.iter().filter_map(Value::as_i64).collect())
+                .unwrap_or_default();
+            if shape != want {
+                return Err(fmt_err(
+                    path,
+                    format!("tensor `{name}` is {shape:?}; the {arch} network needs {want:?}"),
+                ));
+            }
+            if entry.get("dtype").and_then(Value::as_str) != Some("F32") {
+                return Err(fmt_err(path, format!("tensor `{name}` is not F32")));
+            }
+            let off: Vec<u64> = entry
+                .get("data_offsets")
+                .and_then(Value::as_array)
+                .map(|a| a.iter().filter_map(Value::as_u64).collect())
+                .unwrap_or_default();
+            let count: usize = want.iter().product::<i64>() as usize;
+            if off.len() != 2
+                || off[1] < off[0]
+                || off[1] > data.len() as u64
+                || (off[1] - off[0]) as usize != 4 * count
+            {
+                return Err(fmt_err(
+                    path,
+                    format!(
+                        "tensor `{name}`: data offsets {off:?} do not fit {count} floats in {} bytes (truncated?)",
+                        data.len()
+                    ),
+                ));
+            }
+            let raw = &data[off[0] as usize..off[1] as usize];
+            let v: Vec<f32> = raw
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(fmt_err(
+                    path,
+                    format!("tensor `{name}` holds NaN or infinite values"),
+                ));
+            }
+            t.f_copy_(&Tensor::from_slice(&v).view(want.as_slice()))
+                .map_err(|e| super::tch_err("load", e))?;
+        }
+        Ok(())
+    })?;
+    if let Some(extra) = header.keys().next() {
+        return Err(fmt_err(
+            path,
+            format!(
+                "tensor `{extra}` belongs to no part of the {arch} network: the file does not fit its own architecture"
+            ),
+        ));
+    }
+    Ok((net, train))
+}
+
+/// [`load`], refusing a file of another architecture.
+pub fn load_expecting(
+    path: impl AsRef<Path>,
+    arch: super::Arch,
+) -> Result<(MaskRcnn, Option<Value>)> {
+    let path = path.as_ref();
+    let (cfg, _) = read_header(path)?;
+    if cfg.arch != arch {
+        return Err(fmt_err(
+            path,
+            format!(
+                "weights of the {} network, not the {} one asked for",
+                cfg.arch.name(),
+                arch.name()
+            ),
+        ));
+    }
+    load(path)
+}

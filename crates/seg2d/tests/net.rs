@@ -1,0 +1,457 @@
+//! Mask R-CNN (feature `torch`): RoIAlign against a brute-force bilinear reference, the box
+//! coder, NMS and pasting, weights files (round trip, another architecture, truncated and
+//! foreign files), bad input, and a training smoke test (the loss falls on a tiny set).
+#![cfg(feature = "torch")]
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
+use binpick_seg2d::image::Image;
+use binpick_seg2d::mask::Mask;
+use binpick_seg2d::net::ops::{self, Bbox, Coder, Rng};
+use binpick_seg2d::net::tch::{self, Kind, Tensor};
+use binpick_seg2d::net::{Arch, Category, MaskRcnn, NetConfig, Target, make_input, train, weights};
+use binpick_seg2d::polar::products;
+use proptest::prelude::*;
+
+fn one_thread() {
+    tch::set_num_threads(1);
+}
+
+fn tiny(arch: Arch) -> NetConfig {
+    let mut c = NetConfig::slim(
+        arch,
+        vec![Category {
+            id: 1,
+            name: "part".into(),
+        }],
+    );
+    c.widths = vec![8, 8, 16, 16];
+    c.fpn = 16;
+    c.box_fc = 32;
+    c.mask_convs = 1;
+    c
+}
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures")
+        .join(name)
+}
+
+#[test]
+fn roi_align_equals_brute_force_bilinear_borders_included() {
+    one_thread();
+    let (w, h, c) = (13usize, 9usize, 2usize);
+    let mut rng = Rng(7);
+    let map: Vec<f32> = (0..w * h * c)
+        .map(|_| rng.unit() as f32 * 2.0 - 1.0)
+        .collect();
+    let feats = Tensor::from_slice(&map).view([1, c as i64, h as i64, w as i64]);
+    let scale = 0.5f32; // boxes in input pixels, the map at stride 2
+    let mut boxes: Vec<Bbox> = vec![
+        [0.0, 0.0, 26.0, 18.0],   // the whole map
+        [-6.0, -4.0, 5.0, 7.0],   // past the top-left corner
+        [20.0, 10.0, 34.0, 25.0], // past the bottom-right corner
+        [7.3, 3.1, 7.9, 3.4],     // smaller than a pixel
+        [-30.0, 2.0, -10.0, 9.0], // entirely outside: zeros
+    ];
+    for _ in 0..20 {
+        let x = rng.unit() as f32 * 36.0 - 5.0;
+        let y = rng.unit() as f32 * 26.0 - 4.0;
+        boxes.push([
+            x,
+            y,
+            x + 0.5 + rng.unit() as f32 * 12.0,
+            y + 0.5 + rng.unit() as f32 * 9.0,
+        ]);
+    }
+    for (out, ratio) in [(7usize, 2usize), (5, 1), (3, 3)] {
+        let got = ops::to_vec(&ops::roi_align(&feats, &boxes, scale, out, ratio)).unwrap();
+        for (r, b) in boxes.iter().enumerate() {
+            for ch in 0..c {
+                let want = ops::roi_align_reference(
+                    &map[ch * w * h..(ch + 1) * w * h],
+                    w,
+                    h,
+                    b,
+                    scale,
+                    out,
+                    ratio,
+                );
+                for k in 0..out * out {
+                    let g = got[((r * c + ch) * out * out) + k];
+                    assert!(
+                        (g - want[k]).abs() < 1e-5,
+                        "box {b:?} ch {ch} bin {k}: {g} vs {}",
+                        want[k]
+                    );
+                }
+            }
+        }
+        // The outside box pools zeros only.
+        let o = 4 * c * out * out;
+        assert!(got[o..o + c * out * out].iter().all(|v| *v == 0.0));
+    }
+}
+
+#[test]
+fn roi_align_per_box_maps_and_gradient() {
+    one_thread();
+    // [R, C, H, W] input: box r samples map r (how mask targets are cropped).
+    let maps = Tensor::arange(2 * 6 * 6, (Kind::Float, tch::Device::Cpu)).view([2, 1, 6, 6]);
+    let boxes = [[0.0, 0.0, 6.0, 6.0], [1.0, 1.0, 4.0, 5.0]];
+    let got = ops::to_vec(&ops::roi_align(&maps, &boxes, 1.0, 4, 2)).unwrap();
+    let all = ops::to_vec(&maps).unwrap();
+    for (r, b) in boxes.iter().enumerate() {
+        let want = ops::roi_align_reference(&all[r * 36..(r + 1) * 36], 6, 6, b, 1.0, 4, 2);
+        for k in 0..16 {
+            assert!((got[r * 16 + k] - want[k]).abs() < 1e-4);
+        }
+    }
+    // Gradients flow to the features (the heads train through it).
+    let f = Tensor::ones([1, 3, 8, 8], (Kind::Float, tch::Device::Cpu)).set_requires_grad(true);
+    let y = ops::roi_align(&f, &[[1.0, 1.0, 7.0, 7.0]], 1.0, 7, 2).sum(Kind::Float);
+    y.backward();
+    let g = ops::to_vec(&f.grad()).unwrap();
+    let total: f32 = g.iter().sum();
+    assert!((total - 3.0 * 49.0).abs() < 1e-3, "gradient mass {total}");
+}
+
+proptest! {
+    #[test]
+    fn coder_decodes_what_it_encodes(
+        ax in -50.0f32..50.0, ay in -50.0f32..50.0, aw in 2.0f32..80.0, ah in 2.0f32..80.0,
+        tx in -50.0f32..50.0, ty in -50.0f32..50.0, tw in 2.0f32..80.0, th in 2.0f32..80.0,
+    ) {
+        for c in [Coder { weights: [1.0; 4] }, Coder { weights: [10.0, 10.0, 5.0, 5.0] }] {
+            let a = [ax, ay, ax + aw, ay + ah];
+            let t = [tx, ty, tx + tw, ty + th];
+            let d = c.encode(&a, &t);
+            let back = c.decode(&a, &d);
+            for k in 0..4 {
+                prop_assert!((back[k] - t[k]).abs() < 1e-3, "{back:?} vs {t:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn iou_is_symmetric_and_bounded(a in prop::array::uniform4(0.0f32..40.0), b in prop::array::uniform4(0.0f32..40.0)) {
+        let a = [a[0].min(a[2]), a[1].min(a[3]), a[0].max(a[2]), a[1].max(a[3])];
+        let b = [b[0].min(b[2]), b[1].min(b[3]), b[0].max(b[2]), b[1].max(b[3])];
+        let (x, y) = (ops::iou(&a, &b), ops::iou(&b, &a));
+        prop_assert!((x - y).abs() < 1e-6 && (0.0..=1.0 + 1e-6).contains(&x));
+    }
+}
+
+#[test]
+fn batched_nms_equals_brute_force() {
+    let mut rng = Rng(3);
+    for _ in 0..30 {
+        let n = 60;
+        let boxes: Vec<Bbox> = (0..n)
+            .map(|_| {
+                let (x, y) = (rng.unit() as f32 * 50.0, rng.unit() as f32 * 50.0);
+                [
+                    x,
+                    y,
+                    x + 5.0 + rng.unit() as f32 * 20.0,
+                    y + 5.0 + rng.unit() as f32 * 20.0,
+                ]
+            })
+            .collect();
+        let scores: Vec<f32> = (0..n).map(|_| rng.unit() as f32).collect();
+        let groups: Vec<usize> = (0..n).map(|_| rng.below(3)).collect();
+        let kept = ops::batched_nms(&boxes, &scores, &groups, 0.5, usize::MAX);
+        // Brute force: a box survives unless a better-scored survivor of its group overlaps it.
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+        let mut want: Vec<usize> = Vec::new();
+        for &i in &order {
+            if !want
+                .iter()
+                .any(|&j| groups[j] == groups[i] && ops::iou(&boxes[i], &boxes[j]) > 0.5)
+            {
+                want.push(i);
+            }
+        }
+        assert_eq!(kept, want);
+        assert_eq!(
+            ops::batched_nms(&boxes, &scores, &groups, 0.5, 3),
+            want[..3.min(want.len())].to_vec()
+        );
+    }
+}
+
+#[test]
+fn pasted_mask_fills_its_box() {
+    // An all-ones 28 x 28 map fills exactly the pixels whose centres lie in the box.
+    let probs = vec![1.0f32; 28 * 28];
+    let m = ops::paste_mask(&probs, 28, &[2.0, 3.0, 10.0, 7.0], 16, 12, 0.5);
+    assert_eq!(m.area(), 8 * 4);
+    assert_eq!(m.bbox(), [2.0, 3.0, 8.0, 4.0]);
+    // Left half on: the left half of the box.
+    let half: Vec<f32> = (0..28 * 28)
+        .map(|k| if k % 28 < 14 { 1.0 } else { 0.0 })
+        .collect();
+    let m = ops::paste_mask(&half, 28, &[0.0, 0.0, 8.0, 8.0], 8, 8, 0.5);
+    assert_eq!(m.area(), 32);
+    assert!(m.bits[0] && !m.bits[7]);
+    // A box beyond the image pastes only inside it.
+    let m = ops::paste_mask(&probs, 28, &[-4.0, -4.0, 4.0, 4.0], 8, 8, 0.5);
+    assert_eq!(m.area(), 16);
+}
+
+#[test]
+fn weights_round_trip_and_refuse_other_files() {
+    one_thread();
+    tch::manual_seed(5);
+    let dir = std::env::temp_dir().join(format!("binpick-net-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let net = MaskRcnn::new(tiny(Arch::Polarized)).unwrap();
+    let p = dir.join("w.safetensors");
+    weights::save(&net, &p, Some(&serde_json::json!({"step": 3}))).unwrap();
+    let (back, state) = weights::load(&p).unwrap();
+    assert_eq!(back.config(), net.config());
+    assert_eq!(state.unwrap()["step"], 3);
+    let a = net.var_store().variables();
+    let b = back.var_store().variables();
+    assert_eq!(a.len(), b.len());
+    for (k, t) in &a {
+        assert!(t.equal(&b[k]), "{k} differs after the round trip");
+    }
+    // Another architecture is refused by name.
+    let e = weights::load_expecting(&p, Arch::Intensity)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("polarized") && e.contains("intensity"), "{e}");
+    // Truncated.
+    let bytes = std::fs::read(&p).unwrap();
+    for cut in [0, 5, 100, bytes.len() / 2, bytes.len() - 1] {
+        std::fs::write(dir.join("cut.safetensors"), &bytes[..cut]).unwrap();
+        assert!(
+            weights::load(dir.join("cut.safetensors")).is_err(),
+            "cut at {cut} loaded"
+        );
+    }
+    // A safetensors file without binpick's metadata.
+    let header = br#"{"x":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}}"#;
+    let mut foreign = (header.len() as u64).to_le_bytes().to_vec();
+    foreign.extend_from_slice(header);
+    foreign.extend_from_slice(&1f32.to_le_bytes());
+    std::fs::write(dir.join("foreign.safetensors"), &foreign).unwrap();
+    let e = weights::load(dir.join("foreign.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("metadata"), "{e}");
+    // The metadata of one architecture over the tensors of another.
+    let intensity = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let q = dir.join("i.safetensors");
+    weights::save(&intensity, &q, None).unwrap();
+    let ib = std::fs::read(&q).unwrap();
+    let pb = std::fs::read(&p).unwrap();
+    let hl = |b: &[u8]| u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+    let ih: serde_json::Value = serde_json::from_slice(&ib[8..8 + hl(&ib)]).unwrap();
+    let mut ph: serde_json::Value = serde_json::from_slice(&pb[8..8 + hl(&pb)]).unwrap();
+    ph["__metadata__"] = ih["__metadata__"].clone();
+    let h = ph.to_string().into_bytes();
+    let mut mixed = (h.len() as u64).to_le_bytes().to_vec();
+    mixed.extend_from_slice(&h);
+    mixed.extend_from_slice(&pb[8 + hl(&pb)..]);
+    std::fs::write(dir.join("mixed.safetensors"), &mixed).unwrap();
+    let e = weights::load(dir.join("mixed.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("does not fit"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_images_get_clear_errors() {
+    one_thread();
+    let img = Image::filled(64, 48, 1.0);
+    // Too small, NaNs, data of the wrong length.
+    assert!(
+        make_input(Arch::Intensity, &Image::filled(16, 48, 1.0), None)
+            .unwrap_err()
+            .to_string()
+            .contains("16 x 48")
+    );
+    let mut nan = img.clone();
+    nan.data[5] = f32::NAN;
+    assert!(
+        make_input(Arch::Intensity, &nan, None)
+            .unwrap_err()
+            .to_string()
+            .contains("NaN")
+    );
+    let short = Image {
+        width: 64,
+        height: 48,
+        data: vec![0.0; 10],
+    };
+    assert!(make_input(Arch::Intensity, &short, None).is_err());
+    // The polarized networks need the channels, of the same size.
+    let e = make_input(Arch::Polarized, &img, None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("polarization"), "{e}");
+    let ch = binpick_seg2d::polar::Channels {
+        i0: Image::filled(32, 32, 1.0),
+        i45: Image::filled(32, 32, 1.0),
+        i90: Image::filled(32, 32, 1.0),
+        i135: Image::filled(32, 32, 1.0),
+    };
+    let p = products(&ch).unwrap();
+    let e = make_input(Arch::Concat, &img, Some(&p))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("32 x 32"), "{e}");
+    // Padding to a multiple of 32; the channel count follows the architecture.
+    let i = make_input(Arch::Intensity, &img, None).unwrap();
+    assert_eq!(i.tensor.size(), vec![1, 3, 64, 64]);
+    // Absurd configurations are refused.
+    let mut c = tiny(Arch::Intensity);
+    c.widths = vec![8, 12, 16, 16];
+    assert!(MaskRcnn::new(c).is_err());
+}
+
+#[test]
+fn detections_are_well_formed_on_a_random_network() {
+    one_thread();
+    tch::manual_seed(1);
+    let net = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let mut img = Image::filled(96, 64, 0.0);
+    for (k, v) in img.data.iter_mut().enumerate() {
+        *v = ((k * 7919) % 255) as f32;
+    }
+    let (dets, att) = net.detect(&net.input(&img, None).unwrap()).unwrap();
+    assert!(att.is_empty());
+    assert!(dets.len() <= net.config().max_detections);
+    for d in &dets {
+        assert!(d.bbox[0] >= 0.0 && d.bbox[2] <= 96.0 && d.bbox[1] >= 0.0 && d.bbox[3] <= 64.0);
+        assert!((0.0..=1.0).contains(&d.score));
+        assert_eq!((d.mask.width, d.mask.height), (96, 64));
+    }
+    // The same input twice gives the same output.
+    let again = net.detect(&net.input(&img, None).unwrap()).unwrap().0;
+    assert_eq!(dets.len(), again.len());
+    for (a, b) in dets.iter().zip(&again) {
+        assert_eq!(a.bbox, b.bbox);
+        assert_eq!(a.mask, b.mask);
+    }
+}
+
+#[test]
+fn attention_weights_sum_to_one() {
+    one_thread();
+    tch::manual_seed(2);
+    let net = MaskRcnn::new(tiny(Arch::Polarized)).unwrap();
+    let set = train::load_dataset(&fixture("synth/transparent"), Arch::Polarized, Some(1)).unwrap();
+    let s = &set.samples[0];
+    let p = products(s.polar.as_ref().unwrap()).unwrap();
+    let (_, att) = net
+        .detect(&net.input(&s.intensity, Some(&p)).unwrap())
+        .unwrap();
+    assert_eq!(att.len(), 4);
+    for (l, a) in att.iter().enumerate() {
+        assert_eq!(a.size()[0], 3);
+        let sum = ops::to_vec(&a.sum_dim_intlist([0i64].as_slice(), false, Kind::Float)).unwrap();
+        assert!(sum.iter().all(|v| (v - 1.0).abs() < 1e-4), "level {l}");
+    }
+}
+
+#[test]
+fn training_smoke_loss_falls_on_a_tiny_set() {
+    one_thread();
+    for arch in [Arch::Intensity, Arch::Polarized] {
+        tch::manual_seed(3);
+        let set = train::load_dataset(&fixture("synth/transparent"), arch, Some(1)).unwrap();
+        let mut cfg = tiny(arch);
+        cfg.categories = set.categories.clone();
+        let mut net = MaskRcnn::new(cfg).unwrap();
+        let tc = train::TrainConfig {
+            steps: 40,
+            lr: 3e-3,
+            warmup: 5,
+            augment: false,
+            ..Default::default()
+        };
+        let mut saved = 0;
+        let logs = train::train(
+            &mut net,
+            &set,
+            &tc,
+            0,
+            |_| {},
+            |_, s| {
+                saved = s;
+                Ok(())
+            },
+            0,
+        )
+        .unwrap();
+        assert_eq!(saved, 40);
+        let mean = |v: &[train::StepLog]| v.iter().map(|l| l.total).sum::<f32>() / v.len() as f32;
+        let (first, last) = (mean(&logs[..5]), mean(&logs[35..]));
+        assert!(
+            last < 0.7 * first,
+            "{}: loss {first} -> {last}",
+            arch.name()
+        );
+    }
+}
+
+#[test]
+fn training_refuses_mismatched_targets_and_settings() {
+    one_thread();
+    let net = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let input = net.input(&Image::filled(64, 64, 1.0), None).unwrap();
+    let t = Target {
+        boxes: vec![[1.0, 1.0, 9.0, 9.0]],
+        categories: vec![3],
+        masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+    };
+    assert!(
+        net.losses(&input, &t, &mut Rng(1))
+            .unwrap_err()
+            .to_string()
+            .contains("category")
+    );
+    let t = Target {
+        boxes: vec![[1.0, 1.0, 9.0, 9.0]],
+        categories: vec![0, 0],
+        masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+    };
+    assert!(net.losses(&input, &t, &mut Rng(1)).is_err());
+    // A data set of other categories.
+    let set = train::load_dataset(&fixture("synth/transparent"), Arch::Intensity, Some(1)).unwrap();
+    let mut n = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let e = train::train(
+        &mut n,
+        &set,
+        &train::TrainConfig {
+            steps: 1,
+            ..Default::default()
+        },
+        0,
+        |_| {},
+        |_, _| Ok(()),
+        0,
+    );
+    assert!(e.unwrap_err().to_string().contains("categories"));
+    // Intensity-only data for a polarized network.
+    let tmp = std::env::temp_dir().join(format!("binpick-nopolar-{}", std::process::id()));
+    let src = fixture("synth/fandisk");
+    std::fs::create_dir_all(tmp.join("frames/000000")).unwrap();
+    std::fs::copy(src.join("coco.json"), tmp.join("coco.json")).unwrap();
+    std::fs::copy(
+        src.join("frames/000000/intensity.png"),
+        tmp.join("frames/000000/intensity.png"),
+    )
+    .unwrap();
+    let e = train::load_dataset(&tmp, Arch::Polarized, None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("i0.png"), "{e}");
+    std::fs::remove_dir_all(&tmp).ok();
+    let _ = Mask::empty(1, 1);
+}
