@@ -86,6 +86,34 @@ pub struct SynthConfig {
     pub render: RenderOptions,
     /// Physics settings.
     pub pile: PileParams,
+    /// The surroundings: the training kind, or a novel one for paper 1's "Env" test set.
+    pub backdrop: Backdrop,
+}
+
+/// What surrounds the pile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backdrop {
+    /// Paper tables with plain, noise, checker or stripe prints, a plastic bin, soft panels.
+    #[default]
+    Standard,
+    /// Surroundings the standard frames never show: a shiny metal table with a fine,
+    /// high-contrast checker, a metal bin, harsh ceiling panels over a dark room.
+    Novel,
+}
+
+impl Backdrop {
+    /// `standard` or `novel`.
+    pub fn parse(s: &str) -> Result<Backdrop> {
+        match s {
+            "standard" => Ok(Backdrop::Standard),
+            "novel" => Ok(Backdrop::Novel),
+            other => Err(SynthError::param(
+                "backdrop",
+                format!("`{other}`: use standard or novel"),
+            )),
+        }
+    }
 }
 
 impl SynthConfig {
@@ -119,6 +147,7 @@ impl SynthConfig {
             spoofs: None,
             render: RenderOptions::default(),
             pile: PileParams::default(),
+            backdrop: Backdrop::Standard,
         })
     }
 
@@ -381,18 +410,38 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     let mut instances = Vec::new();
     // The table, under the bin.
     let table = Arc::new(Model::cuboid("table", [1.5, 1.5, 0.01])?);
+    let novel = cfg.backdrop == Backdrop::Novel;
+    let (material, texture) = if novel {
+        (
+            Material::metal(rng.range(0.5, 0.9) as f32),
+            Texture::Checker {
+                size: rng.range(0.004, 0.012) as f32,
+                a: 1.0,
+                b: rng.range(0.05, 0.2) as f32,
+            },
+        )
+    } else {
+        (
+            Material::paper(rng.range(0.25, 0.85) as f32),
+            random_texture(&mut rng),
+        )
+    };
     instances.push(Instance {
         model: table,
         pose: bin_pose * Isometry3::translation(0.0, 0.0, -(cfg.bin.wall as f64) - 0.01),
-        material: Material::paper(rng.range(0.25, 0.85) as f32),
-        texture: random_texture(&mut rng),
+        material,
+        texture,
         role: Role::Table,
     });
     let bin = Arc::new(Model::from_mesh("bin", bin_mesh(&cfg.bin))?);
     instances.push(Instance {
         model: bin,
         pose: bin_pose,
-        material: Material::plastic(rng.range(0.2, 0.7) as f32),
+        material: if novel {
+            Material::metal(rng.range(0.3, 0.8) as f32)
+        } else {
+            Material::plastic(rng.range(0.2, 0.7) as f32)
+        },
         texture: if rng.unit() < 0.5 {
             Texture::Plain
         } else {
@@ -485,11 +534,20 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
             role: Role::Object(id),
         });
     }
-    let env = Environment {
-        base: rng.range(0.15, 0.4) as f32,
-        panel: rng.range(1.0, 2.2) as f32,
-        period: rng.range(0.4, 0.9) as f32,
-        offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
+    let env = if novel {
+        Environment {
+            base: rng.range(0.02, 0.08) as f32,
+            panel: rng.range(3.0, 5.0) as f32,
+            period: rng.range(0.25, 0.4) as f32,
+            offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
+        }
+    } else {
+        Environment {
+            base: rng.range(0.15, 0.4) as f32,
+            panel: rng.range(1.0, 2.2) as f32,
+            period: rng.range(0.4, 0.9) as f32,
+            offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
+        }
     };
     let light = Vector3::new(rng.range(0.1, 0.2), rng.range(-0.08, 0.08), 0.0);
     Ok(FrameScene {
