@@ -17,6 +17,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use nalgebra::Point3;
 use serde_json::json;
 
+mod net_cli;
+
 #[derive(Parser)]
 #[command(
     name = "binpick",
@@ -153,6 +155,10 @@ enum Cmd {
         /// Print-out spoofs per frame (default: the preset's).
         #[arg(long)]
         spoofs: Option<usize>,
+        /// standard, or novel: surroundings the standard frames never show (shiny checkered
+        /// metal table, metal bin, harsh lights; paper 1's novel-environment test set).
+        #[arg(long, default_value = "standard")]
+        backdrop: String,
         /// Seed (the same seed writes the same bytes).
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -204,9 +210,12 @@ enum Cmd {
         /// Also write overlay.png, aligned.ply and result.json here.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Override the cell's segmenter (depth or masks).
+        /// Override the cell's segmenter (depth, masks or mask-rcnn).
         #[arg(long)]
         segmenter: Option<String>,
+        /// mask-rcnn: the weights file (implies --segmenter mask-rcnn; needs the torch feature).
+        #[arg(long)]
+        weights: Option<PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -368,9 +377,16 @@ enum Cmd {
     /// cloud.pcd): writes instances.png (16-bit ids, 0 background, nearest first),
     /// overlay.png and predictions.json (COCO results with RLE masks).
     Segment {
-        /// masks or depth.
+        /// masks, depth or mask-rcnn (default with --weights).
+        #[arg(long, required_unless_present = "weights")]
+        segmenter: Option<String>,
+        /// mask-rcnn: a weights file from `binpick train` (it records its architecture).
         #[arg(long)]
-        segmenter: String,
+        weights: Option<PathBuf>,
+        /// With a polarized network and --frame: write its attention maps (attention_pN.png,
+        /// red = intensity, green = DoLP, blue = AoLP weight) to this folder.
+        #[arg(long, requires = "weights", conflicts_with = "dataset")]
+        attention: Option<PathBuf>,
         /// The frame folder.
         #[arg(long, required_unless_present = "dataset", conflicts_with = "dataset")]
         frame: Option<PathBuf>,
@@ -408,6 +424,10 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Train a Mask R-CNN (intensity, concat or polarized) on a `binpick synth` data set; needs
+    /// the `torch` feature. Writes the weights (safetensors, architecture recorded), a loss log
+    /// and a loss-curve PNG.
+    Train(net_cli::TrainArgs),
     /// Describe a cloud file.
     Info {
         /// Cloud (.pcd or .ply).
@@ -883,13 +903,24 @@ fn run(cli: Cli) -> Result<()> {
             frame,
             out,
             segmenter,
+            weights,
             json,
         } => {
             use binpick::pipeline::{Frame, Pipeline, aligned_cloud};
             let mut c = binpick::grasp::Cell::load(&cell)?;
+            let segmenter = segmenter.or_else(|| weights.as_ref().map(|_| "mask-rcnn".into()));
             if let Some(sg) = segmenter {
                 let t = c.file.pipeline.get_or_insert_with(Default::default);
                 t.insert("segmenter".into(), toml::Value::String(sg));
+            }
+            if let Some(w) = weights {
+                // Relative to the working directory, not to the cell.
+                let w = std::env::current_dir()?.join(w);
+                let t = c.file.pipeline.get_or_insert_with(Default::default);
+                t.insert(
+                    "weights".into(),
+                    toml::Value::String(w.display().to_string()),
+                );
             }
             let p = Pipeline::from_cell(&c)?;
             let f = Frame::load(&frame)?;
@@ -961,6 +992,7 @@ fn run(cli: Cli) -> Result<()> {
             count,
             objects,
             spoofs,
+            backdrop,
             seed,
             width,
             height,
@@ -1005,6 +1037,7 @@ fn run(cli: Cli) -> Result<()> {
             cfg.objects = objects;
             cfg.seed = seed;
             cfg.spoofs = spoofs;
+            cfg.backdrop = generate::Backdrop::parse(&backdrop)?;
             if no_noise {
                 cfg.render.image_noise = false;
                 cfg.render.scanner_noise = false;
@@ -1482,6 +1515,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Segment {
             segmenter,
+            weights,
+            attention: _,
             frame: None,
             dataset: Some(dataset),
             cell,
@@ -1490,6 +1525,13 @@ fn run(cli: Cli) -> Result<()> {
             image_id: _,
             json,
         } => {
+            let segmenter = segmenter.unwrap_or_else(|| "mask-rcnn".into());
+            // One network for all images (the masks plugin reads each frame's own ids).
+            let shared = if segmenter == "masks" {
+                None
+            } else {
+                Some(segment_plugin(&segmenter, None, weights.as_deref())?)
+            };
             use binpick::pipeline::{Frame, segment_frame};
             use binpick::seg2d::{coco, segment};
             let gt = coco::CocoDataset::load(dataset.join("coco.json"))?;
@@ -1504,15 +1546,16 @@ fn run(cli: Cli) -> Result<()> {
                         .with_context(|| format!("image {}: file_name has no folder", img.id))?,
                 );
                 let f = Frame::load(&dir)?;
-                let seg = segment::by_name(
-                    &segmenter,
-                    &segment::PluginConfig {
-                        ids: f.ids.clone(),
-                        ..Default::default()
-                    },
-                )?;
+                let own;
+                let seg: &dyn segment::Segmenter = match &shared {
+                    Some(s) => s.as_ref(),
+                    None => {
+                        own = segment_plugin(&segmenter, f.ids.clone(), None)?;
+                        own.as_ref()
+                    }
+                };
                 let inst = match &cell {
-                    Some(c) => segment_frame(c, seg.as_ref(), &f)?,
+                    Some(c) => segment_frame(c, seg, &f)?,
                     None => {
                         let xyz: Vec<[f32; 3]> = f
                             .cloud
@@ -1523,7 +1566,7 @@ fn run(cli: Cli) -> Result<()> {
                             .collect();
                         seg.segment(&segment::Frame {
                             intensity: &f.intensity,
-                            polar: None,
+                            polar: f.polar.as_ref(),
                             cloud: Some(segment::Points {
                                 width: f.cloud.width(),
                                 height: f.cloud.height(),
@@ -1556,6 +1599,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Segment {
             segmenter,
+            weights,
+            attention,
             frame,
             dataset: _,
             cell: _,
@@ -1565,8 +1610,10 @@ fn run(cli: Cli) -> Result<()> {
             json,
         } => {
             use binpick::seg2d::{image, segment};
+            let segmenter = segmenter.unwrap_or_else(|| "mask-rcnn".into());
             let frame = frame.context("give --frame DIR or --dataset D")?;
             let intensity = image::read_png(frame.join("intensity.png"))?.image;
+            let polar = binpick::pipeline::load_polar(&frame)?;
             let cloud_path = frame.join("cloud.pcd");
             let xyz: Option<Vec<[f32; 3]>> = if cloud_path.exists() {
                 let c = read(&cloud_path)?;
@@ -1580,22 +1627,24 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 None
             };
-            let cfg = segment::PluginConfig {
-                ids: Some(ids.unwrap_or_else(|| frame.join("ids.png"))),
-                ..Default::default()
-            };
-            let seg = segment::by_name(&segmenter, &cfg)?;
             let (w, h) = (intensity.width, intensity.height);
-            let t = Instant::now();
-            let inst = seg.segment(&segment::Frame {
+            let sf = segment::Frame {
                 intensity: &intensity,
-                polar: None,
+                polar: polar.as_ref(),
                 cloud: xyz.as_deref().map(|x| segment::Points {
                     width: w,
                     height: h,
                     xyz: x,
                 }),
-            })?;
+            };
+            let t = Instant::now();
+            let inst = match (&attention, &weights) {
+                (Some(dir), Some(wt)) => net_cli::segment_with_attention(wt, &sf, dir)?,
+                _ => {
+                    let ids = Some(ids.unwrap_or_else(|| frame.join("ids.png")));
+                    segment_plugin(&segmenter, ids, weights.as_deref())?.segment(&sf)?
+                }
+            };
             let ms = t.elapsed().as_secs_f64() * 1e3;
             std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
             let mut idimg = image::Image::filled(w, h, 0.0);
@@ -1716,6 +1765,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Train(a) => net_cli::train(a),
         Cmd::Info { input, json } => {
             let c = read(&input)?;
             let finite = c.cloud.finite_len();
@@ -1825,6 +1875,27 @@ fn write_overlay(
     }
     binpick::seg2d::image::write_rgb_png(path, w, h, &rgb)?;
     Ok(())
+}
+
+/// A segmenter plugin by name; `mask-rcnn` loads `weights`.
+fn segment_plugin(
+    name: &str,
+    ids: Option<PathBuf>,
+    weights: Option<&Path>,
+) -> Result<Box<dyn binpick::seg2d::segment::Segmenter>> {
+    if name == "mask-rcnn" {
+        let w = weights.context(
+            "the mask-rcnn segmenter needs --weights W (from `binpick train`, or fixtures/models/)",
+        )?;
+        return net_cli::segmenter(w);
+    }
+    Ok(binpick::seg2d::segment::by_name(
+        name,
+        &binpick::seg2d::segment::PluginConfig {
+            ids,
+            ..Default::default()
+        },
+    )?)
 }
 
 /// A frame counter on stderr: redrawn in place on a terminal, a line every 10 frames otherwise.

@@ -24,6 +24,7 @@ use binpick_pose::register::icp::IcpMethod;
 use binpick_pose::register::pipeline::{RegisterParams, register_model};
 use binpick_pose::se3::to_rows as rows;
 use binpick_seg2d::image::{Image, read_png};
+use binpick_seg2d::polar::Channels;
 use binpick_seg2d::segment::{self, PluginConfig, Segmenter};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
@@ -67,8 +68,11 @@ type Result<T> = std::result::Result<T, PipelineError>;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineSettings {
-    /// The segmenter plugin (`depth`, or `masks` to read each frame's `instances.png`).
+    /// The segmenter plugin (`depth`, `masks` to read each frame's `instances.png`, or
+    /// `mask-rcnn` with `weights`).
     pub segmenter: String,
+    /// `mask-rcnn`: the weights file, relative to the cell file (needs the `torch` feature).
+    pub weights: Option<PathBuf>,
     /// Registration voxel, metres; 0 picks the model's diameter / 40. A registration below
     /// `min_fitness` is retried at 0.6 x the voxel.
     pub voxel: f32,
@@ -107,6 +111,7 @@ impl Default for PipelineSettings {
     fn default() -> Self {
         PipelineSettings {
             segmenter: "depth".into(),
+            weights: None,
             voxel: 0.0,
             seed: 1,
             min_fitness: 0.3,
@@ -133,6 +138,24 @@ pub struct Frame {
     pub cloud: OrganizedCloud,
     /// `instances.png` when the folder has one (the `masks` segmenter reads it).
     pub ids: Option<PathBuf>,
+    /// `i0.png`, `i45.png`, `i90.png`, `i135.png` when the folder has them (the polarized
+    /// networks need them).
+    pub polar: Option<Channels>,
+}
+
+/// The polarizer channels of a frame folder (`i0.png .. i135.png`), when it has all four.
+pub fn load_polar(dir: &Path) -> Result<Option<Channels>> {
+    let f = |a: u32| dir.join(format!("i{a}.png"));
+    if ![0, 45, 90, 135].iter().all(|&a| f(a).exists()) {
+        return Ok(None);
+    }
+    let r = |a: u32| -> Result<Image> { Ok(read_png(f(a))?.image) };
+    Ok(Some(Channels {
+        i0: r(0)?,
+        i45: r(45)?,
+        i90: r(90)?,
+        i135: r(135)?,
+    }))
 }
 
 impl Frame {
@@ -168,10 +191,20 @@ impl Frame {
             )));
         }
         let ids = dir.join("instances.png");
+        let polar = load_polar(dir)?;
+        if let Some(p) = &polar
+            && (p.i0.width, p.i0.height) != (intensity.width, intensity.height)
+        {
+            return Err(bad(format!(
+                "i0.png is {}x{} but intensity.png is {}x{}",
+                p.i0.width, p.i0.height, intensity.width, intensity.height
+            )));
+        }
         Ok(Frame {
             intensity,
             cloud,
             ids: ids.exists().then_some(ids),
+            polar,
         })
     }
 
@@ -291,6 +324,8 @@ pub struct Pipeline {
     /// The models.
     pub models: Vec<PreparedModel>,
     segmenter_name: String,
+    /// Every plugin but `masks` (which reads each frame's own ids) is built once.
+    shared: Option<Box<dyn Segmenter>>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -331,15 +366,15 @@ impl Pipeline {
                 settings.voxel
             )));
         }
-        // Check the segmenter's name now, not at the first frame.
-        segment::by_name(
-            &settings.segmenter,
-            &PluginConfig {
-                ids: Some(PathBuf::from("instances.png")),
-                ..Default::default()
-            },
-        )?;
         let dir = Path::new(&cell.path).parent().unwrap_or(Path::new("."));
+        // Build the segmenter now (or check its name), not at the first frame.
+        let plugin = PluginConfig {
+            ids: Some(PathBuf::from("instances.png")),
+            weights: settings.weights.as_ref().map(|w| dir.join(w)),
+            ..Default::default()
+        };
+        let seg = segment::by_name(&settings.segmenter, &plugin)?;
+        let shared = (settings.segmenter != "masks").then_some(seg);
         let mut models = Vec::new();
         for (name, entry) in &cell.file.models {
             let Some(mesh) = &entry.mesh else {
@@ -402,6 +437,7 @@ impl Pipeline {
             segmenter_name: settings.segmenter.clone(),
             settings,
             models,
+            shared,
         })
     }
 
@@ -426,14 +462,18 @@ impl Pipeline {
             }
     }
 
-    fn segmenter(&self, frame: &Frame) -> Result<Box<dyn Segmenter>> {
-        Ok(segment::by_name(
+    fn segment(&self, frame: &Frame) -> Result<Vec<segment::Instance>> {
+        if let Some(s) = &self.shared {
+            return segment_frame(&self.cell, s.as_ref(), frame);
+        }
+        let own = segment::by_name(
             &self.segmenter_name,
             &PluginConfig {
                 ids: frame.ids.clone(),
                 ..Default::default()
             },
-        )?)
+        )?;
+        segment_frame(&self.cell, own.as_ref(), frame)
     }
 
     /// One frame to one pick.
@@ -460,7 +500,7 @@ impl Pipeline {
         }
         // Segment.
         let t = Instant::now();
-        let inst = segment_frame(&self.cell, self.segmenter(frame)?.as_ref(), frame)?;
+        let inst = self.segment(frame)?;
         stages.insert("segment".into(), ms(t));
         // Choose: rank by the mean depth of a window at each box centre.
         let t = Instant::now();
@@ -865,7 +905,7 @@ pub fn segment_frame(
     let xyz = bin_passthrough(cell, &frame.cloud);
     Ok(seg.segment(&segment::Frame {
         intensity: &frame.intensity,
-        polar: None,
+        polar: frame.polar.as_ref(),
         cloud: Some(segment::Points {
             width: frame.cloud.width(),
             height: frame.cloud.height(),
