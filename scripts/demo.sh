@@ -20,3 +20,15 @@ echo "wrote $OUT/clean_normals.ply"
 echo "pick:"
 $B pick --cell fixtures/synth/fandisk/cell.toml --frame fixtures/synth/fandisk/frames/000000 --out "$OUT/pick"
 echo "wrote $OUT/pick/overlay.png, aligned.ply, result.json"
+# The polarized Mask R-CNN on a bundled spoof bin, when libtorch is installed
+# (bash scripts/setup-libtorch.sh; scripts/test.sh runs it).
+if [[ -f .libtorch/.binpick-libtorch-2.13.0 ]]; then
+  eval "$(bash scripts/setup-libtorch.sh 2>/dev/null)"
+  export OMP_WAIT_POLICY=PASSIVE
+  cargo build --release -q -p binpick --features torch
+  echo "mask r-cnn:  $($B segment --weights fixtures/models/transparent-polarized.safetensors \
+    --frame fixtures/models/frames/spoofs/frames/000000 --out "$OUT/seg" --attention "$OUT/attention" --json)"
+  echo "wrote $OUT/seg/overlay.png and $OUT/attention/attention_p2..p5.png"
+else
+  echo "mask r-cnn:  skipped (run bash scripts/setup-libtorch.sh to install libtorch, then this again)"
+fi

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Everything CI checks, on a fresh clone: formatting, clippy with warnings as errors, and every
-# test (unit, integration, doc). Needs only the Rust toolchain; no ../shared, no network beyond
-# crates.io for the first build.
+# Everything CI checks, on a fresh clone: formatting, clippy with warnings as errors (without
+# and with the `torch` feature), and every test (unit, integration, doc) with the networks on.
+# Needs the Rust toolchain and Python 3 with pip: libtorch 2.13 (CPU) comes from PyPI's torch
+# wheel through scripts/setup-libtorch.sh (idempotent; ~540 MB download the first time).
+# BINPICK_NO_TORCH=1 skips libtorch and tests the default build only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 for c in rustfmt clippy; do
@@ -9,12 +11,22 @@ for c in rustfmt clippy; do
     rustup component add "$c" || { echo "scripts/test.sh: cargo $c is missing and could not be installed" >&2; exit 1; }
   fi
 done
-# libtorch (a later, optional feature) spins when cores are shared.
+# libtorch's OpenMP threads spin when cores are shared; the network tests also pin one thread.
 export OMP_WAIT_POLICY=PASSIVE
 export CARGO_TERM_COLOR=never
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
-echo "== cargo clippy -D warnings"
+echo "== cargo clippy -D warnings (default features)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
-echo "== cargo test"
-cargo test --workspace --locked
+if [[ -n "${BINPICK_NO_TORCH:-}" ]]; then
+  echo "== cargo test (default features)"
+  cargo test --workspace --locked
+  exit 0
+fi
+echo "== libtorch"
+eval "$(bash scripts/setup-libtorch.sh)"
+TORCH=(--features binpick-seg2d/torch,binpick/torch,binpick-benches/torch)
+echo "== cargo clippy -D warnings (--features torch)"
+cargo clippy --workspace --all-targets --locked "${TORCH[@]}" -- -D warnings
+echo "== cargo test (--features torch)"
+cargo test --workspace --locked "${TORCH[@]}"
