@@ -175,7 +175,7 @@ pub fn evaluate(
         let r = pipe.pick(&frame)?;
         // Detections, matched one-to-one at IoU 0.5.
         let mut frame_results = Vec::new();
-        for b in &r.masks {
+        for (b, &score) in r.masks.iter().zip(&r.scores) {
             let d = Mask {
                 width: w,
                 height: h,
@@ -192,7 +192,7 @@ pub fn evaluate(
                 bbox: Some(d.bbox()),
                 area: 0.0,
                 iscrowd: 0,
-                score: Some(1.0),
+                score: Some(score as f64),
             });
         }
         let one = CocoDataset {

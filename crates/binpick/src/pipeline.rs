@@ -105,6 +105,9 @@ pub struct PipelineSettings {
     pub model_points: usize,
     /// Alternatives listed besides the chosen grasp.
     pub alternatives: usize,
+    /// Instances scored below this are not picked from (the network segmenters score each
+    /// detection; `depth` and `masks` give 1).
+    pub min_score: f32,
 }
 
 impl Default for PipelineSettings {
@@ -125,6 +128,7 @@ impl Default for PipelineSettings {
             window_radius: 8,
             model_points: 20_000,
             alternatives: 4,
+            min_score: 0.5,
         }
     }
 }
@@ -279,6 +283,9 @@ pub struct PickResult {
     /// The instances' masks (not serialised).
     #[serde(skip)]
     pub masks: Vec<Vec<bool>>,
+    /// The instances' scores, in the order of `masks` (not serialised).
+    #[serde(skip)]
+    pub scores: Vec<f32>,
     /// The pose as an isometry (not serialised).
     #[serde(skip)]
     pub transform: Option<Isometry3<f64>>,
@@ -500,12 +507,15 @@ impl Pipeline {
         }
         // Segment.
         let t = Instant::now();
-        let inst = self.segment(frame)?;
+        let mut inst = self.segment(frame)?;
+        inst.retain(|i| i.score >= s.min_score);
         stages.insert("segment".into(), ms(t));
         // Choose: rank by the mean depth of a window at each box centre.
         let t = Instant::now();
         let mut ids = vec![0u32; w * h];
-        for (k, i) in inst.iter().enumerate() {
+        // Segmenters list the best first: where masks overlap, the better instance keeps the
+        // pixel.
+        for (k, i) in inst.iter().enumerate().rev() {
             for (v, &b) in ids.iter_mut().zip(&i.mask.bits) {
                 if b {
                     *v = (k + 1) as u32;
@@ -558,6 +568,7 @@ impl Pipeline {
                 "nothing to pick: no instance could be registered and grasped".into()
             },
             masks: inst.iter().map(|i| i.mask.bits.clone()).collect(),
+            scores: inst.iter().map(|i| i.score).collect(),
             transform: None,
         };
         let add = |st: &mut BTreeMap<String, f64>, k: &str, v: f64| {
