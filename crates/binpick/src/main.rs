@@ -1902,19 +1902,26 @@ fn segment_plugin(
 fn progress_bar(label: &'static str) -> impl FnMut(usize, usize) {
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     move |done: usize, total: usize| {
-        let w = 30 * done / total.max(1);
-        let line = format!(
-            "{label} [{}{}] {done}/{total} frames",
-            "#".repeat(w),
-            " ".repeat(30 - w)
-        );
-        if tty {
-            eprint!("\r{line}");
-            if done == total {
-                eprintln!();
-            }
-        } else if done == total || done.is_multiple_of(10) {
-            eprintln!("{line}");
+        let line = format!("{label} {} {done}/{total} frames", bar(done, total));
+        progress_line(tty, &line, done, total, 10);
+    }
+}
+
+/// A 30-character bar, `[####    ]`.
+fn bar(done: usize, total: usize) -> String {
+    let w = (30 * done / total.max(1)).min(30);
+    format!("[{}{}]", "#".repeat(w), " ".repeat(30 - w))
+}
+
+/// Shows a progress line on stderr: redrawn in place on a terminal, otherwise printed every
+/// `every` steps and at the end.
+fn progress_line(tty: bool, line: &str, done: usize, total: usize, every: usize) {
+    if tty {
+        eprint!("\r{line}");
+        if done == total {
+            eprintln!();
         }
+    } else if done == total || done.is_multiple_of(every) {
+        eprintln!("{line}");
     }
 }

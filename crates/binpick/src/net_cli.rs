@@ -223,23 +223,14 @@ pub fn train(a: TrainArgs) -> Result<()> {
             let mean = recent.iter().sum::<f32>() / recent.len() as f32;
             let done = l.step;
             let per = t_train.elapsed().as_secs_f64() / (done - start).max(1) as f64;
-            let w = 30 * done / total.max(1);
             let line = format!(
-                "train [{}{}] {done}/{total} steps, loss {mean:.3} (mean of last {}), {:.0} ms/step, {:.0} s left",
-                "#".repeat(w),
-                " ".repeat(30 - w),
+                "train {} {done}/{total} steps, loss {mean:.3} (mean of last {}), {:.0} ms/step, {:.0} s left",
+                crate::bar(done, total),
                 recent.len(),
                 per * 1e3,
                 per * (total - done) as f64
             );
-            if tty {
-                eprint!("\r{line}");
-                if done == total {
-                    eprintln!();
-                }
-            } else if done == total || done.is_multiple_of(50) {
-                eprintln!("{line}");
-            }
+            crate::progress_line(tty, &line, done, total, 50);
         },
         |n, step| weights::save(n, &out, Some(&state(step))),
         a.checkpoint_every,
