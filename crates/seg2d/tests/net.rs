@@ -422,6 +422,48 @@ fn training_refuses_mismatched_targets_and_settings() {
         masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
     };
     assert!(net.losses(&input, &t, &mut Rng(1)).is_err());
+    // Masks of another size, and a degenerate box.
+    let t = Target {
+        boxes: vec![[1.0, 1.0, 9.0, 9.0]],
+        categories: vec![0],
+        masks: Tensor::zeros([1, 1, 32, 64], (Kind::Float, tch::Device::Cpu)),
+    };
+    assert!(
+        net.losses(&input, &t, &mut Rng(1))
+            .unwrap_err()
+            .to_string()
+            .contains("masks")
+    );
+    let t = Target {
+        boxes: vec![[5.0, 1.0, 5.0, 9.0]],
+        categories: vec![0],
+        masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+    };
+    assert!(
+        net.losses(&input, &t, &mut Rng(1))
+            .unwrap_err()
+            .to_string()
+            .contains("box")
+    );
+    // An empty training set.
+    let empty = train::TrainSet {
+        samples: vec![],
+        categories: vec![Category {
+            id: 1,
+            name: "part".into(),
+        }],
+    };
+    let mut n0 = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let e = train::train(
+        &mut n0,
+        &empty,
+        &train::TrainConfig::default(),
+        0,
+        |_| {},
+        |_, _| Ok(()),
+        0,
+    );
+    assert!(e.unwrap_err().to_string().contains("no images"));
     // A data set of other categories.
     let set = train::load_dataset(&fixture("synth/transparent"), Arch::Intensity, Some(1)).unwrap();
     let mut n = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();

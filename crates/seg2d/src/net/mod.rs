@@ -809,6 +809,26 @@ impl MaskRcnn {
                 ),
             ));
         }
+        let ms = target.masks.size();
+        let want = [g as i64, 1, input.height as i64, input.width as i64];
+        if ms.as_slice() != want {
+            return Err(bad(
+                "train",
+                format!(
+                    "target masks are {ms:?}; the image needs {want:?} (count, 1, height, width)"
+                ),
+            ));
+        }
+        if let Some(b) = target
+            .boxes
+            .iter()
+            .find(|b| !(b.iter().all(|v| v.is_finite()) && b[2] > b[0] && b[3] > b[1]))
+        {
+            return Err(bad(
+                "train",
+                format!("target box {b:?} is not a finite box with x2 > x1, y2 > y1"),
+            ));
+        }
         let (feats, _) = self.features(&input.tensor);
         let (obj, deltas, anchors, level) = self.rpn_all(&feats);
         // RPN targets.

@@ -316,6 +316,9 @@ pub fn train(
     mut checkpoint: impl FnMut(&MaskRcnn, usize) -> Result<()>,
     checkpoint_every: usize,
 ) -> Result<Vec<StepLog>> {
+    if set.samples.is_empty() {
+        return Err(bad("train", "the training set has no images".into()));
+    }
     if set.categories != net.config().categories {
         return Err(bad(
             "train",
