@@ -20,7 +20,7 @@ echo "== cargo clippy -D warnings (default features)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 if [[ -n "${BINPICK_NO_TORCH:-}" ]]; then
   echo "== cargo test (default features)"
-  cargo test --workspace --locked
+  cargo test --workspace --locked --no-fail-fast
   exit 0
 fi
 echo "== libtorch"
@@ -29,4 +29,4 @@ TORCH=(--features binpick-seg2d/torch,binpick/torch,binpick-benches/torch)
 echo "== cargo clippy -D warnings (--features torch)"
 cargo clippy --workspace --all-targets --locked "${TORCH[@]}" -- -D warnings
 echo "== cargo test (--features torch)"
-cargo test --workspace --locked "${TORCH[@]}"
+cargo test --workspace --locked --no-fail-fast "${TORCH[@]}"

@@ -359,6 +359,28 @@ fn attention_weights_sum_to_one() {
     }
 }
 
+/// The mean loss over the set's images, each with four fixed sampling seeds, without
+/// gradients: the same measurement before and after training.
+fn set_loss(net: &MaskRcnn, set: &train::TrainSet) -> f32 {
+    let arch = net.config().arch;
+    let mut v = Vec::new();
+    tch::no_grad(|| {
+        for s in &set.samples {
+            let (input, target) = train::prepare(arch, s, &[]).unwrap();
+            for k in 0..4 {
+                let l = net.losses(&input, &target, &mut Rng(100 + k)).unwrap();
+                v.push(l.total().double_value(&[]) as f32);
+            }
+        }
+    });
+    v.iter().sum::<f32>() / v.len() as f32
+}
+
+// Regression (CI, stop 12): this test compared the mean *training-log* loss of the first and
+// last five of 40 steps against 0.7x. On another CPU's kernels the ratio came out 0.71: over
+// eight seeds it spans 0.47-0.75 here, so the bound sat inside the spread. It now measures the
+// set's loss the same way before and after 80 steps; over eight seeds and two CPU kernel sets
+// (`ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2`) the ratio spans 0.15-0.39.
 #[test]
 fn training_smoke_loss_falls_on_a_tiny_set() {
     one_thread();
@@ -368,8 +390,9 @@ fn training_smoke_loss_falls_on_a_tiny_set() {
         let mut cfg = tiny(arch);
         cfg.categories = set.categories.clone();
         let mut net = MaskRcnn::new(cfg).unwrap();
+        let before = set_loss(&net, &set);
         let tc = train::TrainConfig {
-            steps: 40,
+            steps: 80,
             lr: 3e-3,
             warmup: 5,
             augment: false,
@@ -389,12 +412,12 @@ fn training_smoke_loss_falls_on_a_tiny_set() {
             0,
         )
         .unwrap();
-        assert_eq!(saved, 40);
-        let mean = |v: &[train::StepLog]| v.iter().map(|l| l.total).sum::<f32>() / v.len() as f32;
-        let (first, last) = (mean(&logs[..5]), mean(&logs[35..]));
+        assert_eq!((saved, logs.len()), (80, 80));
+        assert!(logs.iter().all(|l| l.total.is_finite()));
+        let after = set_loss(&net, &set);
         assert!(
-            last < 0.7 * first,
-            "{}: loss {first} -> {last}",
+            after < 0.6 * before,
+            "{}: the set's loss went {before} -> {after}",
             arch.name()
         );
     }
