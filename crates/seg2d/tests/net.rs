@@ -200,6 +200,47 @@ fn pasted_mask_fills_its_box() {
     assert_eq!(m.area(), 16);
 }
 
+// Regression: the shipped polarized network held subnormal weights (52k of the 442k in its
+// last attention convolution), which made inference at 1024 x 1024 about 0.25 s slower. They
+// are read as zero, and training flushes them after every step.
+#[test]
+fn subnormal_weights_are_flushed_on_load_and_in_training() {
+    one_thread();
+    tch::manual_seed(6);
+    let dir = std::env::temp_dir().join(format!("binpick-subnormal-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut net = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let (name, w) = net
+        .var_store()
+        .variables()
+        .into_iter()
+        .max_by_key(|(k, _)| k.clone())
+        .unwrap();
+    let tiny_value = 1e-40f32;
+    assert!(tiny_value.is_subnormal());
+    tch::no_grad(|| {
+        let _ = w.narrow(0, 0, 1).fill_(tiny_value as f64);
+    });
+    let planted = w.narrow(0, 0, 1).numel();
+    let p = dir.join("w.safetensors");
+    weights::save(&net, &p, None).unwrap();
+    let (back, _) = weights::load(&p).unwrap();
+    let b = &back.var_store().variables()[&name];
+    assert_eq!(
+        b.narrow(0, 0, 1).abs().max().double_value(&[]),
+        0.0,
+        "{name}"
+    );
+    assert!(
+        b.narrow(0, 1, b.size()[0] - 1)
+            .equal(&w.narrow(0, 1, w.size()[0] - 1))
+    );
+    assert_eq!(net.flush_subnormal(), planted);
+    assert_eq!(net.flush_subnormal(), 0);
+    assert!(net.var_store().variables()[&name].equal(b));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn weights_round_trip_and_refuse_other_files() {
     one_thread();

@@ -25,6 +25,7 @@ pub mod weights;
 /// The tch version this module is built on (for thread counts and seeds).
 pub use tch;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tch::nn;
 use tch::{Device, Kind, Tensor};
@@ -636,6 +637,23 @@ impl MaskRcnn {
         &self.vs
     }
 
+    /// Sets subnormal weights (nonzero, below `f32::MIN_POSITIVE` = 1.2e-38 in magnitude) to
+    /// zero; returns how many there were. They change no output, but x86 CPUs compute with
+    /// them many times slower: Adam leaves them in weights whose gradients vanish, and a few
+    /// percent of them made the shipped polarized network's attention convolutions 10-20x
+    /// slower. Training calls this after every step; [`weights::load`] reads them as zero.
+    pub fn flush_subnormal(&mut self) -> usize {
+        tch::no_grad(|| {
+            let mut n = 0;
+            for mut v in self.vs.trainable_variables() {
+                let m = v.abs().lt(f32::MIN_POSITIVE as f64).logical_and(&v.ne(0.0));
+                n += m.sum(Kind::Int64).int64_value(&[]) as usize;
+                let _ = v.masked_fill_(&m, 0.0);
+            }
+            n
+        })
+    }
+
     /// Parameters.
     pub fn parameter_count(&self) -> usize {
         self.vs
@@ -712,8 +730,14 @@ impl MaskRcnn {
         let mut chosen: Vec<usize> = Vec::new();
         for l in 0..4 {
             let mut idx: Vec<usize> = (0..anchors.len()).filter(|&i| level[i] == l).collect();
-            idx.sort_by(|&a, &b| obj[b].total_cmp(&obj[a]).then(a.cmp(&b)));
-            idx.truncate(pre);
+            // Best first, ties to the lower index: a total order, so partitioning out the
+            // best `pre` and sorting only those gives what a full sort would.
+            let order = |a: &usize, b: &usize| obj[*b].total_cmp(&obj[*a]).then(a.cmp(b));
+            if idx.len() > pre {
+                idx.select_nth_unstable_by(pre, order);
+                idx.truncate(pre);
+            }
+            idx.sort_unstable_by(order);
             chosen.extend(idx);
         }
         let mut boxes = Vec::with_capacity(chosen.len());
@@ -1057,14 +1081,21 @@ impl MaskRcnn {
     }
 }
 
-fn standardize(v: &mut [f32]) {
+/// Mean and standard deviation (at least 1e-3) of `v`, summed in fixed chunks so that any
+/// number of threads gives the same figures.
+fn moments(v: &[f32]) -> (f64, f64) {
+    const CHUNK: usize = 1 << 14;
     let n = v.len().max(1) as f64;
-    let mean = v.iter().map(|&x| x as f64).sum::<f64>() / n;
-    let var = v.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n;
-    let sd = var.sqrt().max(1e-3);
-    for x in v.iter_mut() {
-        *x = ((*x as f64 - mean) / sd) as f32;
-    }
+    let sum = |f: &(dyn Fn(f32) -> f64 + Sync)| -> f64 {
+        v.par_chunks(CHUNK)
+            .map(|c| c.iter().map(|&x| f(x)).sum::<f64>())
+            .collect::<Vec<f64>>()
+            .iter()
+            .sum()
+    };
+    let mean = sum(&|x| x as f64) / n;
+    let var = sum(&|x| (x as f64 - mean).powi(2)) / n;
+    (mean, var.sqrt().max(1e-3))
 }
 
 /// The input tensor for `arch` (see the module docs for the channels).
@@ -1091,7 +1122,6 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
             "the intensity image has NaN or infinite pixels".into(),
         ));
     }
-    let mut chans: Vec<Vec<f32>> = Vec::new();
     let i = intensity.data.clone();
     let pol = |what: &str| -> Result<&Products> {
         let p = polar.ok_or_else(|| {
@@ -1116,55 +1146,63 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
             .map(|x| if x.is_finite() { *x } else { 0.0 })
             .collect()
     };
-    match arch {
-        Arch::Intensity => {
-            chans.push(i.clone());
-            chans.push(i.clone());
-            chans.push(i);
-        }
+    // Each distinct channel once, with how many input channels repeat it (standardized once).
+    let chans: Vec<(Vec<f32>, usize)> = match arch {
+        Arch::Intensity => vec![(i, 3)],
         Arch::Concat => {
             let p = pol("concat")?;
-            chans.push(i);
-            chans.push(clean(&p.dolp.data));
-            chans.push(
-                p.aolp
-                    .data
-                    .iter()
-                    .map(|a| {
-                        if a.is_finite() {
-                            a / std::f32::consts::PI
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect(),
-            );
+            let a = p
+                .aolp
+                .data
+                .iter()
+                .map(|a| {
+                    if a.is_finite() {
+                        a / std::f32::consts::PI
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            vec![(i, 1), (clean(&p.dolp.data), 1), (a, 1)]
         }
         Arch::Polarized => {
             let p = pol("polarized")?;
-            chans.push(i.clone());
-            chans.push(i.clone());
-            chans.push(i);
-            let d = clean(&p.dolp.data);
-            chans.push(d.clone());
-            chans.push(d.clone());
-            chans.push(d);
             let a = clean(&p.aolp.data);
-            chans.push(a.iter().map(|a| a / std::f32::consts::PI).collect());
-            chans.push(a.iter().map(|a| 0.5 * (1.0 + (2.0 * a).cos())).collect());
-            chans.push(a.iter().map(|a| 0.5 * (1.0 + (2.0 * a).sin())).collect());
+            // Elementwise, so the same values on any number of threads.
+            let (cos, sin): (Vec<f32>, Vec<f32>) = a
+                .par_iter()
+                .map(|a| (0.5 * (1.0 + (2.0 * a).cos()), 0.5 * (1.0 + (2.0 * a).sin())))
+                .unzip();
+            vec![
+                (i, 3),
+                (clean(&p.dolp.data), 3),
+                (a.iter().map(|a| a / std::f32::consts::PI).collect(), 1),
+                (cos, 1),
+                (sin, 1),
+            ]
         }
-    }
+    };
+    let n: usize = chans.iter().map(|c| c.1).sum();
     let (pw, ph) = (w.div_ceil(PAD) * PAD, h.div_ceil(PAD) * PAD);
-    let mut data = vec![0.0f32; chans.len() * pw * ph];
-    for (c, ch) in chans.iter_mut().enumerate() {
-        standardize(ch);
-        for y in 0..h {
-            let o = c * pw * ph + y * pw;
-            data[o..o + w].copy_from_slice(&ch[y * w..(y + 1) * w]);
+    let mut data = vec![0.0f32; n * pw * ph];
+    let plane = pw * ph;
+    let mut c = 0;
+    for (ch, repeat) in chans {
+        let (mean, sd) = moments(&ch);
+        data[c * plane..(c + 1) * plane]
+            .par_chunks_mut(pw)
+            .zip(ch.par_chunks(w))
+            .for_each(|(row, src)| {
+                for (o, &x) in row.iter_mut().zip(src) {
+                    *o = ((x as f64 - mean) / sd) as f32;
+                }
+            });
+        for r in 1..repeat {
+            data.copy_within(c * plane..(c + 1) * plane, (c + r) * plane);
         }
+        c += repeat;
     }
-    let tensor = Tensor::from_slice(&data).view([1, chans.len() as i64, ph as i64, pw as i64]);
+    let tensor = Tensor::from_slice(&data).view([1, n as i64, ph as i64, pw as i64]);
     Ok(Input {
         tensor,
         width: w,

@@ -369,6 +369,7 @@ pub fn train(
             ));
         }
         opt.backward_step_clip_norm(&total, cfg.clip);
+        net.flush_subnormal();
         let log = StepLog {
             step: step + 1,
             total: v[0],

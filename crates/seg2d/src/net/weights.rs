@@ -223,6 +223,9 @@ pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
             let v: Vec<f32> = raw
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                // Subnormal weights (below 1.2e-38) change no output, but x86 CPUs compute
+                // with them many times slower: read them as zero (see `flush_subnormal`).
+                .map(|x| if x.is_subnormal() { 0.0 } else { x })
                 .collect();
             if v.iter().any(|x| !x.is_finite()) {
                 return Err(fmt_err(
