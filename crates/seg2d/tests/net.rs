@@ -198,6 +198,17 @@ fn pasted_mask_fills_its_box() {
     // A box beyond the image pastes only inside it.
     let m = ops::paste_mask(&probs, 28, &[-4.0, -4.0, 4.0, 4.0], 8, 8, 0.5);
     assert_eq!(m.area(), 16);
+    // The count the network filters empty masks by is the mask's area.
+    for (p, b) in [
+        (&probs, [2.0, 3.0, 10.0, 7.0]),
+        (&half, [0.5, 1.5, 9.0, 11.0]),
+    ] {
+        let (m, n) = ops::paste_mask_counted(p, 28, &b, 16, 12, 0.5);
+        assert_eq!(n, m.area());
+    }
+    let (m, n) =
+        ops::paste_mask_counted(&vec![0.2; 28 * 28], 28, &[1.0, 1.0, 9.0, 9.0], 16, 12, 0.5);
+    assert_eq!((n, m.area()), (0, 0));
 }
 
 // Regression: the shipped polarized network held subnormal weights (52k of the 442k in its

@@ -493,7 +493,7 @@ pub struct Detection {
     pub score: f32,
     /// Index into the config's categories.
     pub category: usize,
-    /// The mask, pasted into the image.
+    /// The mask, pasted into the image (never empty: detections whose mask is are dropped).
     pub mask: Mask,
 }
 
@@ -1003,8 +1003,8 @@ impl MaskRcnn {
         })
     }
 
-    /// Detections in one image, best first, and (for `polarized`) the attention weights per
-    /// level as `[3, H, W]` tensors.
+    /// Detections in one image, best first (those whose pasted mask is empty are dropped), and
+    /// (for `polarized`) the attention weights per level as `[3, H, W]` tensors.
     pub fn detect(&self, input: &Input) -> Result<(Vec<Detection>, Vec<Tensor>)> {
         tch::no_grad(|| self.detect_inner(input))
     }
@@ -1060,21 +1060,22 @@ impl MaskRcnn {
         let dets = keep
             .iter()
             .enumerate()
-            .map(|(n, &i)| {
+            .filter_map(|(n, &i)| {
                 let o = (n * k + cats[i]) * s;
-                Detection {
+                let (mask, area) = ops::paste_mask_counted(
+                    &probs[o..o + s],
+                    MASK_SIDE,
+                    &boxes[i],
+                    input.width,
+                    input.height,
+                    c.mask_thresh,
+                );
+                (area > 0).then_some(Detection {
                     bbox: boxes[i],
                     score: scores[i],
                     category: cats[i],
-                    mask: ops::paste_mask(
-                        &probs[o..o + s],
-                        MASK_SIDE,
-                        &boxes[i],
-                        input.width,
-                        input.height,
-                        c.mask_thresh,
-                    ),
-                }
+                    mask,
+                })
             })
             .collect();
         Ok((dets, alphas))
@@ -1285,7 +1286,6 @@ impl NetSegmenter {
                 class: self.config.categories[d.category].id,
                 mask: d.mask,
             })
-            .filter(|i| i.mask.area() > 0)
             .collect();
         Ok((inst, alphas))
     }

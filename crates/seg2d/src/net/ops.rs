@@ -300,7 +300,21 @@ pub fn roi_align_reference(
 /// image: each pixel inside the box samples the map bilinearly (edges clamped) and is set when
 /// the probability is at least `thresh`.
 pub fn paste_mask(probs: &[f32], m: usize, b: &Bbox, w: usize, h: usize, thresh: f32) -> Mask {
+    paste_mask_counted(probs, m, b, w, h, thresh).0
+}
+
+/// [`paste_mask`] and the number of pixels it set (counting them afterwards would read the
+/// whole image: 25 ms for 50 masks at 1024 x 1024).
+pub fn paste_mask_counted(
+    probs: &[f32],
+    m: usize,
+    b: &Bbox,
+    w: usize,
+    h: usize,
+    thresh: f32,
+) -> (Mask, u64) {
     let mut mask = Mask::empty(w, h);
+    let mut set = 0;
     let (bw, bh) = ((b[2] - b[0]).max(1e-3), (b[3] - b[1]).max(1e-3));
     let x0 = b[0].floor().max(0.0) as usize;
     let y0 = b[1].floor().max(0.0) as usize;
@@ -323,10 +337,11 @@ pub fn paste_mask(probs: &[f32], m: usize, b: &Bbox, w: usize, h: usize, thresh:
             let (cx, cy) = (x as f32 + 0.5, y as f32 + 0.5);
             if p >= thresh && cx >= b[0] && cx <= b[2] && cy >= b[1] && cy <= b[3] {
                 mask.bits[y * w + x] = true;
+                set += 1;
             }
         }
     }
-    mask
+    (mask, set)
 }
 
 /// A tensor's values as a flat `Vec<f32>`.
