@@ -493,7 +493,8 @@ pub struct Detection {
     pub score: f32,
     /// Index into the config's categories.
     pub category: usize,
-    /// The mask, pasted into the image (never empty: detections whose mask is are dropped).
+    /// The mask, pasted into the image; never empty (a detection whose mask would be is
+    /// dropped).
     pub mask: Mask,
 }
 
