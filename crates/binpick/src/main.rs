@@ -428,6 +428,9 @@ enum Cmd {
     /// the `torch` feature. Writes the weights (safetensors, architecture recorded), a loss log
     /// and a loss-curve PNG.
     Train(net_cli::TrainArgs),
+    /// Describe a Mask R-CNN weights file (architecture, parameters, precision, training
+    /// state); with --out rewrite it, in F16 with --half (half the file). Needs `torch`.
+    Weights(net_cli::WeightsArgs),
     /// Describe a cloud file.
     Info {
         /// Cloud (.pcd or .ply).
@@ -1766,6 +1769,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Train(a) => net_cli::train(a),
+        Cmd::Weights(a) => net_cli::weights(a),
         Cmd::Info { input, json } => {
             let c = read(&input)?;
             let finite = c.cloud.finite_len();

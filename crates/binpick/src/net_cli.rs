@@ -58,7 +58,27 @@ pub struct TrainArgs {
     /// libtorch threads (default: libtorch's choice).
     #[arg(long)]
     pub threads: Option<i32>,
+    /// Write the finished weights in F16 (half the file; checkpoints before the end stay F32,
+    /// so that a resume continues from exact weights).
+    #[arg(long)]
+    pub half: bool,
     /// Print one JSON object at the end.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `binpick weights`' options.
+#[derive(Args, Debug)]
+pub struct WeightsArgs {
+    /// A weights file from `binpick train`.
+    pub weights: PathBuf,
+    /// Rewrite it here (F32, or F16 with --half).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// With --out: store the tensors in F16 (half the file).
+    #[arg(long, requires = "out")]
+    pub half: bool,
+    /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
 }
@@ -88,6 +108,64 @@ fn no_torch() -> anyhow::Error {
 #[cfg(not(feature = "torch"))]
 pub fn train(_a: TrainArgs) -> Result<()> {
     Err(no_torch())
+}
+
+/// Runs `binpick weights`.
+#[cfg(not(feature = "torch"))]
+pub fn weights(_a: WeightsArgs) -> Result<()> {
+    Err(no_torch())
+}
+
+/// Runs `binpick weights`: describes a weights file and optionally rewrites it.
+#[cfg(feature = "torch")]
+pub fn weights(a: WeightsArgs) -> Result<()> {
+    use binpick::seg2d::net::weights::{self, Precision};
+    let (net, train, stored) = weights::load_with_precision(&a.weights)?;
+    let bytes = std::fs::metadata(&a.weights)
+        .with_context(|| a.weights.display().to_string())?
+        .len();
+    let mut v = serde_json::json!({
+        "weights": a.weights.display().to_string(),
+        "arch": net.config().arch.name(),
+        "parameters": net.parameter_count(),
+        "precision": stored.name(),
+        "bytes": bytes,
+        "categories": net.config().categories.iter().map(|c| &c.name).collect::<Vec<_>>(),
+        "train": train,
+    });
+    if let Some(out) = &a.out {
+        let p = if a.half {
+            Precision::F16
+        } else {
+            Precision::F32
+        };
+        weights::save_as(&net, out, train.as_ref(), p)?;
+        let n = std::fs::metadata(out)
+            .with_context(|| out.display().to_string())?
+            .len();
+        v["out"] = serde_json::json!({"path": out.display().to_string(), "precision": p.name(), "bytes": n});
+    }
+    if a.json {
+        println!("{v}");
+    } else {
+        println!(
+            "{}: {} network, {} parameters, {} ({} bytes)",
+            a.weights.display(),
+            v["arch"].as_str().unwrap_or("?"),
+            net.parameter_count(),
+            stored.name(),
+            bytes
+        );
+        if let Some(o) = v.get("out") {
+            println!(
+                "wrote {} ({}, {} bytes)",
+                o["path"].as_str().unwrap_or("?"),
+                o["precision"].as_str().unwrap_or("?"),
+                o["bytes"]
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Loads a `mask-rcnn` segmenter (for `segment --weights`).
@@ -232,7 +310,14 @@ pub fn train(a: TrainArgs) -> Result<()> {
             );
             crate::progress_line(tty, &line, done, total, 50);
         },
-        |n, step| weights::save(n, &out, Some(&state(step))),
+        |n, step| {
+            let p = if a.half && step == total {
+                weights::Precision::F16
+            } else {
+                weights::Precision::F32
+            };
+            weights::save_as(n, &out, Some(&state(step)), p)
+        },
         a.checkpoint_every,
     )?;
     if let Some(e) = write_err {

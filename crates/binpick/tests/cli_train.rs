@@ -253,3 +253,64 @@ fn bad_training_input_is_refused() {
     ]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("junk.safetensors"));
 }
+
+#[test]
+fn weights_describes_and_rewrites_in_f16() {
+    let w = tmp("weights-f16/w.safetensors");
+    let data = fixture("synth/fandisk");
+    let mut a = vec![
+        "train",
+        "--arch",
+        "intensity",
+        "--dataset",
+        &data,
+        "--out",
+        &w,
+        "--steps",
+        "2",
+        "--half",
+        "--json",
+    ];
+    a.extend(TINY);
+    json1(&a);
+    // `train --half` writes the finished weights in F16.
+    let v = json1(&["weights", &w, "--json"]);
+    assert_eq!(v["arch"], "intensity");
+    assert_eq!(v["precision"], "F16");
+    assert_eq!(v["train"]["step"], 2);
+    let params = v["parameters"].as_u64().unwrap();
+    // Back to F32 and to F16 again: twice the tensor bytes, then the same file.
+    let w32 = tmp("weights-f16/w32.safetensors");
+    let v32 = json1(&["weights", &w, "--out", &w32, "--json"]);
+    assert_eq!(v32["out"]["precision"], "F32");
+    let (b16, b32) = (
+        v["bytes"].as_u64().unwrap(),
+        v32["out"]["bytes"].as_u64().unwrap(),
+    );
+    assert!(
+        (b32 - b16).abs_diff(2 * params) < 1024,
+        "{b16} {b32} {params}"
+    );
+    let w16 = tmp("weights-f16/w16.safetensors");
+    json1(&["weights", &w32, "--out", &w16, "--half", "--json"]);
+    assert_eq!(std::fs::read(&w16).unwrap(), std::fs::read(&w).unwrap());
+    // The segmenter runs on an F16 file.
+    let o = run1(&[
+        "segment",
+        "--weights",
+        &w16,
+        "--frame",
+        &fixture("synth/fandisk/frames/000000"),
+        "--out",
+        &tmp("weights-f16/seg"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Errors: --half needs --out; a missing file is named.
+    let o = run1(&["weights", &w, "--half"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--out"));
+    let o = run1(&["weights", "/nonexistent.safetensors"]);
+    assert!(
+        !o.status.success()
+            && String::from_utf8_lossy(&o.stderr).contains("/nonexistent.safetensors")
+    );
+}

@@ -253,6 +253,80 @@ fn subnormal_weights_are_flushed_on_load_and_in_training() {
 }
 
 #[test]
+fn f16_weights_halve_the_file_and_round_to_11_bits() {
+    one_thread();
+    tch::manual_seed(7);
+    let dir = std::env::temp_dir().join(format!("binpick-f16-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let net = MaskRcnn::new(tiny(Arch::Polarized)).unwrap();
+    let (p32, p16) = (dir.join("w32.safetensors"), dir.join("w16.safetensors"));
+    weights::save(&net, &p32, None).unwrap();
+    weights::save_as(
+        &net,
+        &p16,
+        Some(&serde_json::json!({"step": 1})),
+        weights::Precision::F16,
+    )
+    .unwrap();
+    let (n32, n16) = (
+        std::fs::metadata(&p32).unwrap().len(),
+        std::fs::metadata(&p16).unwrap().len(),
+    );
+    // The tensors take half the bytes; the headers differ only in offsets' digits.
+    let params = net.parameter_count() as u64;
+    assert!(
+        (n32 - n16).abs_diff(2 * params) < 1024,
+        "{n32} {n16} {params}"
+    );
+    let (back, state, precision) = weights::load_with_precision(&p16).unwrap();
+    assert_eq!(precision, weights::Precision::F16);
+    assert_eq!(
+        weights::load_with_precision(&p32).unwrap().2,
+        weights::Precision::F32
+    );
+    assert_eq!(state.unwrap()["step"], 1);
+    let b = back.var_store().variables();
+    for (k, t) in net.var_store().variables() {
+        let (x, y) = (ops::to_vec(&t).unwrap(), ops::to_vec(&b[&k]).unwrap());
+        for (x, y) in x.iter().zip(&y) {
+            // Half precision: 11 significant bits, subnormal below 6.1e-5.
+            assert!((x - y).abs() <= x.abs() / 2048.0 + 3e-8, "{k}: {x} -> {y}");
+        }
+    }
+    // Weights beyond F16's range are refused, not written as infinity.
+    let big = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    tch::no_grad(|| {
+        let (_, mut w) = big.var_store().variables().into_iter().next().unwrap();
+        let _ = w.fill_(1e5);
+    });
+    let e = weights::save_as(
+        &big,
+        dir.join("big.safetensors"),
+        None,
+        weights::Precision::F16,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("F16") && e.contains("F32"), "{e}");
+    assert!(!dir.join("big.safetensors").exists());
+    // A dtype binpick does not read is named.
+    let bytes = std::fs::read(&p16).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8(bytes[8..8 + n].to_vec())
+        .unwrap()
+        .replacen("\"F16\"", "\"BF16\"", 1);
+    let mut bad = (header.len() as u64).to_le_bytes().to_vec();
+    bad.extend_from_slice(header.as_bytes());
+    bad.extend_from_slice(&bytes[8 + n..]);
+    std::fs::write(dir.join("bf16.safetensors"), &bad).unwrap();
+    let e = weights::load(dir.join("bf16.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("BF16") && e.contains("F32 or F16"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn weights_round_trip_and_refuse_other_files() {
     one_thread();
     tch::manual_seed(5);

@@ -26,8 +26,44 @@ fn fmt_err(path: &Path, msg: impl Into<String>) -> Seg2dError {
     }
 }
 
-/// Writes the network, with `train` (any JSON, e.g. the step reached) as training state.
+/// How a weights file stores its tensors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    /// 4 bytes a weight, exact (what training and checkpoints write).
+    F32,
+    /// 2 bytes a weight: half the file, each weight rounded to 11 significant bits. Read back
+    /// as F32.
+    F16,
+}
+
+impl Precision {
+    /// The safetensors dtype name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "F32",
+            Precision::F16 => "F16",
+        }
+    }
+    fn bytes(self) -> usize {
+        match self {
+            Precision::F32 => 4,
+            Precision::F16 => 2,
+        }
+    }
+}
+
+/// Writes the network in F32, with `train` (any JSON, e.g. the step reached) as training state.
 pub fn save(net: &MaskRcnn, path: impl AsRef<Path>, train: Option<&Value>) -> Result<()> {
+    save_as(net, path, train, Precision::F32)
+}
+
+/// [`save`] in the given precision. F16 refuses weights beyond its range (65504).
+pub fn save_as(
+    net: &MaskRcnn,
+    path: impl AsRef<Path>,
+    train: Option<&Value>,
+    precision: Precision,
+) -> Result<()> {
     let path = path.as_ref();
     let vars: BTreeMap<String, Tensor> = net.var_store().variables().into_iter().collect();
     let mut header = serde_json::Map::new();
@@ -46,12 +82,30 @@ pub fn save(net: &MaskRcnn, path: impl AsRef<Path>, train: Option<&Value>) -> Re
     for (name, t) in &vars {
         let v = to_vec(t)?;
         let start = data.len();
-        for x in &v {
-            data.extend_from_slice(&x.to_le_bytes());
+        match precision {
+            Precision::F32 => {
+                for x in &v {
+                    data.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+            Precision::F16 => {
+                for x in &v {
+                    let h = half::f16::from_f32(*x);
+                    if !h.is_finite() {
+                        return Err(fmt_err(
+                            path,
+                            format!(
+                                "tensor `{name}` holds {x}, beyond F16's range: save it as F32"
+                            ),
+                        ));
+                    }
+                    data.extend_from_slice(&h.to_le_bytes());
+                }
+            }
         }
         header.insert(
             name.clone(),
-            json!({"dtype": "F32", "shape": t.size(), "data_offsets": [start, data.len()]}),
+            json!({"dtype": precision.name(), "shape": t.size(), "data_offsets": [start, data.len()]}),
         );
     }
     let mut h = Value::Object(header).to_string().into_bytes();
@@ -166,8 +220,14 @@ fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<Parsed<'a>> {
 }
 
 /// Loads a weights file: builds the network its metadata describes and fills it. Every tensor
-/// must be present, F32 and of the expected shape, and no other tensor may be in the file.
+/// must be present, F32 or F16 and of the expected shape, and no other tensor may be in the
+/// file.
 pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
+    load_with_precision(path).map(|(net, train, _)| (net, train))
+}
+
+/// [`load`], and how the file stores its tensors (F16 when any tensor is F16).
+pub fn load_with_precision(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>, Precision)> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|source| Seg2dError::Io {
         path: path.display().to_string(),
@@ -179,6 +239,7 @@ pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
     let vars = net.var_store().variables();
     let mut names: Vec<&String> = vars.keys().collect();
     names.sort();
+    let mut stored = Precision::F32;
     tch::no_grad(|| -> Result<()> {
         for name in names {
             let entry = header.remove(name.as_str()).ok_or_else(|| {
@@ -197,8 +258,21 @@ pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
                     format!("tensor `{name}` is {shape:?}; the {arch} network needs {want:?}"),
                 ));
             }
-            if entry.get("dtype").and_then(Value::as_str) != Some("F32") {
-                return Err(fmt_err(path, format!("tensor `{name}` is not F32")));
+            let precision = match entry.get("dtype").and_then(Value::as_str) {
+                Some("F32") => Precision::F32,
+                Some("F16") => Precision::F16,
+                other => {
+                    return Err(fmt_err(
+                        path,
+                        format!(
+                            "tensor `{name}` is {}; binpick reads F32 or F16",
+                            other.unwrap_or("of no dtype")
+                        ),
+                    ));
+                }
+            };
+            if precision == Precision::F16 {
+                stored = Precision::F16;
             }
             let off: Vec<u64> = entry
                 .get("data_offsets")
@@ -209,20 +283,30 @@ pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
             if off.len() != 2
                 || off[1] < off[0]
                 || off[1] > data.len() as u64
-                || (off[1] - off[0]) as usize != 4 * count
+                || (off[1] - off[0]) as usize != precision.bytes() * count
             {
                 return Err(fmt_err(
                     path,
                     format!(
-                        "tensor `{name}`: data offsets {off:?} do not fit {count} floats in {} bytes (truncated?)",
+                        "tensor `{name}`: data offsets {off:?} do not fit {count} {} values in {} bytes (truncated?)",
+                        precision.name(),
                         data.len()
                     ),
                 ));
             }
             let raw = &data[off[0] as usize..off[1] as usize];
-            let v: Vec<f32> = raw
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            let v: Vec<f32> = match precision {
+                Precision::F32 => raw
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+                Precision::F16 => raw
+                    .chunks_exact(2)
+                    .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                    .collect(),
+            };
+            let v: Vec<f32> = v
+                .into_iter()
                 // Subnormal weights (below 1.2e-38) change no output, but x86 CPUs compute
                 // with them many times slower: read them as zero (see `flush_subnormal`).
                 .map(|x| if x.is_subnormal() { 0.0 } else { x })
@@ -246,7 +330,7 @@ pub fn load(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<Value>)> {
             ),
         ));
     }
-    Ok((net, train))
+    Ok((net, train, stored))
 }
 
 /// [`load`], refusing a file of another architecture.
