@@ -3,7 +3,8 @@
 //!
 //! Layout (the safetensors format): 8 bytes little-endian header length, the JSON header
 //! (`{"__metadata__": {...}, name: {"dtype": "F32", "shape": [...], "data_offsets": [a, b]}}`),
-//! then the tensors' bytes.
+//! then the tensors' bytes. `dtype` is `F32`, or `F16` for files written with
+//! [`Precision::F16`] (half the size; read back as F32).
 
 use std::collections::BTreeMap;
 use std::path::Path;
