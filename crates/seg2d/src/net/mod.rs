@@ -25,6 +25,8 @@ pub mod weights;
 /// The tch version this module is built on (for thread counts and seeds).
 pub use tch;
 
+use std::borrow::Cow;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tch::nn;
@@ -1124,7 +1126,7 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
             "the intensity image has NaN or infinite pixels".into(),
         ));
     }
-    let i = intensity.data.clone();
+    let i = Cow::Borrowed(intensity.data.as_slice());
     let pol = |what: &str| -> Result<&Products> {
         let p = polar.ok_or_else(|| {
             bad(
@@ -1143,13 +1145,13 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
         }
         Ok(p)
     };
-    let clean = |v: &[f32]| -> Vec<f32> {
+    let clean = |v: &[f32]| -> Cow<'_, [f32]> {
         v.iter()
             .map(|x| if x.is_finite() { *x } else { 0.0 })
             .collect()
     };
     // Each distinct channel once, with how many input channels repeat it (standardized once).
-    let chans: Vec<(Vec<f32>, usize)> = match arch {
+    let chans: Vec<(Cow<'_, [f32]>, usize)> = match arch {
         Arch::Intensity => vec![(i, 3)],
         Arch::Concat => {
             let p = pol("concat")?;
@@ -1179,8 +1181,8 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
                 (i, 3),
                 (clean(&p.dolp.data), 3),
                 (a.iter().map(|a| a / std::f32::consts::PI).collect(), 1),
-                (cos, 1),
-                (sin, 1),
+                (cos.into(), 1),
+                (sin.into(), 1),
             ]
         }
     };
