@@ -30,6 +30,30 @@ fn json1(args: &[&str]) -> serde_json::Value {
 
 const TINY: [&str; 6] = ["--widths", "8,8,16,16", "--fpn", "16", "--threads", "1"];
 
+/// `binpick train` on a tiny network, then `extra`.
+fn tiny_train<'a>(
+    arch: &'a str,
+    data: &'a str,
+    out: &'a str,
+    steps: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut a = vec![
+        "train",
+        "--arch",
+        arch,
+        "--dataset",
+        data,
+        "--out",
+        out,
+        "--steps",
+        steps,
+    ];
+    a.extend_from_slice(extra);
+    a.extend(TINY);
+    a
+}
+
 fn csv_rows(p: &str) -> usize {
     std::fs::read_to_string(p).unwrap().lines().count() - 1
 }
@@ -38,22 +62,13 @@ fn csv_rows(p: &str) -> usize {
 fn train_writes_weights_log_and_curve_and_resumes() {
     let w = tmp("train-i/w.safetensors");
     let data = fixture("synth/fandisk");
-    let mut a = vec![
-        "train",
-        "--arch",
+    let v = json1(&tiny_train(
         "intensity",
-        "--dataset",
         &data,
-        "--out",
         &w,
-        "--steps",
         "6",
-        "--checkpoint-every",
-        "2",
-        "--json",
-    ];
-    a.extend(TINY);
-    let v = json1(&a);
+        &["--checkpoint-every", "2", "--json"],
+    ));
     for k in [
         "arch",
         "weights",
@@ -73,21 +88,13 @@ fn train_writes_weights_log_and_curve_and_resumes() {
     assert_eq!(csv_rows(&csv), 6);
     assert!(std::path::Path::new(v["loss_png"].as_str().unwrap()).exists());
     // Resume to 9 steps: three more rows, the same file.
-    let mut r = vec![
-        "train",
-        "--arch",
+    json1(&tiny_train(
         "intensity",
-        "--dataset",
         &data,
-        "--out",
         &w,
-        "--steps",
         "9",
-        "--resume",
-        "--json",
-    ];
-    r.extend(TINY);
-    json1(&r);
+        &["--resume", "--json"],
+    ));
     assert_eq!(csv_rows(&csv), 9);
     let head = std::fs::read_to_string(&csv).unwrap();
     assert!(head.lines().nth(7).unwrap().starts_with("7,"));
@@ -155,20 +162,7 @@ fn train_writes_weights_log_and_curve_and_resumes() {
 fn polarized_training_and_attention_maps() {
     let w = tmp("train-p/p.safetensors");
     let data = fixture("synth/transparent");
-    let mut a = vec![
-        "train",
-        "--arch",
-        "polarized",
-        "--dataset",
-        &data,
-        "--out",
-        &w,
-        "--steps",
-        "3",
-        "--json",
-    ];
-    a.extend(TINY);
-    json1(&a);
+    json1(&tiny_train("polarized", &data, &w, "3", &["--json"]));
     let att = tmp("att-p");
     let frame = fixture("synth/transparent/frames/000000");
     json1(&[
@@ -258,21 +252,13 @@ fn bad_training_input_is_refused() {
 fn weights_describes_and_rewrites_in_f16() {
     let w = tmp("weights-f16/w.safetensors");
     let data = fixture("synth/fandisk");
-    let mut a = vec![
-        "train",
-        "--arch",
+    json1(&tiny_train(
         "intensity",
-        "--dataset",
         &data,
-        "--out",
         &w,
-        "--steps",
         "2",
-        "--half",
-        "--json",
-    ];
-    a.extend(TINY);
-    json1(&a);
+        &["--half", "--json"],
+    ));
     // `train --half` writes the finished weights in F16.
     let v = json1(&["weights", &w, "--json"]);
     assert_eq!(v["arch"], "intensity");

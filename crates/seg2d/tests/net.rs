@@ -31,6 +31,13 @@ fn tiny(arch: Arch) -> NetConfig {
     c
 }
 
+/// A fresh scratch folder for one test (remove it at the end).
+fn scratch(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("binpick-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 fn fixture(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../fixtures")
@@ -218,8 +225,7 @@ fn pasted_mask_fills_its_box() {
 fn subnormal_weights_are_flushed_on_load_and_in_training() {
     one_thread();
     tch::manual_seed(6);
-    let dir = std::env::temp_dir().join(format!("binpick-subnormal-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("subnormal");
     let mut net = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
     let (name, w) = net
         .var_store()
@@ -256,8 +262,7 @@ fn subnormal_weights_are_flushed_on_load_and_in_training() {
 fn f16_weights_halve_the_file_and_round_to_11_bits() {
     one_thread();
     tch::manual_seed(7);
-    let dir = std::env::temp_dir().join(format!("binpick-f16-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("f16");
     let net = MaskRcnn::new(tiny(Arch::Polarized)).unwrap();
     let (p32, p16) = (dir.join("w32.safetensors"), dir.join("w16.safetensors"));
     weights::save(&net, &p32, None).unwrap();
@@ -330,8 +335,7 @@ fn f16_weights_halve_the_file_and_round_to_11_bits() {
 fn weights_round_trip_and_refuse_other_files() {
     one_thread();
     tch::manual_seed(5);
-    let dir = std::env::temp_dir().join(format!("binpick-net-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("net");
     let net = MaskRcnn::new(tiny(Arch::Polarized)).unwrap();
     let p = dir.join("w.safetensors");
     weights::save(&net, &p, Some(&serde_json::json!({"step": 3}))).unwrap();
