@@ -5,7 +5,7 @@
 # prints one JSON line per stage.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q -p binpick
+cargo build --release -q -p binpick-cli
 B=target/release/binpick
 IN=fixtures/pcl/milk_cartoon_all_small_clorox.pcd
 OUT=out/demo
@@ -25,7 +25,7 @@ echo "wrote $OUT/pick/overlay.png, aligned.ply, result.json"
 if [[ -f .libtorch/.binpick-libtorch-2.13.0 ]]; then
   eval "$(bash scripts/setup-libtorch.sh 2>/dev/null)"
   export OMP_WAIT_POLICY=PASSIVE
-  cargo build --release -q -p binpick --features torch
+  cargo build --release -q -p binpick-cli --features torch
   echo "mask r-cnn:  $($B segment --weights fixtures/models/transparent-polarized.safetensors \
     --frame fixtures/models/frames/spoofs/frames/000000 --out "$OUT/seg" --attention "$OUT/attention" --json)"
   echo "wrote $OUT/seg/overlay.png and $OUT/attention/attention_p2..p5.png"

@@ -25,7 +25,7 @@ if [[ -n "${BINPICK_NO_TORCH:-}" ]]; then
 fi
 echo "== libtorch"
 eval "$(bash scripts/setup-libtorch.sh)"
-TORCH=(--features binpick-seg2d/torch,binpick/torch,binpick-benches/torch)
+TORCH=(--features binpick-seg2d/torch,binpick/torch,binpick-cli/torch,binpick-benches/torch)
 echo "== cargo clippy -D warnings (--features torch)"
 cargo clippy --workspace --all-targets --locked "${TORCH[@]}" -- -D warnings
 echo "== cargo test (--features torch)"

@@ -16,7 +16,7 @@ cd "$(dirname "$0")/../.."
 SEEDS=${1:-10}
 P=benches/peers
 OUT=.peers/pose
-cargo build --release -q -p binpick -p binpick-benches
+cargo build --release -q -p binpick-cli -p binpick-benches
 B=target/release/binpick
 [ -f "$OUT/scene_9.pcd" ] || target/release/peer_ops gen-pose "$OUT" 10
 RES=.peers/register_results.jsonl

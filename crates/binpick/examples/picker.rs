@@ -9,19 +9,18 @@
 use binpick::grasp::Cell;
 use binpick::pipeline::{Frame, Pipeline};
 
-fn main() -> anyhow::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let cell_path = args
-        .next()
-        .ok_or_else(|| anyhow::anyhow!("usage: picker CELL.toml FRAME_DIR..."))?;
+    let cell_path = args.next().ok_or("usage: picker CELL.toml FRAME_DIR...")?;
     let cell = Cell::load(&cell_path)?;
     // Reads the meshes and computes their features once, not per frame.
     let pipeline = Pipeline::from_cell(&cell)?;
     for dir in args {
         let frame = Frame::load(&dir)?;
         let pick = pipeline.pick(&frame)?;
-        match (&pick.grasp, pick.instance_id) {
-            (Some(g), Some(id)) => {
+        match &pick.picked {
+            Some(chosen) => {
+                let (g, id) = (&chosen.grasp, chosen.instance_id);
                 // The tool pose is in the camera frame; a real cell maps it into the robot's
                 // base frame with its hand-eye calibration before moving.
                 let p = &g.pose;
@@ -38,7 +37,7 @@ fn main() -> anyhow::Result<()> {
                     pick.compute_ms
                 );
             }
-            _ => println!(
+            None => println!(
                 "{dir}: {} - e.g. shake the bin or ask for a refill",
                 pick.status
             ),

@@ -175,11 +175,12 @@ pub fn evaluate(
         let r = pipe.pick(&frame)?;
         // Detections, matched one-to-one at IoU 0.5.
         let mut frame_results = Vec::new();
-        for (b, &score) in r.masks.iter().zip(&r.scores) {
+        for det in &r.detections {
+            let score = det.score;
             let d = Mask {
                 width: w,
                 height: h,
-                bits: b.clone(),
+                bits: det.mask.clone(),
             };
             frame_results.push(CocoAnnotation {
                 id: 0,
@@ -215,7 +216,7 @@ pub fn evaluate(
         // Pose and pick.
         let mut fe = FrameEval {
             frame: dir.display().to_string(),
-            picked: r.instance_id.is_some(),
+            picked: r.picked.is_some(),
             object: None,
             add_s: None,
             pose_ok: false,
@@ -225,11 +226,16 @@ pub fn evaluate(
             tp,
             fp,
             fn_: fneg,
-            stages_ms: r.stages_ms.clone(),
+            stages_ms: r
+                .stages_ms
+                .iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
             compute_ms: r.compute_ms,
         };
-        if let (Some(id), Some(pose), Some(model)) = (r.instance_id, r.transform, &r.model) {
-            let mask = &r.masks[id as usize - 1];
+        if let Some(picked) = &r.picked {
+            let (pose, model) = (picked.pose, &picked.model);
+            let mask = &r.detections[picked.instance_id as usize - 1].mask;
             let mut votes: BTreeMap<u16, usize> = BTreeMap::new();
             for (i, &b) in mask.iter().enumerate() {
                 let t = truth_ids.data[i] as u16;
@@ -258,7 +264,8 @@ pub fn evaluate(
                         Some((pose.rotation.inverse() * gp.rotation).angle().to_degrees());
                     fe.translation = Some((pose.translation.vector - gp.translation.vector).norm());
                     // The chosen grasp against the true scene, with the true target.
-                    if let Some(g) = &r.grasp {
+                    {
+                        let g = &picked.grasp;
                         let scene = frame.finite_points();
                         let g32 = gp.cast::<f32>();
                         let posed: Vec<_> = pm.points.iter().map(|p| g32 * p).collect();

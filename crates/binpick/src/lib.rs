@@ -1,8 +1,10 @@
 //! # binpick
 //!
-//! The pipeline that turns what a bin-picking cell sees into the next pick, and the `binpick`
-//! command line. So far it exposes the cloud stage, the pose stage (features, registration,
-//! models), the grasp stage and the first of seg2d (polarization).
+//! The pipeline that turns what a bin-picking cell sees into the next pick: [`pipeline`] ties
+//! the stages together (segment, choose the closest instance, crop and filter, register and
+//! verify, plan grasps), [`eval`] scores it over a data set with ground truth. The stage crates
+//! are re-exported: [`cloud`], [`pose`], [`grasp`], [`seg2d`], [`synth`]. The `binpick` command
+//! line is the `binpick-cli` crate, over this library.
 //!
 //! ```
 //! use binpick::cloud::{PointCloud, Point, filter::{passthrough, PassThrough}, Axis};

@@ -119,7 +119,7 @@ fn the_pipeline_picks_with_the_network() {
     assert!(frame.polar.is_some());
     let r = pipe.pick(&frame).unwrap();
     assert!(
-        r.instances > 0 && r.pose.is_some(),
+        !r.detections.is_empty() && r.pose().is_some(),
         "no pick: {:?}",
         r.attempts
     );

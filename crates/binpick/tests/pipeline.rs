@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use binpick::grasp::Cell;
-use binpick::pipeline::{Frame, Pipeline};
+use binpick::pipeline::{Frame, Pipeline, Status};
 use binpick::synth::dataset::{FrameTruth, frame_dir, write_dataset};
 use binpick::synth::generate::{Preset, SynthConfig};
 use binpick::synth::model::{Model, lathe};
@@ -57,16 +57,17 @@ fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
         for k in ["segment", "choose", "crop", "filter", "pose", "grasp"] {
             assert!(r.stages_ms.contains_key(k), "frame {f}: no {k} timing");
         }
-        let (Some(id), Some(g), Some(pose)) = (r.instance_id, &r.grasp, r.transform) else {
+        let Some(picked) = &r.picked else {
             eprintln!("frame {f}: {} ({:?})", r.status, r.attempts);
             continue;
         };
+        let (id, g, pose) = (picked.instance_id, &picked.grasp, picked.pose);
         assert!(!g.name.is_empty() && g.feasible);
         // The true object under the chosen mask.
         let ids = binpick::seg2d::image::read_png(fd.join("instances.png"))
             .unwrap()
             .image;
-        let mask = &r.masks[id as usize - 1];
+        let mask = &r.detections[id as usize - 1].mask;
         let mut votes = std::collections::BTreeMap::new();
         for (i, &b) in mask.iter().enumerate() {
             if b && ids.data[i] > 0.0 {
@@ -132,9 +133,9 @@ fn an_empty_bin_is_a_result_not_an_error() {
     let r = pipe
         .pick(&Frame::load(frame_dir(&dir, 0)).unwrap())
         .unwrap();
-    assert_eq!(r.instance_id, None);
+    assert_eq!(r.instance_id(), None);
     assert!(
-        r.grasp.is_none() && r.status.starts_with("nothing to pick"),
+        r.grasp().is_none() && matches!(r.status, Status::NoInstances | Status::NothingGraspable),
         "{}",
         r.status
     );
@@ -158,11 +159,9 @@ fn bad_frames_and_settings_get_clear_errors() {
     let e = pipe.pick(&f).unwrap_err().to_string();
     assert!(e.contains("camera"), "{e}");
     // An unknown pipeline key.
-    let mut c2 = cell.clone();
-    c2.file
-        .pipeline
-        .get_or_insert_with(Default::default)
-        .insert("vox".into(), toml::Value::Float(0.1));
+    let text = std::fs::read_to_string(fixtures.join("synth/fandisk/cell.toml")).unwrap();
+    let text = text.replace("[pipeline]\n", "[pipeline]\nvox = 0.1\n");
+    let c2 = Cell::from_toml(&text, "cell.toml").unwrap();
     let e = Pipeline::from_cell(&c2).unwrap_err().to_string();
     assert!(e.contains("vox"), "{e}");
 }

@@ -215,6 +215,53 @@ pub fn instance_depths(
         .collect())
 }
 
+/// How an instance's distance from the sensor is measured, for ranking.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum DepthRule {
+    /// Paper 2: the mean `z` of a window at the box centre ([`instance_depths`]).
+    Window(ClosestInstance),
+    /// The mean `z` of all the instance's own valid pixels (finite, `z > 0`): unlike a centre
+    /// window, it measures a fragment or a hollow part (a ring, a cup seen from above) by the
+    /// object itself. The reported `centre` is still the box centre.
+    Mean,
+}
+
+/// Every instance's depth by `rule`, in id order.
+pub fn instance_depths_by(
+    cloud: &OrganizedCloud,
+    ids: &InstanceImage,
+    rule: &DepthRule,
+) -> Result<Vec<InstanceDepth>> {
+    let mean_of_pixels = match rule {
+        DepthRule::Window(params) => return instance_depths(cloud, ids, params),
+        DepthRule::Mean => {
+            check_shapes(cloud, ids)?;
+            let mut acc: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
+            for (&id, p) in ids.ids.iter().zip(&cloud.cloud().points) {
+                if id > 0 && is_finite(p) && p.z > 0.0 {
+                    let e = acc.entry(id).or_insert((0.0, 0));
+                    e.0 += p.z as f64;
+                    e.1 += 1;
+                }
+            }
+            acc
+        }
+    };
+    Ok(ids
+        .boxes()
+        .iter()
+        .map(|b| {
+            let (sum, n) = mean_of_pixels.get(&b.id).copied().unwrap_or((0.0, 0));
+            InstanceDepth {
+                id: b.id,
+                centre: b.centre(),
+                mean_z: (n > 0).then(|| (sum / n as f64) as f32),
+                valid: n,
+            }
+        })
+        .collect())
+}
+
 /// The instance closest to the sensor (see the module doc for the rules), or `None`.
 pub fn closest_instance(
     cloud: &OrganizedCloud,

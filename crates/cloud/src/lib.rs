@@ -12,6 +12,7 @@
 //! - [`normals`]: PCA normals (k-NN, radius, hybrid) and an integral-image organized path.
 //! - [`sample`]: uniform and Poisson-disk reference clouds from meshes.
 //! - [`instance`]: the instance closest to the sensor and its crop.
+//! - [`camera`]: the pinhole camera of an organized cloud.
 //! - [`KdTree`]: kiddo 6 behind a deterministic interface.
 //!
 //! Every random step takes a seed, and every parallel step gives the same result on 1 or N
@@ -33,6 +34,7 @@
 //! # Ok::<(), binpick_cloud::CloudError>(())
 //! ```
 
+pub mod camera;
 pub mod cloud;
 pub mod error;
 pub mod filter;

@@ -169,3 +169,62 @@ fn masks_build_an_id_image_earlier_mask_wins() {
         "shape mismatch is an error"
     );
 }
+
+#[test]
+fn the_mean_rule_measures_a_ring_by_its_own_pixels_where_the_window_sees_its_hole() {
+    // A ring (instance 1) at 0.6 m around a hole that shows the floor at 1.0 m; a flat plate
+    // (instance 2) at 0.8 m. The centre window of the ring sees only the floor (other pixels
+    // are skipped with same_instance_only) or nothing; the mean rule sees the ring.
+    let (w, h) = (60usize, 40usize);
+    let ring = |c: usize, r: usize| {
+        let (dx, dy) = (c as f32 - 15.0, r as f32 - 20.0);
+        let d = (dx * dx + dy * dy).sqrt();
+        (8.0..14.0).contains(&d)
+    };
+    let plate = |c: usize, r: usize| (35..55).contains(&c) && (10..30).contains(&r);
+    let cloud = grid(w, h, |c, r| {
+        if ring(c, r) {
+            0.6
+        } else if plate(c, r) {
+            0.8
+        } else if (c + r) % 7 == 0 {
+            f32::NAN
+        } else {
+            1.0
+        }
+    });
+    let ids: Vec<u32> = (0..w * h)
+        .map(|i| {
+            let (c, r) = (i % w, i / w);
+            if ring(c, r) {
+                1
+            } else if plate(c, r) {
+                2
+            } else {
+                0
+            }
+        })
+        .collect();
+    let ids = InstanceImage::new(w, h, ids).unwrap();
+    let mean = instance_depths_by(&cloud, &ids, &DepthRule::Mean).unwrap();
+    // Brute force: the mean z of each instance's finite pixels.
+    for d in &mean {
+        let zs: Vec<f32> = (0..w * h)
+            .filter(|&i| ids.ids()[i] == d.id)
+            .map(|i| cloud.cloud().points[i].z)
+            .filter(|z| z.is_finite())
+            .collect();
+        let want = zs.iter().map(|&z| z as f64).sum::<f64>() / zs.len() as f64;
+        assert_eq!(d.valid, zs.len());
+        assert!((d.mean_z.unwrap() as f64 - want).abs() < 1e-6, "{d:?}");
+    }
+    assert_eq!(rank_by_depth(mean)[0].id, 1);
+    let window = DepthRule::Window(ClosestInstance {
+        window_radius: 4,
+        same_instance_only: true,
+    });
+    let win = rank_by_depth(instance_depths_by(&cloud, &ids, &window).unwrap());
+    // The ring's window holds none of its own pixels: it has no depth, the plate wins.
+    assert_eq!(win.len(), 1);
+    assert_eq!(win[0].id, 2);
+}

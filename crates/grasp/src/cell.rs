@@ -149,6 +149,29 @@ pub enum Gripper {
     },
 }
 
+impl Gripper {
+    /// How far the gripper's solids reach from its contact point (the tool origin), metres: a
+    /// bound on the distance from the contact to any point of the gripper, before the approach
+    /// sweep (add `checks.approach_distance` for the swept volume).
+    pub fn reach(&self) -> f64 {
+        match *self {
+            Gripper::Suction { radius, length, .. } => length + radius,
+            Gripper::ParallelJaw {
+                finger,
+                palm,
+                max_opening,
+                ..
+            } => {
+                finger[2]
+                    + palm[2]
+                    + (max_opening / 2.0 + finger[0]).max(palm[0] / 2.0)
+                    + finger[1]
+                    + palm[1]
+            }
+        }
+    }
+}
+
 /// The `[gripper]` table as written: a flat table, so that a value of the wrong type is reported
 /// at its own line (a tagged enum would report the table's).
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -377,23 +400,7 @@ pub struct CellFile {
     pub pipeline: Option<toml::Table>,
 }
 
-/// A pinhole camera (OpenCV frame), pixels.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraIntrinsics {
-    /// Focal length, x.
-    pub fx: f64,
-    /// Focal length, y.
-    pub fy: f64,
-    /// Principal point, x.
-    pub cx: f64,
-    /// Principal point, y.
-    pub cy: f64,
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-}
+pub use binpick_cloud::camera::CameraIntrinsics;
 
 /// A grasp in its object's frame after symmetry expansion, ready to be moved by a pose.
 #[derive(Debug, Clone, PartialEq)]
@@ -473,6 +480,36 @@ fn symmetry_rotations(path: &str, key: &str, s: &GraspSymmetry) -> Result<Vec<Is
             to * Isometry3::from_parts(Translation3::identity(), r) * to.inverse()
         })
         .collect())
+}
+
+impl Cell {
+    /// Margin kept inside the bin's walls and above its floor by [`Cell::bin_passthrough`],
+    /// metres.
+    pub const BIN_MARGIN: f32 = 0.003;
+
+    /// The organized cloud as `[x, y, z]` with every point outside the bin's inner volume (bin
+    /// frame: inside the walls and above the floor, [`Cell::BIN_MARGIN`] from each) set to NaN:
+    /// walls, rim, floor and table go, the pixel grid stays.
+    pub fn bin_passthrough(&self, cloud: &binpick_cloud::OrganizedCloud) -> Vec<[f32; 3]> {
+        let inv = self.bin_pose.inverse().cast::<f32>();
+        let [lx, ly, _] = self.file.bin.inner_size.map(|v| v as f32);
+        let margin = Self::BIN_MARGIN;
+        cloud
+            .cloud()
+            .points
+            .iter()
+            .map(|p| {
+                let b = inv * p;
+                let inside =
+                    b.x.abs() < lx / 2.0 - margin && b.y.abs() < ly / 2.0 - margin && b.z > margin;
+                if inside {
+                    [p.x, p.y, p.z]
+                } else {
+                    [f32::NAN; 3]
+                }
+            })
+            .collect()
+    }
 }
 
 impl Cell {

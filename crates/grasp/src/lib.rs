@@ -13,7 +13,7 @@
 //!
 //! ```
 //! use binpick_cloud::{io::TriMesh, sample::{MeshSampling, sample_mesh}};
-//! use binpick_grasp::{Cell, Planner};
+//! use binpick_grasp::{Cell, Planner, Rejection};
 //! use nalgebra::Isometry3;
 //!
 //! let cell = Cell::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/cells/example.toml"))?;
@@ -25,7 +25,7 @@
 //! let ranked = Planner::new(&cell, &scene, &target)?.plan("box", &pose)?;
 //! assert!(ranked[0].feasible && ranked[0].name.starts_with("pinch"));
 //! let long = ranked.iter().find(|c| c.name == "pinch-long").ok_or("no pinch-long")?;
-//! assert!(long.reasons[0].starts_with("width:")); // 8 cm does not fit the 8 cm opening
+//! assert!(matches!(long.reasons[0], Rejection::TooWide { .. })); // 8 cm does not fit the 8 cm opening
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
@@ -38,4 +38,4 @@ pub mod plan;
 
 pub use cell::Cell;
 pub use error::{GraspError, Result};
-pub use plan::{Candidate, Planner, Terms, non_maximum_suppression, target_mask};
+pub use plan::{Candidate, Planner, Rejection, Terms, non_maximum_suppression, target_mask};

@@ -59,10 +59,141 @@ pub struct Candidate {
     pub raw: Terms,
     /// Passed every check.
     pub feasible: bool,
-    /// Why not, one line per failed check, each starting with the check's name.
-    pub reasons: Vec<String>,
+    /// Why not, one per failed check (each displays as a line starting with the check's name).
+    pub reasons: Vec<Rejection>,
     /// Object width between the jaws, metres (parallel-jaw grippers).
     pub width: Option<f64>,
+}
+
+/// Why a grasp is infeasible: one variant per failed check. It displays (and serialises) as one
+/// line that starts with the check's name (`approach:`, `workspace:`, `bin:`, `scene:`,
+/// `width:`, `tilt:`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Rejection {
+    /// The approach is more than the cone's angle from straight down.
+    Approach {
+        /// The approach's angle from straight down, degrees.
+        angle_deg: f64,
+        /// The cone's half-angle, degrees.
+        cone_deg: f64,
+    },
+    /// The contact lies outside the robot's workspace box.
+    Workspace {
+        /// The contact in the base frame, metres.
+        in_base: [f64; 3],
+    },
+    /// The swept gripper hits the bin.
+    Bin {
+        /// The parts hit (`floor`, `wall +x`, ...).
+        parts: Vec<&'static str>,
+    },
+    /// Too many scene points (not the target's) inside the swept gripper.
+    Scene {
+        /// The most allowed.
+        max_points: usize,
+    },
+    /// No target points between the fingers.
+    NothingBetweenJaws,
+    /// The object is wider than the opening less the margin.
+    TooWide {
+        /// The object's width between the jaws, metres.
+        width: f64,
+        /// The widest opening, metres.
+        max_opening: f64,
+        /// The margin kept, metres.
+        margin: f64,
+    },
+    /// The object is narrower than the jaws close.
+    TooNarrow {
+        /// The object's width between the jaws, metres.
+        width: f64,
+        /// The narrowest opening, metres.
+        closed: f64,
+    },
+    /// No target surface under the suction cup.
+    NoSurface,
+    /// The cup meets the surface at too steep an angle.
+    Tilt {
+        /// The angle, degrees.
+        tilt_deg: f64,
+        /// The most allowed, degrees.
+        max_deg: f64,
+    },
+}
+
+impl Rejection {
+    /// The check's name, as the line starts.
+    pub fn check(&self) -> &'static str {
+        match self {
+            Rejection::Approach { .. } => "approach",
+            Rejection::Workspace { .. } => "workspace",
+            Rejection::Bin { .. } => "bin",
+            Rejection::Scene { .. } => "scene",
+            Rejection::NothingBetweenJaws
+            | Rejection::TooWide { .. }
+            | Rejection::TooNarrow { .. } => "width",
+            Rejection::NoSurface | Rejection::Tilt { .. } => "tilt",
+        }
+    }
+}
+
+impl std::fmt::Display for Rejection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Rejection::Approach {
+                angle_deg,
+                cone_deg,
+            } => write!(
+                f,
+                "approach: {angle_deg:.1}° from straight down, beyond the {cone_deg:.1}° cone"
+            ),
+            Rejection::Workspace { in_base: b } => write!(
+                f,
+                "workspace: ({:.3}, {:.3}, {:.3}) m in the base frame is outside the reachable box",
+                b[0], b[1], b[2]
+            ),
+            Rejection::Bin { parts } => write!(
+                f,
+                "bin: the gripper collides with the bin's {}",
+                parts.join(", ")
+            ),
+            Rejection::Scene { max_points } => write!(
+                f,
+                "scene: more than {max_points} scene points (not the target's) inside the swept gripper"
+            ),
+            Rejection::NothingBetweenJaws => {
+                f.write_str("width: no target points between the fingers")
+            }
+            Rejection::TooWide {
+                width,
+                max_opening,
+                margin,
+            } => write!(
+                f,
+                "width: the object is {:.1} mm wide between the jaws, more than the {:.1} mm opening less the {:.1} mm margin",
+                width * 1e3,
+                max_opening * 1e3,
+                margin * 1e3
+            ),
+            Rejection::TooNarrow { width, closed } => write!(
+                f,
+                "width: the object is {:.1} mm wide, narrower than the jaws close ({:.1} mm)",
+                width * 1e3,
+                closed * 1e3
+            ),
+            Rejection::NoSurface => f.write_str("tilt: no target surface under the cup"),
+            Rejection::Tilt { tilt_deg, max_deg } => write!(
+                f,
+                "tilt: the cup meets the surface at {tilt_deg:.1}°, beyond {max_deg:.1}°"
+            ),
+        }
+    }
+}
+
+impl Serialize for Rejection {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
 }
 
 /// Which scene points belong to the target: those within `distance` of any of `target` (for
@@ -181,36 +312,31 @@ impl<'a> Planner<'a> {
         let down = -cell.up.into_inner();
         let angle = approach.dot(&down).clamp(-1.0, 1.0).acos().to_degrees();
         if angle > checks.approach_cone_deg {
-            reasons.push(format!(
-                "approach: {angle:.1}° from straight down, beyond the {:.1}° cone",
-                checks.approach_cone_deg
-            ));
+            reasons.push(Rejection::Approach {
+                angle_deg: angle,
+                cone_deg: checks.approach_cone_deg,
+            });
         }
         let p = Point3::from(tool.translation.vector);
         let in_base = cell.base_pose.inverse_transform_point(&p);
         let (lo, hi) = (cell.file.robot.workspace_min, cell.file.robot.workspace_max);
         if (0..3).any(|i| in_base[i] < lo[i] || in_base[i] > hi[i]) {
-            reasons.push(format!(
-                "workspace: ({:.3}, {:.3}, {:.3}) m in the base frame is outside the reachable box",
-                in_base.x, in_base.y, in_base.z
-            ));
+            reasons.push(Rejection::Workspace {
+                in_base: [in_base.x, in_base.y, in_base.z],
+            });
         }
         let swept = self.gripper_solids(tool, checks.approach_distance);
         let hits = self.walls.hits(&swept);
         if !hits.is_empty() {
-            reasons.push(format!(
-                "bin: the gripper collides with the bin's {}",
-                hits.join(", ")
-            ));
+            reasons.push(Rejection::Bin { parts: hits });
         }
         let n = self
             .index
             .count_others_inside(&swept, checks.max_scene_points);
         if n > checks.max_scene_points {
-            reasons.push(format!(
-                "scene: more than {} scene points (not the target's) inside the swept gripper",
-                checks.max_scene_points
-            ));
+            reasons.push(Rejection::Scene {
+                max_points: checks.max_scene_points,
+            });
         }
         let mut width = None;
         match cell.file.gripper {
@@ -230,23 +356,21 @@ impl<'a> Planner<'a> {
                 );
                 let x = tool.rotation * Vector3::x();
                 match self.index.target_extent_inside(&region, &p, &x) {
-                    None => reasons.push("width: no target points between the fingers".into()),
+                    None => reasons.push(Rejection::NothingBetweenJaws),
                     Some((a, b)) => {
                         let wdt = b - a;
                         width = Some(wdt);
                         if wdt > max_opening - checks.width_margin {
-                            reasons.push(format!(
-                            "width: the object is {:.1} mm wide between the jaws, more than the {:.1} mm opening less the {:.1} mm margin",
-                            wdt * 1e3,
-                            max_opening * 1e3,
-                            checks.width_margin * 1e3
-                        ));
+                            reasons.push(Rejection::TooWide {
+                                width: wdt,
+                                max_opening,
+                                margin: checks.width_margin,
+                            });
                         } else if wdt < max_opening - stroke {
-                            reasons.push(format!(
-                            "width: the object is {:.1} mm wide, narrower than the jaws close ({:.1} mm)",
-                            wdt * 1e3,
-                            (max_opening - stroke) * 1e3
-                        ));
+                            reasons.push(Rejection::TooNarrow {
+                                width: wdt,
+                                closed: max_opening - stroke,
+                            });
                         }
                     }
                 }
@@ -259,15 +383,16 @@ impl<'a> Planner<'a> {
                 let under = tool_cylinder(tool, radius, [-radius, radius]);
                 let pts = self.index.target_points_inside(&under);
                 match surface_normal(&pts) {
-                    None => reasons.push("tilt: no target surface under the cup".into()),
+                    None => reasons.push(Rejection::NoSurface),
                     Some(nrm) => {
                         // The surface faces the gripper: its outward normal points against the approach.
                         let out = if nrm.dot(&approach) > 0.0 { -nrm } else { nrm };
                         let tilt = (-out).dot(&approach).clamp(-1.0, 1.0).acos().to_degrees();
                         if tilt > max_tilt_deg {
-                            reasons.push(format!(
-                                "tilt: the cup meets the surface at {tilt:.1}°, beyond {max_tilt_deg:.1}°"
-                            ));
+                            reasons.push(Rejection::Tilt {
+                                tilt_deg: tilt,
+                                max_deg: max_tilt_deg,
+                            });
                         }
                     }
                 }

@@ -4,7 +4,7 @@
 mod common;
 use common::*;
 
-use binpick_grasp::{Planner, non_maximum_suppression, target_mask};
+use binpick_grasp::{Planner, Rejection, non_maximum_suppression, target_mask};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
 fn best_of(c: &[binpick_grasp::Candidate], name: &str) -> binpick_grasp::Candidate {
@@ -32,7 +32,7 @@ fn a_free_box_is_pinched_across_its_short_side() {
     assert!(
         long.reasons
             .iter()
-            .any(|r| r.starts_with("width:") && r.contains("80.0 mm")),
+            .any(|r| matches!(r, Rejection::TooWide { width, .. } if format!("{:.1}", width * 1e3) == "80.0")),
         "{:?}",
         long.reasons
     );
@@ -62,7 +62,7 @@ fn fingers_crossing_a_bin_wall_are_rejected_with_that_wall() {
     assert!(
         p.reasons
             .iter()
-            .any(|r| r.starts_with("bin:") && r.contains("wall +x")),
+            .any(|r| matches!(r, Rejection::Bin { parts } if parts.contains(&"wall +x"))),
         "{:?}",
         p.reasons
     );
@@ -78,7 +78,7 @@ fn fingers_crossing_a_bin_wall_are_rejected_with_that_wall() {
         best_of(&c, "pinch")
             .reasons
             .iter()
-            .all(|r| !r.starts_with("bin:"))
+            .all(|r| !matches!(r, Rejection::Bin { .. }))
     );
 }
 
@@ -98,7 +98,7 @@ fn an_approach_beyond_the_cone_is_rejected() {
         assert!(
             x.reasons
                 .iter()
-                .any(|r| r.starts_with("approach:") && r.contains("40.0°")),
+                .any(|r| matches!(r, Rejection::Approach { angle_deg, .. } if format!("{angle_deg:.1}") == "40.0")),
             "{:?}",
             x.reasons
         );
@@ -112,10 +112,11 @@ fn an_approach_beyond_the_cone_is_rejected() {
         .unwrap()
         .plan("box", &pose)
         .unwrap();
-    assert!(
-        c.iter()
-            .all(|x| x.reasons.iter().all(|r| !r.starts_with("approach:")))
-    );
+    assert!(c.iter().all(|x| {
+        x.reasons
+            .iter()
+            .all(|r| !matches!(r, Rejection::Approach { .. }))
+    }));
 }
 
 #[test]
@@ -134,7 +135,9 @@ fn a_neighbours_points_in_the_gripper_reject_it_the_targets_own_do_not() {
     for name in ["pinch", "pinch#1"] {
         let p = best_of(&c, name);
         assert!(
-            p.reasons.iter().any(|r| r.starts_with("scene:")),
+            p.reasons
+                .iter()
+                .any(|r| matches!(r, Rejection::Scene { .. })),
             "{name}: {:?}",
             p.reasons
         );
@@ -145,10 +148,11 @@ fn a_neighbours_points_in_the_gripper_reject_it_the_targets_own_do_not() {
         .unwrap()
         .plan("box", &pose)
         .unwrap();
-    assert!(
-        c.iter()
-            .all(|x| x.reasons.iter().all(|r| !r.starts_with("scene:")))
-    );
+    assert!(c.iter().all(|x| {
+        x.reasons
+            .iter()
+            .all(|r| !matches!(r, Rejection::Scene { .. }))
+    }));
     // target_mask finds the target's points from its own sampled surface.
     let m = target_mask(
         &pts,
@@ -208,9 +212,9 @@ fn suction_tilt_and_workspace_checks() {
     let tilted = top * Isometry3::rotation(Vector3::new(0.0, 15f64.to_radians(), 0.0));
     let t15 = planner.evaluate("tilted", &tilted);
     assert!(
-        t15.reasons
-            .iter()
-            .any(|r| r.starts_with("tilt:") && r.contains("15.0°")),
+        t15.reasons.iter().any(
+            |r| matches!(r, Rejection::Tilt { tilt_deg, .. } if format!("{tilt_deg:.1}") == "15.0")
+        ),
         "{:?}",
         t15.reasons
     );
@@ -220,8 +224,7 @@ fn suction_tilt_and_workspace_checks() {
         planner
             .evaluate("air", &air)
             .reasons
-            .iter()
-            .any(|r| r.starts_with("tilt: no target surface"))
+            .contains(&Rejection::NoSurface)
     );
     // Far from the robot: outside the workspace box.
     let far = Isometry3::translation(-0.7, 0.0, 0.0) * top;
@@ -230,7 +233,7 @@ fn suction_tilt_and_workspace_checks() {
             .evaluate("far", &far)
             .reasons
             .iter()
-            .any(|r| r.starts_with("workspace:"))
+            .any(|r| matches!(r, Rejection::Workspace { .. }))
     );
 }
 

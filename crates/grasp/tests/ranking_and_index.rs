@@ -6,10 +6,10 @@ mod common;
 use common::*;
 
 use binpick_cloud::Point;
-use binpick_grasp::Planner;
 use binpick_grasp::collision::BinWalls;
 use binpick_grasp::geometry::Solid;
 use binpick_grasp::occupancy::SceneIndex;
+use binpick_grasp::{Planner, Rejection};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 
@@ -50,7 +50,9 @@ fn the_ranking_equals_a_brute_force_ranking() {
             let c = planner.evaluate(&g.name, &tool);
             let scene_ok = inside <= ch.max_scene_points;
             assert_eq!(
-                c.reasons.iter().any(|r| r.starts_with("scene:")),
+                c.reasons
+                    .iter()
+                    .any(|r| matches!(r, Rejection::Scene { .. })),
                 !scene_ok,
                 "{}: {inside} points inside",
                 g.name

@@ -4,7 +4,8 @@
 //! (paper 2, section 4.3): FPFH features with PCL's definition ([`features`]) at all points or
 //! at [`keypoints`], feature matching and RANSAC, then ICP refinement (point-to-point,
 //! point-to-plane, generalized; robust kernels) ([`register`]); a [`Model`] built once per
-//! object and saved; and symmetry-aware pose errors ([`symmetry`]).
+//! object and saved; symmetry-aware pose errors ([`symmetry`]); and the check of a pose against
+//! what the camera sees, with the flipped hypotheses to try when it fails ([`verify`]).
 //!
 //! ```
 //! use binpick_cloud::{io, sample::MeshSampling};
@@ -52,6 +53,8 @@ pub mod model;
 pub mod register;
 pub mod se3;
 pub mod symmetry;
+pub mod timing;
+pub mod verify;
 
 pub use error::{PoseError, Result};
 pub use model::{Model, ModelParams};

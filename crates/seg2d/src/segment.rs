@@ -1,6 +1,6 @@
 //! The segmenter interface: a frame (intensity image, optionally the polarization channels and
 //! the organized cloud) in, instances (mask, box, score, class) out. Plugins are chosen by name
-//! ([`by_name`]): `masks`, `depth`, and `mask-rcnn` (feature `torch`; `crate::net`, with a
+//! ([`SegmenterConfig`]): `masks`, `depth`, and `mask-rcnn` (feature `torch`; `crate::net`, with a
 //! weights file that names its architecture).
 //!
 //! Plugins here, neither needing training:
@@ -407,45 +407,94 @@ impl Segmenter for DepthSegmenter {
     }
 }
 
-/// What [`by_name`] needs to build a plugin.
-#[derive(Debug, Clone, Default)]
-pub struct PluginConfig {
-    /// `masks`: the id image file.
-    pub ids: Option<std::path::PathBuf>,
-    /// `masks`: the category id given to every instance (default 1).
-    pub class: Option<u32>,
-    /// `depth`: its parameters.
-    pub depth: DepthParams,
-    /// `mask-rcnn`: the weights file (`binpick train` writes it; it names its architecture).
-    pub weights: Option<std::path::PathBuf>,
+/// The segmenter plugins by name, as a cell's `segmenter = "..."` and `--segmenter` spell them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmenterKind {
+    /// Instance ids read from a PNG ([`IdImage`]).
+    Masks,
+    /// Depth-based region growing, no network ([`DepthSegmenter`]).
+    Depth,
+    /// A trained Mask R-CNN (feature `torch`).
+    MaskRcnn,
 }
 
-/// The segmenter called `name` (as a cell config names it).
-pub fn by_name(name: &str, cfg: &PluginConfig) -> Result<Box<dyn Segmenter>> {
-    match name {
-        "masks" => {
-            let Some(p) = &cfg.ids else {
-                return Err(Seg2dError::BadInput {
-                    op: "segmenter",
-                    msg: "the `masks` segmenter needs an id image (a PNG of instance ids, 0 = background)".into(),
-                });
-            };
-            Ok(Box::new(IdImage::load(p, cfg.class.unwrap_or(1))?))
+impl SegmenterKind {
+    /// The name as files and flags spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SegmenterKind::Masks => "masks",
+            SegmenterKind::Depth => "depth",
+            SegmenterKind::MaskRcnn => "mask-rcnn",
         }
-        "depth" => Ok(Box::new(DepthSegmenter { params: cfg.depth })),
-        "mask-rcnn" => {
-            let Some(w) = &cfg.weights else {
-                return Err(Seg2dError::BadInput {
-                    op: "segmenter",
-                    msg: "the `mask-rcnn` segmenter needs a weights file (`binpick train` writes one; fixtures/models has trained ones)".into(),
-                });
-            };
-            mask_rcnn(w)
+    }
+}
+
+impl std::fmt::Display for SegmenterKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for SegmenterKind {
+    type Err = Seg2dError;
+    fn from_str(s: &str) -> Result<SegmenterKind> {
+        match s {
+            "masks" => Ok(SegmenterKind::Masks),
+            "depth" => Ok(SegmenterKind::Depth),
+            "mask-rcnn" => Ok(SegmenterKind::MaskRcnn),
+            other => Err(Seg2dError::BadInput {
+                op: "segmenter",
+                msg: format!("no segmenter `{other}`; available: masks, depth, mask-rcnn"),
+            }),
         }
-        other => Err(Seg2dError::BadInput {
-            op: "segmenter",
-            msg: format!("no segmenter `{other}`; available: masks, depth, mask-rcnn"),
-        }),
+    }
+}
+
+/// A segmenter plugin with what it needs, ready to [`build`](SegmenterConfig::build).
+#[derive(Debug, Clone, PartialEq)]
+pub enum SegmenterConfig {
+    /// Instance ids from a PNG.
+    Masks {
+        /// The id image file; `None` until a frame supplies it (a cell's `masks` segmenter
+        /// reads each frame's own `instances.png`).
+        ids: Option<std::path::PathBuf>,
+        /// The category id given to every instance.
+        class: u32,
+    },
+    /// Depth-based, with its parameters.
+    Depth(DepthParams),
+    /// A network.
+    MaskRcnn {
+        /// The weights file (`binpick train` writes it; it names its architecture).
+        weights: std::path::PathBuf,
+    },
+}
+
+impl SegmenterConfig {
+    /// Which plugin this is.
+    pub fn kind(&self) -> SegmenterKind {
+        match self {
+            SegmenterConfig::Masks { .. } => SegmenterKind::Masks,
+            SegmenterConfig::Depth(_) => SegmenterKind::Depth,
+            SegmenterConfig::MaskRcnn { .. } => SegmenterKind::MaskRcnn,
+        }
+    }
+
+    /// Builds the plugin: reads the id image or loads the network.
+    pub fn build(&self) -> Result<Box<dyn Segmenter>> {
+        match self {
+            SegmenterConfig::Masks { ids: None, .. } => Err(Seg2dError::BadInput {
+                op: "segmenter",
+                msg: "the `masks` segmenter needs an id image (a PNG of instance ids, 0 = background)".into(),
+            }),
+            SegmenterConfig::Masks {
+                ids: Some(p),
+                class,
+            } => Ok(Box::new(IdImage::load(p, *class)?)),
+            SegmenterConfig::Depth(params) => Ok(Box::new(DepthSegmenter { params: *params })),
+            SegmenterConfig::MaskRcnn { weights } => mask_rcnn(weights),
+        }
     }
 }
 

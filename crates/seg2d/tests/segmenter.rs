@@ -4,7 +4,7 @@
 use binpick_seg2d::image::{Image, write_gray_png};
 use binpick_seg2d::mask::{Mask, iou};
 use binpick_seg2d::segment::{
-    DepthSegmenter, Frame, IdImage, PluginConfig, Points, Segmenter, by_name,
+    DepthParams, DepthSegmenter, Frame, IdImage, Points, Segmenter, SegmenterConfig, SegmenterKind,
 };
 
 fn ids() -> Image {
@@ -30,14 +30,11 @@ fn ids() -> Image {
 fn the_masks_plugin_reads_an_id_image_into_instances() {
     let p = std::env::temp_dir().join(format!("binpick-ids-{}.png", std::process::id()));
     write_gray_png(&p, &ids(), 16).unwrap();
-    let seg = by_name(
-        "masks",
-        &PluginConfig {
-            ids: Some(p.clone()),
-            class: Some(4),
-            ..Default::default()
-        },
-    )
+    let seg = SegmenterConfig::Masks {
+        ids: Some(p.clone()),
+        class: 4,
+    }
+    .build()
     .unwrap();
     assert_eq!(seg.name(), "masks");
     let intensity = Image::filled(12, 8, 100.0);
@@ -64,20 +61,29 @@ fn the_masks_plugin_reads_an_id_image_into_instances() {
 
 #[test]
 fn segmenter_errors_say_what_is_missing() {
-    let e = by_name("maskrcnn", &PluginConfig::default())
-        .unwrap_err()
-        .to_string();
+    let e = "maskrcnn".parse::<SegmenterKind>().unwrap_err().to_string();
     assert!(
         e.contains("no segmenter `maskrcnn`") && e.contains("available: masks, depth"),
         "{e}"
     );
     assert_eq!(
-        by_name("depth", &PluginConfig::default()).unwrap().name(),
+        "mask-rcnn".parse::<SegmenterKind>().unwrap().name(),
+        "mask-rcnn"
+    );
+    assert_eq!(
+        SegmenterConfig::Depth(DepthParams::default())
+            .build()
+            .unwrap()
+            .name(),
         "depth"
     );
-    let e = by_name("masks", &PluginConfig::default())
-        .unwrap_err()
-        .to_string();
+    let e = SegmenterConfig::Masks {
+        ids: None,
+        class: 1,
+    }
+    .build()
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("needs an id image"), "{e}");
     let seg = IdImage::new(ids(), 1).unwrap();
     let small = Image::filled(6, 4, 0.0);

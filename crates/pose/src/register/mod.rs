@@ -10,5 +10,5 @@ pub mod ransac;
 
 pub use icp::{Icp, IcpMethod, IcpResult, RobustKernel, icp};
 pub use kabsch::kabsch;
-pub use pipeline::{RegisterParams, Registration, StagesMs, register, register_model};
+pub use pipeline::{RegisterParams, Registration, register, register_model};
 pub use ransac::{Matching, Ransac, RansacResult, correspondences, match_features, ransac};

@@ -19,6 +19,7 @@ use crate::error::{PoseError, Result};
 use crate::features::{FpfhParams, compute_fpfh_at};
 use crate::keypoints::KeypointMethod;
 use crate::model::{Model, ModelParams, voxel_with_normals};
+use crate::timing::{StageTimes, ms_since as ms};
 
 /// Parameters of [`register`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -57,21 +58,8 @@ impl Default for RegisterParams {
     }
 }
 
-/// Wall-clock milliseconds of each stage.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
-pub struct StagesMs {
-    /// Voxel grids and normals.
-    pub preprocess: f64,
-    /// FPFH and correspondences.
-    pub features: f64,
-    /// RANSAC.
-    pub ransac: f64,
-    /// ICP.
-    pub icp: f64,
-}
-
 /// The outcome of [`register`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Registration {
     /// Model to scene.
     pub transform: Isometry3<f64>,
@@ -79,12 +67,9 @@ pub struct Registration {
     pub ransac: Option<RansacResult>,
     /// ICP's result; its fitness and RMSE are the registration's.
     pub icp: IcpResult,
-    /// Per-stage times.
-    pub stages_ms: StagesMs,
-}
-
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
+    /// Per-stage times: `preprocess` (voxel grids and normals), `features` (FPFH and
+    /// correspondences), `ransac`, `icp`.
+    pub stages_ms: StageTimes,
 }
 
 /// Registers `model` (source) to `scene` (target), building the [`Model`] from the cloud first
@@ -105,7 +90,7 @@ pub fn register(
     )?;
     let built = ms(t);
     let mut r = register_model(&m, scene, params, init)?;
-    r.stages_ms.preprocess += built;
+    r.stages_ms.add("preprocess", built);
     Ok(r)
 }
 
@@ -145,24 +130,24 @@ pub fn register_model(
             ),
         });
     }
-    let mut stages = StagesMs::default();
+    let mut stages = StageTimes::zeroed(&["preprocess", "features", "ransac", "icp"]);
     let t = Instant::now();
     let (ransac_result, start) = match init {
         Some(i) => {
-            stages.preprocess = ms(t);
+            stages.add("preprocess", ms(t));
             (None, i)
         }
         None => {
             let ss = voxel_with_normals(&scene, v)?;
             let skp = params.keypoints.select(&ss)?;
-            stages.preprocess = ms(t);
+            stages.add("preprocess", ms(t));
             let t = Instant::now();
             let sf = compute_fpfh_at(&ss, &skp, &FpfhParams { radius: 5.0 * v })?;
             let corr: Vec<(usize, usize)> = match_features(&model.features, &sf, &params.matching)
                 .into_iter()
                 .map(|(i, j)| (model.keypoints[i], skp[j]))
                 .collect();
-            stages.features = ms(t);
+            stages.add("features", ms(t));
             let t = Instant::now();
             let rp = Ransac {
                 max_correspondence_distance: 1.5 * v as f64,
@@ -173,7 +158,7 @@ pub fn register_model(
             };
             let bare = |c: &PointCloud| PointCloud::from_points(c.points.clone());
             let r = ransac(&bare(&model.sparse), &bare(&ss), &corr, &rp)?;
-            stages.ransac = ms(t);
+            stages.add("ransac", ms(t));
             (Some(r), r.transform)
         }
     };
@@ -192,7 +177,7 @@ pub fn register_model(
         transform: back.transform.inverse(),
         ..back
     };
-    stages.icp = ms(t);
+    stages.add("icp", ms(t));
     Ok(Registration {
         transform: fine.transform,
         ransac: ransac_result,

@@ -1,0 +1,122 @@
+//! One frame: the intensity image, the organized cloud, and what else the folder holds (the
+//! polarizer channels, an id image), read from the folder layout `binpick synth` writes.
+
+use std::path::{Path, PathBuf};
+
+use binpick_cloud::{OrganizedCloud, Point};
+use binpick_grasp::Cell;
+use binpick_seg2d::image::{Image, read_png};
+use binpick_seg2d::polar::Channels;
+use binpick_seg2d::segment::{self, Segmenter};
+
+use super::{PipelineError, Result};
+
+/// One frame: the intensity image and the organized cloud, of the same size.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Intensity (or the mean of I0..I135).
+    pub intensity: Image,
+    /// The scanner's organized cloud, camera frame.
+    pub cloud: OrganizedCloud,
+    /// `instances.png` when the folder has one (the `masks` segmenter reads it).
+    pub ids: Option<PathBuf>,
+    /// `i0.png`, `i45.png`, `i90.png`, `i135.png` when the folder has them (the polarized
+    /// networks need them).
+    pub polar: Option<Channels>,
+}
+
+/// The polarizer channels of a frame folder (`i0.png .. i135.png`), when it has all four.
+pub fn load_polar(dir: &Path) -> Result<Option<Channels>> {
+    let f = |a: u32| dir.join(format!("i{a}.png"));
+    if ![0, 45, 90, 135].iter().all(|&a| f(a).exists()) {
+        return Ok(None);
+    }
+    let r = |a: u32| -> Result<Image> { Ok(read_png(f(a))?.image) };
+    Ok(Some(Channels {
+        i0: r(0)?,
+        i45: r(45)?,
+        i90: r(90)?,
+        i135: r(135)?,
+    }))
+}
+
+impl Frame {
+    /// Reads `intensity.png` and `cloud.pcd` from a frame folder (the layout `binpick synth`
+    /// writes), and `instances.png` and `i0.png .. i135.png` when it has them.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Frame> {
+        let dir = dir.as_ref();
+        let bad = |msg: String| PipelineError::Frame {
+            dir: dir.to_path_buf(),
+            msg,
+        };
+        let ip = dir.join("intensity.png");
+        if !ip.exists() {
+            return Err(bad("has no intensity.png".into()));
+        }
+        let intensity = read_png(&ip)?.image;
+        let cp = dir.join("cloud.pcd");
+        if !cp.exists() {
+            return Err(bad("has no cloud.pcd".into()));
+        }
+        let loaded = binpick_cloud::io::read_cloud(&cp)?;
+        if !loaded.is_organized() {
+            return Err(bad("cloud.pcd is not organized (width x height)".into()));
+        }
+        let cloud = loaded.into_organized()?;
+        if (cloud.width(), cloud.height()) != (intensity.width, intensity.height) {
+            return Err(bad(format!(
+                "intensity.png is {}x{} but cloud.pcd is {}x{}",
+                intensity.width,
+                intensity.height,
+                cloud.width(),
+                cloud.height()
+            )));
+        }
+        let ids = dir.join("instances.png");
+        let polar = load_polar(dir)?;
+        if let Some(p) = &polar
+            && (p.i0.width, p.i0.height) != (intensity.width, intensity.height)
+        {
+            return Err(bad(format!(
+                "i0.png is {}x{} but intensity.png is {}x{}",
+                p.i0.width, p.i0.height, intensity.width, intensity.height
+            )));
+        }
+        Ok(Frame {
+            intensity,
+            cloud,
+            ids: ids.exists().then_some(ids),
+            polar,
+        })
+    }
+
+    /// The cloud's finite points (the scanner's readings, NaNs dropped).
+    pub fn finite_points(&self) -> Vec<Point> {
+        self.cloud
+            .cloud()
+            .points
+            .iter()
+            .copied()
+            .filter(binpick_cloud::is_finite)
+            .collect()
+    }
+}
+
+/// Segments a frame after the cell's bin pass-through ([`Cell::bin_passthrough`]): the walls,
+/// rim, floor and table are not there for the segmenter to find.
+pub fn segment_frame(
+    cell: &Cell,
+    seg: &dyn Segmenter,
+    frame: &Frame,
+) -> Result<Vec<segment::Instance>> {
+    let xyz = cell.bin_passthrough(&frame.cloud);
+    Ok(seg.segment(&segment::Frame {
+        intensity: &frame.intensity,
+        polar: frame.polar.as_ref(),
+        cloud: Some(segment::Points {
+            width: frame.cloud.width(),
+            height: frame.cloud.height(),
+            xyz: &xyz,
+        }),
+    })?)
+}

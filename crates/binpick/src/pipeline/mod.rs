@@ -1,0 +1,222 @@
+//! The whole pick: segment, choose the closest instance, crop, filter, register, verify, plan
+//! grasps. This module only orchestrates; each step lives in its crate:
+//!
+//! | step | where |
+//! |---|---|
+//! | bin pass-through | [`binpick_grasp::Cell::bin_passthrough`] |
+//! | segmenter plugins | [`binpick_seg2d::segment::SegmenterConfig`] |
+//! | closeness ranking | [`binpick_cloud::instance::DepthRule`] |
+//! | crop, SOR | [`binpick_cloud::instance::crop_instance`], [`binpick_cloud::filter`] |
+//! | registration | [`binpick_pose::register`] |
+//! | free-space check, half turns | [`binpick_pose::verify`] |
+//! | grasp checks and cost | [`binpick_grasp::Planner`] |
+//!
+//! The files here: [`settings`] (the cell's `[pipeline]` table), [`frame`] (one frame's files),
+//! [`models`] (the models' features, built once), [`attempt`] (one instance tried) and
+//! [`result`] (what a pick returns).
+//!
+//! [`Pipeline::from_cell`] reads the models' meshes and precomputes their features once;
+//! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. The closest instances are
+//! tried nearest first (up to `max_attempts`): one that registers with fitness `accept_fitness`
+//! or more and has a feasible grasp is picked at once; otherwise the best-registered feasible one
+//! of those tried. An instance fails on too few points, a fitness below `min_fitness`, a pose the
+//! camera contradicts, or no feasible grasp. An empty bin is a result ([`Status::NoInstances`]),
+//! not an error.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use binpick_cloud::instance::{InstanceImage, instance_depths_by, rank_by_depth};
+use binpick_grasp::Cell;
+use binpick_pose::timing::{StageTimes, ms_since};
+use binpick_seg2d::segment::{self, Segmenter, SegmenterConfig};
+
+pub mod attempt;
+pub mod frame;
+pub mod models;
+pub mod result;
+pub mod settings;
+
+pub use attempt::{Attempt, Outcome};
+pub use frame::{Frame, load_polar, segment_frame};
+pub use models::PreparedModel;
+pub use result::{Detection, GraspOut, PickResult, Picked, Status, aligned_cloud};
+pub use settings::{PipelineSettings, RankBy};
+
+/// What can go wrong building or running the pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The cell's `[pipeline]` table is wrong.
+    #[error("{path}: [pipeline]: {msg}")]
+    Settings {
+        /// The cell file.
+        path: String,
+        /// What is wrong.
+        msg: String,
+    },
+    /// A frame's files are missing or do not fit together.
+    #[error("frame {}: {msg}", dir.display())]
+    Frame {
+        /// The frame folder.
+        dir: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+    /// From the cloud crate.
+    #[error(transparent)]
+    Cloud(#[from] binpick_cloud::CloudError),
+    /// From the pose crate.
+    #[error(transparent)]
+    Pose(#[from] binpick_pose::PoseError),
+    /// From the grasp crate.
+    #[error(transparent)]
+    Grasp(#[from] binpick_grasp::GraspError),
+    /// From seg2d.
+    #[error(transparent)]
+    Seg2d(#[from] binpick_seg2d::Seg2dError),
+}
+
+type Result<T> = std::result::Result<T, PipelineError>;
+
+/// The pipeline, built once per cell.
+#[derive(Debug)]
+pub struct Pipeline {
+    /// The cell.
+    pub cell: Cell,
+    /// Its settings (paths resolved against the cell's folder).
+    pub settings: PipelineSettings,
+    /// The models.
+    pub models: Vec<PreparedModel>,
+    /// Every plugin but `masks` (which reads each frame's own ids) is built once.
+    shared: Option<Box<dyn Segmenter>>,
+}
+
+impl Pipeline {
+    /// The pipeline of a cell with the settings of its `[pipeline]` table.
+    pub fn from_cell(cell: &Cell) -> Result<Pipeline> {
+        Pipeline::new(cell, PipelineSettings::from_cell(cell)?)
+    }
+
+    /// The pipeline of a cell with `settings`: reads the models' meshes (relative to the cell
+    /// file), precomputes their features and builds the segmenter (a network's weights are
+    /// relative to the cell file too).
+    pub fn new(cell: &Cell, mut settings: PipelineSettings) -> Result<Pipeline> {
+        let dir = Path::new(&cell.path).parent().unwrap_or(Path::new("."));
+        if let SegmenterConfig::MaskRcnn { weights } = &mut settings.segmenter {
+            *weights = dir.join(&*weights);
+        }
+        // Build the segmenter now (or check its settings), not at the first frame.
+        let shared = match &settings.segmenter {
+            SegmenterConfig::Masks { .. } => None,
+            other => Some(other.build()?),
+        };
+        let models = cell
+            .file
+            .models
+            .iter()
+            .map(|(name, entry)| PreparedModel::prepare(name, entry, dir, &settings, &cell.path))
+            .collect::<Result<Vec<_>>>()?;
+        if models.is_empty() {
+            return Err(PipelineError::Settings {
+                path: cell.path.clone(),
+                msg: "the cell has no models".into(),
+            });
+        }
+        Ok(Pipeline {
+            cell: cell.clone(),
+            settings,
+            models,
+            shared,
+        })
+    }
+
+    fn segment(&self, frame: &Frame) -> Result<Vec<segment::Instance>> {
+        if let Some(s) = &self.shared {
+            return segment_frame(&self.cell, s.as_ref(), frame);
+        }
+        let own = SegmenterConfig::Masks {
+            ids: frame.ids.clone(),
+            class: 1,
+        }
+        .build()?;
+        segment_frame(&self.cell, own.as_ref(), frame)
+    }
+
+    /// One frame to one pick.
+    pub fn pick(&self, frame: &Frame) -> Result<PickResult> {
+        let t0 = Instant::now();
+        let s = &self.settings;
+        let mut stages = StageTimes::zeroed(&["crop", "filter", "pose", "grasp"]);
+        let (w, h) = (frame.cloud.width(), frame.cloud.height());
+        if let Some(c) = self
+            .cell
+            .file
+            .camera
+            .filter(|c| (c.width, c.height) != (w, h))
+        {
+            return Err(PipelineError::Frame {
+                dir: PathBuf::from("<frame>"),
+                msg: format!(
+                    "is {w}x{h} but the cell's camera is {}x{}",
+                    c.width, c.height
+                ),
+            });
+        }
+        let t = Instant::now();
+        let mut inst = self.segment(frame)?;
+        inst.retain(|i| i.score >= s.min_score);
+        stages.add_since("segment", t);
+        // Choose: rank by closeness. Segmenters list the best first: where masks overlap, the
+        // better instance keeps the pixel.
+        let t = Instant::now();
+        let masks: Vec<&[bool]> = inst.iter().map(|i| i.mask.bits.as_slice()).collect();
+        let ids = InstanceImage::from_masks(w, h, &masks)?;
+        let ranked = rank_by_depth(instance_depths_by(&frame.cloud, &ids, &s.depth_rule())?);
+        stages.add_since("choose", t);
+        let scene = frame.finite_points();
+        let mut attempts = Vec::new();
+        let mut picked: Option<Picked> = None;
+        for cand in ranked.iter().take(s.max_attempts) {
+            let Some(p) = self.attempt(frame, &ids, cand, &scene, &mut stages, &mut attempts)?
+            else {
+                continue;
+            };
+            let done = p.fitness >= s.accept_fitness;
+            if picked.as_ref().is_none_or(|c| p.fitness > c.fitness) {
+                picked = Some(p);
+            }
+            if done {
+                break;
+            }
+        }
+        if let Some(c) = &picked {
+            for a in attempts
+                .iter_mut()
+                .filter(|a| a.instance_id == c.instance_id)
+            {
+                if let Outcome::Registered { fitness } = a.outcome {
+                    a.outcome = Outcome::Picked { fitness };
+                }
+            }
+        }
+        let status = match (&picked, inst.is_empty()) {
+            (Some(_), _) => Status::Picked,
+            (None, true) => Status::NoInstances,
+            (None, false) => Status::NothingGraspable,
+        };
+        Ok(PickResult {
+            picked,
+            detections: inst
+                .into_iter()
+                .map(|i| Detection {
+                    mask: i.mask.bits,
+                    score: i.score,
+                })
+                .collect(),
+            attempts,
+            stages_ms: stages,
+            compute_ms: ms_since(t0),
+            status,
+        })
+    }
+}

@@ -1,0 +1,325 @@
+//! The `[pipeline]` table of a cell, parsed into types: which segmenter, how instances are
+//! ranked, and the registration and acceptance thresholds. Every key is optional.
+
+use std::path::PathBuf;
+
+use binpick_cloud::instance::{ClosestInstance, DepthRule};
+use binpick_grasp::Cell;
+use binpick_seg2d::segment::{DepthParams, SegmenterConfig, SegmenterKind};
+use serde::{Deserialize, Serialize};
+
+use super::{PipelineError, Result};
+
+/// How instances are ranked by closeness to the sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RankBy {
+    /// Paper 2: the mean depth of a window at the box centre (`window_radius`).
+    Window,
+    /// The mean depth of all the instance's pixels (the default: a window at the centre of a
+    /// fragment or a hollow part measures little of the object).
+    Mean,
+}
+
+/// The pipeline's settings (the cell's `[pipeline]` table), validated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "PipelineFile", into = "PipelineFile")]
+pub struct PipelineSettings {
+    /// The segmenter plugin. In a file: `segmenter = "depth"` (with an optional
+    /// `[pipeline.depth]` table of its parameters), `"masks"` (each frame's `instances.png`) or
+    /// `"mask-rcnn"` with `weights = FILE` (relative to the cell file; needs the `torch`
+    /// feature).
+    pub segmenter: SegmenterConfig,
+    /// Registration voxel, metres; 0 picks the model's diameter / 40. A registration below
+    /// `min_fitness` is retried at 0.6 x the voxel.
+    pub voxel: f32,
+    /// RANSAC seed.
+    pub seed: u64,
+    /// Registrations below this fitness are rejected (the next instance is tried).
+    pub min_fitness: f64,
+    /// The closest instances tried, nearest first (at least 1). The first whose registration
+    /// reaches `accept_fitness` with a feasible grasp is picked at once; otherwise the best
+    /// fitness among those that registered with a feasible grasp.
+    pub max_attempts: usize,
+    /// See `max_attempts`.
+    pub accept_fitness: f64,
+    /// A pose is rejected when more than this fraction of the posed model's points that fall
+    /// inside the image lie in front of the surface the camera sees there (free space).
+    pub max_violation: f64,
+    /// Crops with fewer points are skipped.
+    pub min_points: usize,
+    /// Statistical outlier removal on the crop: neighbours (0 = off).
+    pub sor_k: usize,
+    /// ... and the standard-deviation multiplier.
+    pub sor_std: f32,
+    /// How instances are ranked by closeness.
+    pub rank_by: RankBy,
+    /// Half-size of the `window` ranking's window, pixels (paper 2: 8).
+    pub window_radius: usize,
+    /// Points sampled from each model's mesh.
+    pub model_points: usize,
+    /// Alternatives listed besides the chosen grasp.
+    pub alternatives: usize,
+    /// Instances scored below this are not picked from (the network segmenters score each
+    /// detection; `depth` and `masks` give 1).
+    pub min_score: f32,
+}
+
+impl Default for PipelineSettings {
+    fn default() -> Self {
+        PipelineSettings {
+            segmenter: SegmenterConfig::Depth(DepthParams::default()),
+            voxel: 0.0,
+            seed: 1,
+            min_fitness: 0.3,
+            max_attempts: 3,
+            accept_fitness: 0.9,
+            max_violation: 0.05,
+            min_points: 60,
+            sor_k: 20,
+            sor_std: 2.0,
+            rank_by: RankBy::Mean,
+            window_radius: 8,
+            model_points: 20_000,
+            alternatives: 4,
+            min_score: 0.5,
+        }
+    }
+}
+
+impl PipelineSettings {
+    /// The settings of a cell's `[pipeline]` table (the defaults without one).
+    pub fn from_cell(cell: &Cell) -> Result<PipelineSettings> {
+        match &cell.file.pipeline {
+            None => Ok(PipelineSettings::default()),
+            Some(t) => toml::Value::Table(t.clone())
+                .try_into()
+                .map_err(|e: toml::de::Error| PipelineError::Settings {
+                    path: cell.path.clone(),
+                    msg: e.to_string(),
+                }),
+        }
+    }
+
+    /// The segmenter `kind`, with `weights` for a network (else the current settings' own
+    /// weights, when they name a network) and the current depth parameters for `depth`: what
+    /// `--segmenter` and `--weights` ask for.
+    pub fn with_segmenter(
+        mut self,
+        kind: SegmenterKind,
+        weights: Option<PathBuf>,
+    ) -> Result<PipelineSettings> {
+        let depth = match &self.segmenter {
+            SegmenterConfig::Depth(p) => *p,
+            _ => DepthParams::default(),
+        };
+        let own_weights = match &self.segmenter {
+            SegmenterConfig::MaskRcnn { weights } => Some(weights.clone()),
+            _ => None,
+        };
+        self.segmenter = segmenter(kind, weights.or(own_weights), depth).map_err(|msg| {
+            PipelineError::Settings {
+                path: "--segmenter".into(),
+                msg,
+            }
+        })?;
+        Ok(self)
+    }
+
+    /// The closeness rule of `rank_by` and `window_radius`.
+    pub fn depth_rule(&self) -> DepthRule {
+        match self.rank_by {
+            RankBy::Window => DepthRule::Window(ClosestInstance {
+                window_radius: self.window_radius,
+                same_instance_only: true,
+            }),
+            RankBy::Mean => DepthRule::Mean,
+        }
+    }
+}
+
+/// The plugin of a name, its weights and depth parameters.
+fn segmenter(
+    kind: SegmenterKind,
+    weights: Option<PathBuf>,
+    depth: DepthParams,
+) -> std::result::Result<SegmenterConfig, String> {
+    Ok(match kind {
+        SegmenterKind::Masks => SegmenterConfig::Masks {
+            ids: None,
+            class: 1,
+        },
+        SegmenterKind::Depth => SegmenterConfig::Depth(depth),
+        SegmenterKind::MaskRcnn => SegmenterConfig::MaskRcnn {
+            weights: weights.ok_or(
+                "the `mask-rcnn` segmenter needs a weights file (`weights = FILE`; `binpick train` writes one; fixtures/models has trained ones)",
+            )?,
+        },
+    })
+}
+
+/// The `[pipeline]` table as written.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct PipelineFile {
+    segmenter: SegmenterKind,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    weights: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    depth: Option<DepthParams>,
+    voxel: f32,
+    seed: u64,
+    min_fitness: f64,
+    max_attempts: usize,
+    accept_fitness: f64,
+    max_violation: f64,
+    min_points: usize,
+    sor_k: usize,
+    sor_std: f32,
+    rank_by: RankBy,
+    window_radius: usize,
+    model_points: usize,
+    alternatives: usize,
+    min_score: f32,
+}
+
+impl Default for PipelineFile {
+    fn default() -> Self {
+        PipelineSettings::default().into()
+    }
+}
+
+impl TryFrom<PipelineFile> for PipelineSettings {
+    type Error = String;
+
+    fn try_from(f: PipelineFile) -> std::result::Result<Self, String> {
+        if f.max_attempts == 0 || !(0.0..=1.0).contains(&f.min_fitness) {
+            return Err(format!(
+                "max_attempts {} must be at least 1 and min_fitness {} in [0, 1]",
+                f.max_attempts, f.min_fitness
+            ));
+        }
+        if !(f.voxel.is_finite() && f.voxel >= 0.0) {
+            return Err(format!("voxel {} must be 0 (auto) or positive", f.voxel));
+        }
+        Ok(PipelineSettings {
+            segmenter: segmenter(f.segmenter, f.weights, f.depth.unwrap_or_default())?,
+            voxel: f.voxel,
+            seed: f.seed,
+            min_fitness: f.min_fitness,
+            max_attempts: f.max_attempts,
+            accept_fitness: f.accept_fitness,
+            max_violation: f.max_violation,
+            min_points: f.min_points,
+            sor_k: f.sor_k,
+            sor_std: f.sor_std,
+            rank_by: f.rank_by,
+            window_radius: f.window_radius,
+            model_points: f.model_points,
+            alternatives: f.alternatives,
+            min_score: f.min_score,
+        })
+    }
+}
+
+impl From<PipelineSettings> for PipelineFile {
+    fn from(s: PipelineSettings) -> PipelineFile {
+        let (weights, depth) = match &s.segmenter {
+            SegmenterConfig::MaskRcnn { weights } => (Some(weights.clone()), None),
+            SegmenterConfig::Depth(p) if *p != DepthParams::default() => (None, Some(*p)),
+            _ => (None, None),
+        };
+        PipelineFile {
+            segmenter: s.segmenter.kind(),
+            weights,
+            depth,
+            voxel: s.voxel,
+            seed: s.seed,
+            min_fitness: s.min_fitness,
+            max_attempts: s.max_attempts,
+            accept_fitness: s.accept_fitness,
+            max_violation: s.max_violation,
+            min_points: s.min_points,
+            sor_k: s.sor_k,
+            sor_std: s.sor_std,
+            rank_by: s.rank_by,
+            window_radius: s.window_radius,
+            model_points: s.model_points,
+            alternatives: s.alternatives,
+            min_score: s.min_score,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn parse(text: &str) -> std::result::Result<PipelineSettings, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn settings_round_trip_through_toml() {
+        let mut s = PipelineSettings {
+            segmenter: SegmenterConfig::MaskRcnn {
+                weights: "models/net.safetensors".into(),
+            },
+            rank_by: RankBy::Window,
+            max_attempts: 5,
+            ..Default::default()
+        };
+        let text = toml::to_string(&s).unwrap();
+        assert!(
+            text.contains("segmenter = \"mask-rcnn\"") && text.contains("rank_by = \"window\""),
+            "{text}"
+        );
+        assert_eq!(parse(&text).unwrap(), s);
+        s.segmenter = SegmenterConfig::Depth(DepthParams {
+            min_pixels: 77,
+            ..Default::default()
+        });
+        let text = toml::to_string(&s).unwrap();
+        assert!(
+            text.contains("[depth]") && text.contains("min_pixels = 77"),
+            "{text}"
+        );
+        assert_eq!(parse(&text).unwrap(), s);
+        assert_eq!(parse("").unwrap(), PipelineSettings::default());
+    }
+
+    #[test]
+    fn bad_settings_say_what_is_wrong() {
+        for (text, want) in [
+            ("segmenter = \"maskrcnn\"", "maskrcnn"),
+            ("segmenter = \"mask-rcnn\"", "needs a weights file"),
+            ("rank_by = \"median\"", "median"),
+            ("max_attempts = 0", "max_attempts 0"),
+            ("voxel = -1.0", "voxel -1"),
+            ("vox = 0.1", "vox"),
+        ] {
+            let e = parse(text).unwrap_err();
+            assert!(e.contains(want), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_segmenter_flag_keeps_the_cells_weights_and_depth_parameters() {
+        let s = parse("segmenter = \"mask-rcnn\"\nweights = \"w.safetensors\"").unwrap();
+        let d = s
+            .clone()
+            .with_segmenter(SegmenterKind::Depth, None)
+            .unwrap();
+        assert_eq!(d.segmenter, SegmenterConfig::Depth(DepthParams::default()));
+        let back = d.with_segmenter(SegmenterKind::MaskRcnn, None);
+        assert!(back.is_err(), "depth has no weights to return to");
+        let m = s.with_segmenter(SegmenterKind::MaskRcnn, None).unwrap();
+        assert_eq!(
+            m.segmenter,
+            SegmenterConfig::MaskRcnn {
+                weights: "w.safetensors".into()
+            }
+        );
+    }
+}
