@@ -192,3 +192,31 @@ fn the_bundled_frame_is_picked_identically_on_one_and_two_threads() {
         "the bundled frame has a pick: {a}"
     );
 }
+
+/// A cell whose `[pipeline]` names the `masks` segmenter used to fail while building the
+/// pipeline: the plugin was built once, at `Pipeline::from_cell`, from `instances.png` in the
+/// working directory. It now reads each frame's own `instances.png`.
+#[test]
+fn regression_masks_segmenter_in_a_cell_reads_each_frames_ids() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk");
+    let text = std::fs::read_to_string(fixtures.join("cell.toml")).unwrap();
+    let text = text.replace("segmenter = \"depth\"", "segmenter = \"masks\"");
+    let cell = Cell::from_toml(&text, &fixtures.join("cell.toml").display().to_string()).unwrap();
+    let pipe = Pipeline::from_cell(&cell).unwrap();
+    let frame = Frame::load(fixtures.join("frames/000000")).unwrap();
+    let truth = binpick::seg2d::image::read_png(fixtures.join("frames/000000/instances.png"))
+        .unwrap()
+        .image;
+    let r = pipe.pick(&frame).unwrap();
+    // One detection per object id in the frame's own id image, and a pick.
+    let mut ids: Vec<u32> = truth
+        .data
+        .iter()
+        .map(|&v| v as u32)
+        .filter(|&v| v > 0)
+        .collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(r.detections.len(), ids.len());
+    assert_eq!(r.status, Status::Picked, "{:?}", r.attempts);
+}
