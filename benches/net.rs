@@ -8,9 +8,9 @@
 
 use std::sync::Arc;
 
-use binpick_seg2d::image::Image;
+use binpick_image::image::Image;
+use binpick_image::polar::Channels;
 use binpick_seg2d::net::NetSegmenter;
-use binpick_seg2d::polar::Channels;
 use binpick_seg2d::segment::{Frame, Segmenter};
 use binpick_synth::generate::{Preset, SynthConfig, build_frame};
 use binpick_synth::model::Model;

@@ -25,7 +25,7 @@ fn pick(c: &mut Criterion) {
         cfg.objects = 8;
         cfg.seed = 3;
         write_dataset(&dir, &cfg, 1, &mut |_, _| {}).unwrap();
-        let cell = binpick::grasp::Cell::load(dir.join("cell.toml")).unwrap();
+        let cell = binpick::cell::Cell::load(dir.join("cell.toml")).unwrap();
         let pipe = Pipeline::from_cell(&cell).unwrap();
         let frame = Frame::load(frame_dir(&dir, 0)).unwrap();
         let r = pipe.pick(&frame).unwrap();

@@ -4,8 +4,8 @@
 //! Run: `cargo bench -p binpick-benches --bench seg2d`.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-use binpick_seg2d::image::Image;
-use binpick_seg2d::polar::{Demosaic, Layout, demosaic, products};
+use binpick_image::image::Image;
+use binpick_image::polar::{Demosaic, Layout, demosaic, products};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn mosaic(w: usize, h: usize) -> Image {
@@ -44,7 +44,7 @@ criterion_group!(benches, polar, preprocess, depth);
 criterion_main!(benches);
 
 fn preprocess(c: &mut Criterion) {
-    use binpick_seg2d::preprocess::{Clahe, Nlm, clahe, nlm};
+    use binpick_image::preprocess::{Clahe, Nlm, clahe, nlm};
     // A 1024 x 1024 16-bit image: smooth structure plus deterministic noise.
     let mut s = 0x2545_F491_4F6C_DD1Du64;
     let data = (0..1024 * 1024)

@@ -6,7 +6,7 @@
 //!     fixtures/synth/fandisk/frames/000000
 //! ```
 
-use binpick::grasp::Cell;
+use binpick::cell::Cell;
 use binpick::pipeline::{Frame, Pipeline};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

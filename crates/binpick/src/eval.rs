@@ -7,9 +7,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use binpick_grasp::{Planner, target_mask};
+use binpick_image::mask::Mask;
 use binpick_seg2d::coco::{CocoAnnotation, CocoCategory, CocoDataset, Counts, Segmentation};
-use binpick_seg2d::mask::Mask;
 use binpick_seg2d::metrics;
+use binpick_synth::layout::{DatasetFiles, FrameFiles};
 use nalgebra::{Isometry3, Matrix4, Point3};
 use serde::Serialize;
 
@@ -135,7 +136,7 @@ pub fn evaluate(
         dir: dataset.to_path_buf(),
         msg,
     };
-    let mut coco = CocoDataset::load(dataset.join("coco.json"))?;
+    let mut coco = CocoDataset::load(DatasetFiles::new(dataset).coco())?;
     // The depth segmenter is class-agnostic: every object is category 1.
     for a in &mut coco.annotations {
         a.category_id = 1;
@@ -166,11 +167,12 @@ pub fn evaluate(
                 .ok_or_else(|| bad(format!("image {}: no frame folder", img.id)))?,
         );
         let frame = Frame::load(&dir)?;
-        let gt_text = std::fs::read_to_string(dir.join("gt.json"))
-            .map_err(|e| bad(format!("{}: {e}", dir.join("gt.json").display())))?;
+        let files = FrameFiles::new(&dir);
+        let gt_text = std::fs::read_to_string(files.truth())
+            .map_err(|e| bad(format!("{}: {e}", files.truth().display())))?;
         let gt: serde_json::Value = serde_json::from_str(&gt_text)
-            .map_err(|e| bad(format!("{}: {e}", dir.join("gt.json").display())))?;
-        let truth_ids = binpick_seg2d::image::read_png(dir.join("instances.png"))?.image;
+            .map_err(|e| bad(format!("{}: {e}", files.truth().display())))?;
+        let truth_ids = binpick_image::image::read_png(files.instances())?.image;
         let (w, h) = (frame.cloud.width(), frame.cloud.height());
         let r = pipe.pick(&frame)?;
         // Detections, matched one-to-one at IoU 0.5.
@@ -415,6 +417,6 @@ pub fn write_report(dir: &Path, r: &Report, diameter: f64) -> Result<()> {
     for x in 0..w {
         rgb[3 * (yl * w + x)..3 * (yl * w + x) + 3].copy_from_slice(&[30, 30, 200]);
     }
-    binpick_seg2d::image::write_rgb_png(dir.join("add_s.png"), w, h, &rgb)?;
+    binpick_image::image::write_rgb_png(dir.join("add_s.png"), w, h, &rgb)?;
     Ok(())
 }

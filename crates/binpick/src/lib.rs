@@ -3,7 +3,7 @@
 //! The pipeline that turns what a bin-picking cell sees into the next pick: [`pipeline`] ties
 //! the stages together (segment, choose the closest instance, crop and filter, register and
 //! verify, plan grasps), [`eval`] scores it over a data set with ground truth. The stage crates
-//! are re-exported: [`cloud`], [`pose`], [`grasp`], [`seg2d`], [`synth`]. The `binpick` command
+//! are re-exported: [`cloud`], [`image`], [`pose`], [`grasp`], [`seg2d`], [`synth`]. The `binpick` command
 //! line is the `binpick-cli` crate, over this library.
 //!
 //! ```
@@ -14,11 +14,13 @@
 //! # Ok::<(), binpick::cloud::CloudError>(())
 //! ```
 
+pub mod cell;
 pub mod eval;
 pub mod pipeline;
 
 pub use binpick_cloud as cloud;
 pub use binpick_grasp as grasp;
+pub use binpick_image as image;
 pub use binpick_pose as pose;
 pub use binpick_seg2d as seg2d;
 pub use binpick_synth as synth;

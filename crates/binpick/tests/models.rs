@@ -8,9 +8,9 @@
 
 use std::path::{Path, PathBuf};
 
+use binpick::image::image::read_png;
 use binpick::pipeline::{Frame, Pipeline, load_polar};
 use binpick::seg2d::coco::{self, CocoDataset};
-use binpick::seg2d::image::read_png;
 use binpick::seg2d::metrics::{self, IouType, Params};
 use binpick::seg2d::net::{Arch, NetSegmenter, tch, weights};
 use binpick::seg2d::segment::{self, Segmenter};
@@ -113,7 +113,7 @@ fn polarized_beats_intensity_in_novel_surroundings_and_holds_on_spoofs() {
 fn the_pipeline_picks_with_the_network() {
     tch::set_num_threads(1);
     let dir = models().join("frames/parts");
-    let cell = binpick::grasp::Cell::load(dir.join("cell.toml")).unwrap();
+    let cell = binpick::cell::Cell::load(dir.join("cell.toml")).unwrap();
     let pipe = Pipeline::from_cell(&cell).unwrap();
     let frame = Frame::load(dir.join("frames/000000")).unwrap();
     assert!(frame.polar.is_some());

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use binpick::grasp::Cell;
+use binpick::cell::Cell;
 use binpick::pipeline::{Frame, Pipeline, Status};
 use binpick::synth::dataset::{FrameTruth, frame_dir, write_dataset};
 use binpick::synth::generate::{Preset, SynthConfig};
@@ -64,7 +64,7 @@ fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
         let (id, g, pose) = (picked.instance_id, &picked.grasp, picked.pose);
         assert!(!g.name.is_empty() && g.feasible);
         // The true object under the chosen mask.
-        let ids = binpick::seg2d::image::read_png(fd.join("instances.png"))
+        let ids = binpick::image::image::read_png(fd.join("instances.png"))
             .unwrap()
             .image;
         let mask = &r.detections[id as usize - 1].mask;
@@ -160,9 +160,8 @@ fn bad_frames_and_settings_get_clear_errors() {
     assert!(e.contains("camera"), "{e}");
     // An unknown pipeline key.
     let text = std::fs::read_to_string(fixtures.join("synth/fandisk/cell.toml")).unwrap();
-    let text = text.replace("[pipeline]\n", "[pipeline]\nvox = 0.1\n");
-    let c2 = Cell::from_toml(&text, "cell.toml").unwrap();
-    let e = Pipeline::from_cell(&c2).unwrap_err().to_string();
+    let text = format!("{text}\n[pipeline]\nvox = 0.1\n");
+    let e = Cell::from_toml(&text, "cell.toml").unwrap_err().to_string();
     assert!(e.contains("vox"), "{e}");
 }
 
@@ -200,11 +199,11 @@ fn the_bundled_frame_is_picked_identically_on_one_and_two_threads() {
 fn regression_masks_segmenter_in_a_cell_reads_each_frames_ids() {
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk");
     let text = std::fs::read_to_string(fixtures.join("cell.toml")).unwrap();
-    let text = text.replace("segmenter = \"depth\"", "segmenter = \"masks\"");
+    let text = format!("{text}\n[pipeline]\nsegmenter = \"masks\"\n");
     let cell = Cell::from_toml(&text, &fixtures.join("cell.toml").display().to_string()).unwrap();
     let pipe = Pipeline::from_cell(&cell).unwrap();
     let frame = Frame::load(fixtures.join("frames/000000")).unwrap();
-    let truth = binpick::seg2d::image::read_png(fixtures.join("frames/000000/instances.png"))
+    let truth = binpick::image::image::read_png(fixtures.join("frames/000000/instances.png"))
         .unwrap()
         .image;
     let r = pipe.pick(&frame).unwrap();

@@ -4,7 +4,7 @@
 mod common;
 use common::{fixture, json, run, tmp};
 
-use binpick::seg2d::image::{Image, read_npy, write_gray_png};
+use binpick::image::image::{Image, read_npy, write_gray_png};
 
 fn crop_png(tag: &str) -> String {
     let (h, w, v) = read_npy(fixture("polar/oracle_camera_crop/raw.npy")).unwrap();
@@ -183,8 +183,8 @@ fn preprocess_denoises_and_equalizes_like_opencv() {
         "--json",
     ]);
     assert_eq!(v["bit_depth"], 8);
-    let ours = binpick::seg2d::image::read_png(&out).unwrap().image;
-    let cv = binpick::seg2d::image::read_png(fixture("preprocess/clahe8_clip2_tiles4x3.png"))
+    let ours = binpick::image::image::read_png(&out).unwrap().image;
+    let cv = binpick::image::image::read_png(fixture("preprocess/clahe8_clip2_tiles4x3.png"))
         .unwrap()
         .image;
     let worst = ours
@@ -255,7 +255,7 @@ fn eval_seg_prints_pycocotools_numbers() {
 fn segment_with_the_depth_plugin_then_eval_seg_end_to_end() {
     use binpick::cloud::io::{PcdEncoding, write_pcd};
     use binpick::cloud::{Point, PointCloud};
-    use binpick::seg2d::mask::Mask;
+    use binpick::image::mask::Mask;
     // Three spheres resting on a floor 1 m away, 120 x 90, 60° across.
     let (w, h) = (120usize, 90usize);
     let f = w as f64 / (2.0 * 30f64.to_radians().tan());

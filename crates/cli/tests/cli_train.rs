@@ -179,7 +179,7 @@ fn polarized_training_and_attention_maps() {
     ]);
     for l in 2..=5 {
         let p = std::path::Path::new(&att).join(format!("attention_p{l}.png"));
-        let img = binpick::seg2d::image::read_png(&p);
+        let img = binpick::image::image::read_png(&p);
         // RGB: read_png refuses colour by name, which proves the file is there and is RGB.
         assert!(p.exists() && img.is_err(), "attention_p{l}.png");
     }

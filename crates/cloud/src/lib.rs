@@ -43,6 +43,7 @@ pub mod io;
 pub mod kdtree;
 pub mod normals;
 mod radix;
+pub mod rng;
 pub mod sample;
 
 pub use cloud::{Axis, OrganizedCloud, Point, PointCloud, is_finite};

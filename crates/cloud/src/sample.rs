@@ -104,10 +104,7 @@ const CHUNK: usize = 8192;
 
 fn chunk_seed(seed: u64, chunk: u64) -> u64 {
     // SplitMix64 of (seed, chunk): independent streams per chunk.
-    let mut z = seed ^ chunk.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    crate::rng::fmix64(seed ^ chunk.wrapping_mul(crate::rng::GOLDEN_GAMMA))
 }
 
 fn check_count(n: usize) -> Result<()> {

@@ -167,3 +167,17 @@ fn planning_bad_input_is_a_typed_error() {
     assert!(p.plan("nope", &box_pose(&cell, 0.0, 0.0, 0.0)).is_err());
     assert!(binpick_grasp::target_mask(&t, &[], 0.003).is_err());
 }
+
+#[test]
+fn a_cell_written_as_toml_reads_back_to_the_same_values() {
+    for f in ["cells/example.toml", "synth/fandisk/cell.toml"] {
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/").to_string() + f;
+        let cell = Cell::load(&p).unwrap();
+        let text = cell.file.to_toml().unwrap();
+        let back = Cell::from_toml(&text, "written.toml").unwrap();
+        assert_eq!(back.file, cell.file, "{f}:\n{text}");
+        assert_eq!(back.grasps, cell.grasps, "{f}");
+        // Written again, byte for byte the same.
+        assert_eq!(back.file.to_toml().unwrap(), text, "{f}");
+    }
+}

@@ -6,14 +6,10 @@
 
 use binpick_grasp::Cell;
 
-struct Rng(u64);
+struct Rng(binpick_cloud::rng::SplitMix64);
 impl Rng {
     fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     fn below(&mut self, n: usize) -> usize {
         (self.next() % n.max(1) as u64) as usize
@@ -77,7 +73,7 @@ fn cell_reader_never_panics_on_mutated_cells() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(7u64);
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures");
-    let mut rng = Rng(seed);
+    let mut rng = Rng(binpick_cloud::rng::SplitMix64(seed));
     let (mut ok, mut err) = (0, 0);
     for f in ["cells/example.toml", "synth/fandisk/cell.toml"] {
         let src = std::fs::read_to_string(root.join(f)).unwrap();

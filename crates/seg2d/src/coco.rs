@@ -9,7 +9,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, Seg2dError};
-use crate::mask::{Mask, Rle};
+use binpick_image::mask::{Mask, Rle};
 
 /// One image of a data set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -161,7 +161,7 @@ pub fn segmentation_mask(a: &CocoAnnotation, path: &str) -> Result<Mask> {
 }
 
 /// The annotation's mask; polygons are rasterized as pycocotools does
-/// ([`crate::mask::polygon_mask`], parts merged) in an image of `size = (height, width)`.
+/// ([`binpick_image::mask::polygon_mask`], parts merged) in an image of `size = (height, width)`.
 pub fn segmentation_mask_in(
     a: &CocoAnnotation,
     size: Option<(usize, usize)>,
@@ -194,7 +194,7 @@ pub fn segmentation_mask_in(
             };
             let mut m = Mask::empty(w, h);
             for p in parts {
-                let pm = crate::mask::polygon_mask(p, h, w)
+                let pm = binpick_image::mask::polygon_mask(p, h, w)
                     .map_err(|e| fmt(format!("annotation {}: {e}", a.id)))?;
                 for (x, y) in m.bits.iter_mut().zip(&pm.bits) {
                     *x |= *y;

@@ -28,6 +28,9 @@ pub enum Seg2dError {
         /// What is wrong and what would work.
         msg: String,
     },
+    /// From `binpick-image` (image files, polarization, masks).
+    #[error(transparent)]
+    Image(#[from] binpick_image::ImageError),
 }
 
 /// `Result` with [`Seg2dError`].

@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use crate::coco::{CocoAnnotation, CocoDataset, segmentation_mask_in};
 use crate::error::Result;
-use crate::mask::{Mask, iou as mask_iou};
+use binpick_image::mask::{Mask, iou as mask_iou};
 
 /// What is compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -13,12 +13,14 @@
 
 use std::path::Path;
 
-use crate::error::{Result, Seg2dError};
-use crate::image::{Image, read_png};
-use crate::mask::Mask;
-use crate::polar::Channels;
+use binpick_image::image::{Image, read_png};
+use binpick_image::mask::Mask;
+use binpick_image::polar::Channels;
 
-/// An organized cloud as seg2d sees it (seg2d depends on no sibling crate): `width x height`
+use crate::error::{Result, Seg2dError};
+use crate::rng::splitmix64;
+
+/// An organized cloud as seg2d sees it (seg2d does not depend on binpick-cloud): `width x height`
 /// camera-frame points in metres, NaN where the scanner saw nothing.
 #[derive(Debug, Clone, Copy)]
 pub struct Points<'a> {
@@ -186,13 +188,6 @@ pub struct DepthSegmenter {
     pub params: DepthParams,
 }
 
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
@@ -229,9 +224,9 @@ fn dominant_plane(
     let sample: Vec<usize> = valid.iter().step_by(step).copied().collect();
     let mut best: Option<(usize, [f32; 3], f32)> = None;
     for it in 0..256u64 {
-        let mut s = splitmix(seed ^ it.wrapping_mul(0xA24B_AED4_963E_E407));
+        let mut s = splitmix64(seed ^ it.wrapping_mul(0xA24B_AED4_963E_E407));
         let mut pick = || {
-            s = splitmix(s);
+            s = splitmix64(s);
             valid[(s % valid.len() as u64) as usize]
         };
         let (a, b, c) = (pts[pick()], pts[pick()], pts[pick()]);

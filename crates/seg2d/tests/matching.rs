@@ -1,10 +1,10 @@
 //! One-to-one matching at an IoU threshold: precision, recall, F1 and mean IoU counted by hand.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use binpick_image::mask::Mask;
 use binpick_seg2d::coco::{
     CocoAnnotation, CocoCategory, CocoDataset, CocoImage, Counts, Segmentation,
 };
-use binpick_seg2d::mask::Mask;
 use binpick_seg2d::metrics::match_at;
 
 fn square(x0: usize, y0: usize, s: usize) -> Mask {

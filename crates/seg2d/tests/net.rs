@@ -4,12 +4,12 @@
 #![cfg(feature = "torch")]
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-use binpick_seg2d::image::Image;
-use binpick_seg2d::mask::Mask;
+use binpick_image::image::Image;
+use binpick_image::mask::Mask;
+use binpick_image::polar::products;
 use binpick_seg2d::net::ops::{self, Bbox, Coder, Rng};
 use binpick_seg2d::net::tch::{self, Kind, Tensor};
 use binpick_seg2d::net::{Arch, Category, MaskRcnn, NetConfig, Target, make_input, train, weights};
-use binpick_seg2d::polar::products;
 use proptest::prelude::*;
 
 fn one_thread() {
@@ -424,7 +424,7 @@ fn bad_images_get_clear_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("polarization"), "{e}");
-    let ch = binpick_seg2d::polar::Channels {
+    let ch = binpick_image::polar::Channels {
         i0: Image::filled(32, 32, 1.0),
         i45: Image::filled(32, 32, 1.0),
         i90: Image::filled(32, 32, 1.0),

@@ -3,7 +3,7 @@
 //! oracle and its recipe are in fixtures/coco/.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::mask::{Mask, Rle, polygon_mask};
+use binpick_image::mask::{Mask, Rle, polygon_mask};
 
 #[test]
 fn polygon_masks_equal_pycocotools() {

@@ -1,8 +1,8 @@
 //! The segmenter interface and the `masks` plugin.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::image::{Image, write_gray_png};
-use binpick_seg2d::mask::{Mask, iou};
+use binpick_image::image::{Image, write_gray_png};
+use binpick_image::mask::{Mask, iou};
 use binpick_seg2d::segment::{
     DepthParams, DepthSegmenter, Frame, IdImage, Points, Segmenter, SegmenterConfig, SegmenterKind,
 };

@@ -1,19 +1,25 @@
 //! The data set on disk: `coco.json`, `cell.toml`, `models/`, and `frames/NNNNNN/` with the
 //! images, the organized cloud, the id image, normals and `gt.json`.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use binpick_cloud::io::mesh::{TriMesh, encode_stl_binary};
 use binpick_cloud::io::pcd::{PcdEncoding, write_pcd};
 use binpick_cloud::{Point, PointCloud};
-use binpick_seg2d::image::{Image, write_gray_png};
-use binpick_seg2d::mask::Mask;
+use binpick_grasp::cell::{
+    Bin, CameraIntrinsics, CellFile, Checks, Gripper, ModelEntry, PoseSpec, Robot, TaughtGrasp,
+    Weights,
+};
+use binpick_image::image::{Image, write_gray_png};
+use binpick_image::mask::Mask;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use crate::error::{Result, SynthError};
 use crate::generate::{FrameScene, ObjectTruth, SynthConfig, build_frame, pose_rows};
+use crate::layout::{DatasetFiles, FrameFiles, POLAR_ANGLES};
 use crate::render::{Rendered, render, unoccluded_pixels};
 use crate::rng::Rng;
 use crate::scene::Camera;
@@ -39,9 +45,9 @@ pub struct FrameTruth {
     pub seed: u64,
 }
 
-/// What a frame's files are called.
+/// Frame `frame`'s folder under `root` ([`DatasetFiles::frame`]).
 pub fn frame_dir(root: &Path, frame: usize) -> PathBuf {
-    root.join("frames").join(format!("{frame:06}"))
+    DatasetFiles::new(root).frame(frame).dir
 }
 
 fn clamp_img(w: usize, h: usize, v: impl Iterator<Item = f32>) -> Result<Image> {
@@ -50,7 +56,7 @@ fn clamp_img(w: usize, h: usize, v: impl Iterator<Item = f32>) -> Result<Image> 
 
 fn write_normals(path: &Path, r: &Rendered) -> Result<()> {
     let flat: Vec<f32> = r.normals.iter().flatten().copied().collect();
-    Ok(binpick_seg2d::image::write_npy_f32(
+    Ok(binpick_image::image::write_npy_f32(
         path,
         &[r.height, r.width, 3],
         &flat,
@@ -70,20 +76,20 @@ pub fn write_frame(
     };
     let r = render(&fs.scene, &opts);
     let (w, h) = (r.width, r.height);
-    let names = ["i0.png", "i45.png", "i90.png", "i135.png"];
-    for (c, name) in r.channels.iter().zip(names) {
-        write_gray_png(dir.join(name), &clamp_img(w, h, c.iter().copied())?, 8)?;
+    let files = FrameFiles::new(dir);
+    for (c, angle) in r.channels.iter().zip(POLAR_ANGLES) {
+        write_gray_png(files.polar(angle), &clamp_img(w, h, c.iter().copied())?, 8)?;
     }
     // Intensity = s0 / 2 = the mean of the four (measured, noisy) channels.
     let intensity = (0..w * h).map(|i| 0.25 * r.channels.iter().map(|c| c[i]).sum::<f32>());
-    write_gray_png(dir.join("intensity.png"), &clamp_img(w, h, intensity)?, 8)?;
+    write_gray_png(files.intensity(), &clamp_img(w, h, intensity)?, 8)?;
     let raw = (0..w * h).map(|i| {
         let (x, y) = (i % w, i / w);
         r.channels[MOSAIC[y % 2][x % 2]][i]
     });
-    write_gray_png(dir.join("raw.png"), &clamp_img(w, h, raw)?, 8)?;
+    write_gray_png(files.raw(), &clamp_img(w, h, raw)?, 8)?;
     let ids = Image::new(w, h, r.ids.iter().map(|&v| v as f32).collect())?;
-    write_gray_png(dir.join("instances.png"), &ids, 16)?;
+    write_gray_png(files.instances(), &ids, 16)?;
     let cloud = PointCloud::from_points(
         r.points
             .iter()
@@ -91,12 +97,12 @@ pub fn write_frame(
             .collect(),
     );
     write_pcd(
-        dir.join("cloud.pcd"),
+        files.cloud(),
         &cloud,
         PcdEncoding::BinaryCompressed,
         Some((w, h)),
     )?;
-    write_normals(&dir.join("normals.npy"), &r)?;
+    write_normals(&files.normals(), &r)?;
     let full = unoccluded_pixels(&fs.scene);
     let mut visible = vec![0u64; fs.objects.len() + 1];
     for &id in &r.ids {
@@ -138,7 +144,7 @@ pub fn write_frame(
     };
     let text = serde_json::to_string_pretty(&truth)
         .map_err(|e| SynthError::param("gt.json", e.to_string()))?;
-    let gt = dir.join("gt.json");
+    let gt = files.truth();
     std::fs::write(&gt, text).map_err(|e| SynthError::io(&gt, e))?;
     Ok((truth, r))
 }
@@ -190,7 +196,7 @@ pub fn write_dataset(
             "id": image_id,
             "width": r.width,
             "height": r.height,
-            "file_name": format!("frames/{f:06}/intensity.png"),
+            "file_name": DatasetFiles::frame_file_name(f),
         }));
         for o in &truth.instances {
             if o.visible_pixels == 0 {
@@ -235,7 +241,7 @@ pub fn write_dataset(
         "annotations": annotations,
         "categories": categories,
     });
-    let p = root.join("coco.json");
+    let p = DatasetFiles::new(root).coco();
     let text =
         serde_json::to_string(&coco).map_err(|e| SynthError::param("coco.json", e.to_string()))?;
     std::fs::write(&p, text).map_err(|e| SynthError::io(&p, e))?;
@@ -343,85 +349,108 @@ pub fn suction_grasps(mesh: &TriMesh, max: usize, seed: u64) -> Result<Vec<Sucti
         .collect())
 }
 
-fn arr3(v: &[f64]) -> String {
-    format!(
-        "[{}]",
-        v.iter()
-            .map(|x| format!("{x:?}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    )
-}
-
-fn rot_rows(r: &[[f64; 3]; 3]) -> String {
-    format!("[{}, {}, {}]", arr3(&r[0]), arr3(&r[1]), arr3(&r[2]))
-}
-
-/// Writes `models/NAME.stl` and `cell.toml` (camera, bin, a suction gripper, the depth
-/// segmenter, and grasps derived from each mesh).
+/// Writes `models/NAME.stl` and `cell.toml` (camera, bin, robot, a suction gripper and grasps
+/// derived from each mesh; the `[pipeline]` defaults, the depth segmenter, apply).
 pub fn write_models_and_cell(root: &Path, cfg: &SynthConfig) -> Result<()> {
-    let mdir = root.join("models");
+    let mdir = DatasetFiles::new(root).models();
     std::fs::create_dir_all(&mdir).map_err(|e| SynthError::io(&mdir, e))?;
+    let mut models = BTreeMap::new();
+    for (k, m) in cfg.models.iter().enumerate() {
+        let file = format!("{}.stl", m.name);
+        let p = mdir.join(&file);
+        std::fs::write(&p, encode_stl_binary(&m.mesh)).map_err(|e| SynthError::io(&p, e))?;
+        let grasps = suction_grasps(&m.mesh, 96, cfg.seed.wrapping_add(k as u64))?
+            .into_iter()
+            .map(|g| TaughtGrasp {
+                name: g.name,
+                pose: PoseSpec {
+                    position: [g.position.x, g.position.y, g.position.z],
+                    rotation: Some(g.rotation),
+                    rpy_deg: None,
+                },
+                approach: None,
+                symmetry: None,
+            })
+            .collect();
+        models.insert(
+            m.name.clone(),
+            ModelEntry {
+                mesh: Some(format!("models/{file}")),
+                mesh_scale: 1.0,
+                grasps,
+            },
+        );
+    }
+    let text = cell_file(cfg, models)
+        .to_toml()
+        .map_err(|e| SynthError::param("cell.toml", e.to_string()))?;
+    let p = DatasetFiles::new(root).cell();
+    std::fs::write(&p, format!("{CELL_HEADER}{text}")).map_err(|e| SynthError::io(&p, e))
+}
+
+/// What `cell.toml` starts with.
+const CELL_HEADER: &str = "# Written by `binpick synth`: a ready cell for this data set's frames.
+# Units: metres, degrees where a key says _deg; poses are in the camera frame.
+# No [pipeline] table: the defaults apply (the depth segmenter, which needs no training).
+# A model with `grasps = []` has no patch flat enough for a suction cup.
+
+";
+
+/// The cell of a data set: its camera, its bin, a robot base beside the bin level with its rim,
+/// a suction gripper, and `models`.
+fn cell_file(cfg: &SynthConfig, models: BTreeMap<String, ModelEntry>) -> CellFile {
     let cam = cfg.camera();
     let bin = cfg.bin_pose();
     let br = bin.rotation.to_rotation_matrix();
     let brows: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| br[(i, j)]));
     let bt = bin.translation.vector;
     let up = br * Vector3::z();
-    // The robot's base beside the bin, level with its rim, in the bin's orientation.
     let base = bin
         * nalgebra::Point3::new(
             -(cfg.bin.inner[0] as f64) / 2.0 - 0.3,
             0.0,
             cfg.bin.inner[2] as f64,
         );
-    let mut s = String::new();
-    s.push_str("# Written by `binpick synth`: a ready cell for this data set's frames.\n");
-    s.push_str(
-        "# Units: metres, degrees where a key says _deg; poses are in the camera frame.\n\n",
-    );
-    s.push_str(&format!(
-        "[camera]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\nwidth = {}\nheight = {}\n\n",
-        cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height
-    ));
-    s.push_str("[pipeline]\nsegmenter = \"depth\"   # needs no training; see binpick segment --segmenter\n\n");
-    s.push_str(&format!(
-        "[bin]\ninner_size = {}\nwall_thickness = {:?}\npose = {{ position = {}, rotation = {} }}\n\n",
-        arr3(&cfg.bin.inner.map(|v| v as f64)),
-        cfg.bin.wall as f64,
-        arr3(&[bt.x, bt.y, bt.z]),
-        rot_rows(&brows)
-    ));
-    s.push_str(&format!(
-        "[robot]\nbase = {{ position = {}, rotation = {} }}\nup = {}\nworkspace_min = [-1.5, -1.5, -1.0]\nworkspace_max = [1.5, 1.5, 1.5]\npreferred_rpy_deg = [180.0, 0.0, 0.0]\n\n",
-        arr3(&[base.x, base.y, base.z]),
-        rot_rows(&brows),
-        arr3(&[up.x, up.y, up.z])
-    ));
-    s.push_str(
-        "[gripper]\ntype = \"suction\"\nradius = 0.008\nlength = 0.12\nmax_tilt_deg = 25.0\n\n",
-    );
-    s.push_str("[checks]\napproach_cone_deg = 60.0\n\n");
-    for (k, m) in cfg.models.iter().enumerate() {
-        let file = format!("{}.stl", m.name);
-        let p = mdir.join(&file);
-        std::fs::write(&p, encode_stl_binary(&m.mesh)).map_err(|e| SynthError::io(&p, e))?;
-        let grasps = suction_grasps(&m.mesh, 96, cfg.seed.wrapping_add(k as u64))?;
-        s.push_str(&format!("[models.{}]\nmesh = \"models/{file}\"\n", m.name));
-        if grasps.is_empty() {
-            s.push_str("grasps = []   # no patch flat enough for a suction cup\n");
-        }
-        for g in grasps {
-            s.push_str(&format!(
-                "[[models.{}.grasps]]\nname = \"{}\"\nposition = {}\nrotation = {}\n",
-                m.name,
-                g.name,
-                arr3(g.position.as_slice()),
-                rot_rows(&g.rotation)
-            ));
-        }
-        s.push('\n');
+    CellFile {
+        bin: Bin {
+            inner_size: cfg.bin.inner.map(|v| v as f64),
+            wall_thickness: cfg.bin.wall as f64,
+            pose: PoseSpec {
+                position: [bt.x, bt.y, bt.z],
+                rotation: Some(brows),
+                rpy_deg: None,
+            },
+        },
+        robot: Robot {
+            base: PoseSpec {
+                position: [base.x, base.y, base.z],
+                rotation: Some(brows),
+                rpy_deg: None,
+            },
+            up: [up.x, up.y, up.z],
+            workspace_min: [-1.5, -1.5, -1.0],
+            workspace_max: [1.5, 1.5, 1.5],
+            preferred_rpy_deg: [180.0, 0.0, 0.0],
+        },
+        gripper: Gripper::Suction {
+            radius: 0.008,
+            length: 0.12,
+            max_tilt_deg: 25.0,
+        },
+        checks: Checks {
+            approach_cone_deg: 60.0,
+            ..Default::default()
+        },
+        weights: Weights::default(),
+        models,
+        camera: Some(CameraIntrinsics {
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            width: cam.width,
+            height: cam.height,
+        }),
+        pipeline: Default::default(),
     }
-    let p = root.join("cell.toml");
-    std::fs::write(&p, s).map_err(|e| SynthError::io(&p, e))
 }

@@ -10,7 +10,7 @@ pub enum SynthError {
     Cloud(#[from] binpick_cloud::CloudError),
     /// An image or COCO file could not be written.
     #[error(transparent)]
-    Image(#[from] binpick_seg2d::Seg2dError),
+    Image(#[from] binpick_image::ImageError),
     /// A parameter is out of range.
     #[error("{what}: {msg}")]
     BadParam {

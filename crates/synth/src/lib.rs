@@ -28,6 +28,7 @@ pub mod bvh;
 pub mod dataset;
 pub mod error;
 pub mod generate;
+pub mod layout;
 pub mod model;
 pub mod physics;
 pub mod pile;

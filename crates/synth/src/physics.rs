@@ -5,7 +5,7 @@
 //! Angles: the zenith angle `θ` is between the surface normal and the direction to the camera;
 //! the azimuth is the angle of the normal's image-plane projection `(n_x, n_y)` (camera frame:
 //! x right, y down), measured from +x towards +y, which is also how AoLP is measured
-//! (`binpick_seg2d::augment`'s convention). Specular reflection is polarized perpendicular to the
+//! (`binpick_image::augment`'s convention). Specular reflection is polarized perpendicular to the
 //! plane of incidence (AoLP = azimuth + π/2); diffuse and transmitted light parallel to it
 //! (AoLP = azimuth).
 

@@ -1,19 +1,12 @@
 //! Seeded randomness that does not depend on thread count: a sequential SplitMix64 stream for
 //! scene choices, and a stateless hash for per-pixel noise (keyed by seed, pixel and purpose).
 
-/// SplitMix64's finaliser.
-#[inline]
-pub fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use binpick_cloud::rng::{SplitMix64, splitmix64 as mix, unit_f64};
 
 /// A uniform number in `[0, 1)` from a key.
 #[inline]
 pub fn hash_unit(key: u64) -> f64 {
-    (mix(key) >> 11) as f64 / (1u64 << 53) as f64
+    unit_f64(mix(key))
 }
 
 /// A standard normal number from a key (Box-Muller on two hashes).
@@ -30,25 +23,28 @@ pub fn key(parts: &[u64]) -> u64 {
     parts.iter().fold(0x243F_6A88_85A3_08D3, |h, &p| mix(h ^ p))
 }
 
-/// A sequential stream.
+/// A sequential stream: SplitMix64 from `splitmix64(seed)`.
 #[derive(Debug, Clone)]
-pub struct Rng(u64);
+pub struct Rng(SplitMix64);
 
 impl Rng {
     /// A stream from a seed.
     pub fn new(seed: u64) -> Rng {
-        Rng(mix(seed))
+        // Offset by one increment: the stream this crate has always drawn (its bytes are
+        // fixtures).
+        Rng(SplitMix64::new(
+            mix(seed).wrapping_add(binpick_cloud::rng::GOLDEN_GAMMA),
+        ))
     }
 
     /// The next 64 bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        mix(self.0)
+        self.0.next_u64()
     }
 
     /// Uniform in `[0, 1)`.
     pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.unit()
     }
 
     /// Uniform in `[lo, hi)`.

@@ -6,9 +6,9 @@
 
 use std::sync::Arc;
 
-use binpick_seg2d::augment::{Transform, transform_channels, transform_mask};
-use binpick_seg2d::image::Image;
-use binpick_seg2d::polar::{Channels, products};
+use binpick_image::augment::{Transform, transform_channels, transform_mask};
+use binpick_image::image::Image;
+use binpick_image::polar::{Channels, products};
 use binpick_synth::model::Model;
 use binpick_synth::physics::aolp_distance;
 use binpick_synth::render::{RenderOptions, Rendered, render};

@@ -288,7 +288,7 @@ fn cloud_points_lie_on_their_meshes() {
 }
 
 fn read_ids(path: &Path) -> (usize, usize, Vec<u16>) {
-    let l = binpick_seg2d::image::read_png(path).expect("ids png");
+    let l = binpick_image::image::read_png(path).expect("ids png");
     assert_eq!(l.bit_depth, 16);
     (
         l.image.width,

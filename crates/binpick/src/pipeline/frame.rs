@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 
 use binpick_cloud::{OrganizedCloud, Point};
 use binpick_grasp::Cell;
-use binpick_seg2d::image::{Image, read_png};
-use binpick_seg2d::polar::Channels;
+use binpick_image::image::{Image, read_png};
+use binpick_image::polar::Channels;
 use binpick_seg2d::segment::{self, Segmenter};
+use binpick_synth::layout::FrameFiles;
 
 use super::{PipelineError, Result};
 
@@ -27,11 +28,11 @@ pub struct Frame {
 
 /// The polarizer channels of a frame folder (`i0.png .. i135.png`), when it has all four.
 pub fn load_polar(dir: &Path) -> Result<Option<Channels>> {
-    let f = |a: u32| dir.join(format!("i{a}.png"));
-    if ![0, 45, 90, 135].iter().all(|&a| f(a).exists()) {
+    let files = FrameFiles::new(dir);
+    if !files.has_polar() {
         return Ok(None);
     }
-    let r = |a: u32| -> Result<Image> { Ok(read_png(f(a))?.image) };
+    let r = |a: u32| -> Result<Image> { Ok(read_png(files.polar(a))?.image) };
     Ok(Some(Channels {
         i0: r(0)?,
         i45: r(45)?,
@@ -42,19 +43,20 @@ pub fn load_polar(dir: &Path) -> Result<Option<Channels>> {
 
 impl Frame {
     /// Reads `intensity.png` and `cloud.pcd` from a frame folder (the layout `binpick synth`
-    /// writes), and `instances.png` and `i0.png .. i135.png` when it has them.
+    /// writes, [`FrameFiles`]), and `instances.png` and `i0.png .. i135.png` when it has them.
     pub fn load(dir: impl AsRef<Path>) -> Result<Frame> {
         let dir = dir.as_ref();
         let bad = |msg: String| PipelineError::Frame {
             dir: dir.to_path_buf(),
             msg,
         };
-        let ip = dir.join("intensity.png");
+        let files = FrameFiles::new(dir);
+        let ip = files.intensity();
         if !ip.exists() {
             return Err(bad("has no intensity.png".into()));
         }
         let intensity = read_png(&ip)?.image;
-        let cp = dir.join("cloud.pcd");
+        let cp = files.cloud();
         if !cp.exists() {
             return Err(bad("has no cloud.pcd".into()));
         }
@@ -72,7 +74,7 @@ impl Frame {
                 cloud.height()
             )));
         }
-        let ids = dir.join("instances.png");
+        let ids = files.instances();
         let polar = load_polar(dir)?;
         if let Some(p) = &polar
             && (p.i0.width, p.i0.height) != (intensity.width, intensity.height)

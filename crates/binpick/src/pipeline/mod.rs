@@ -74,6 +74,9 @@ pub enum PipelineError {
     /// From seg2d.
     #[error(transparent)]
     Seg2d(#[from] binpick_seg2d::Seg2dError),
+    /// From the image crate (image files).
+    #[error(transparent)]
+    Image(#[from] binpick_image::ImageError),
 }
 
 type Result<T> = std::result::Result<T, PipelineError>;
@@ -93,11 +96,11 @@ pub struct Pipeline {
 
 impl Pipeline {
     /// The pipeline of a cell with the settings of its `[pipeline]` table.
-    pub fn from_cell(cell: &Cell) -> Result<Pipeline> {
-        Pipeline::new(cell, PipelineSettings::from_cell(cell)?)
+    pub fn from_cell(cell: &crate::cell::Cell) -> Result<Pipeline> {
+        Pipeline::new(&cell.grasp, cell.pipeline.clone())
     }
 
-    /// The pipeline of a cell with `settings`: reads the models' meshes (relative to the cell
+    /// The pipeline of a cell's grasp tables with `settings`: reads the models' meshes (relative to the cell
     /// file), precomputes their features and builds the segmenter (a network's weights are
     /// relative to the cell file too).
     pub fn new(cell: &Cell, mut settings: PipelineSettings) -> Result<Pipeline> {

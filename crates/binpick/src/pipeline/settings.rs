@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use binpick_cloud::instance::{ClosestInstance, DepthRule};
-use binpick_grasp::Cell;
 use binpick_seg2d::segment::{DepthParams, SegmenterConfig, SegmenterKind};
 use serde::{Deserialize, Serialize};
 
@@ -88,19 +87,6 @@ impl Default for PipelineSettings {
 }
 
 impl PipelineSettings {
-    /// The settings of a cell's `[pipeline]` table (the defaults without one).
-    pub fn from_cell(cell: &Cell) -> Result<PipelineSettings> {
-        match &cell.file.pipeline {
-            None => Ok(PipelineSettings::default()),
-            Some(t) => toml::Value::Table(t.clone())
-                .try_into()
-                .map_err(|e: toml::de::Error| PipelineError::Settings {
-                    path: cell.path.clone(),
-                    msg: e.to_string(),
-                }),
-        }
-    }
-
     /// The segmenter `kind`, with `weights` for a network (else the current settings' own
     /// weights, when they name a network) and the current depth parameters for `depth`: what
     /// `--segmenter` and `--weights` ask for.

@@ -31,7 +31,7 @@ pub struct EvalArgs {
 impl EvalArgs {
     /// Runs the command.
     pub fn run(self) -> Result<()> {
-        let c = binpick::grasp::Cell::load(&self.cell)?;
+        let c = binpick::cell::Cell::load(&self.cell)?;
         let p = Pipeline::from_cell(&c)?;
         let mut bar = progress_bar("eval");
         let r = binpick::eval::evaluate(&p, &self.dataset, self.frames, &mut bar)?;

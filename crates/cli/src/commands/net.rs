@@ -95,7 +95,7 @@ pub fn plot_loss(path: &Path, totals: &[f32]) -> Result<()> {
             prev = Some(p);
         }
     }
-    binpick::seg2d::image::write_rgb_png(path, w, h, &rgb)?;
+    binpick::image::image::write_rgb_png(path, w, h, &rgb)?;
     Ok(())
 }
 
@@ -139,7 +139,7 @@ pub fn segment_with_attention(
                 }
             }
         }
-        binpick::seg2d::image::write_rgb_png(
+        binpick::image::image::write_rgb_png(
             dir.join(format!("attention_p{}.png", l + 2)),
             w,
             h,

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use binpick::grasp::Cell;
-use binpick::pipeline::{Frame, PickResult, Pipeline, PipelineSettings, aligned_cloud};
+use binpick::cell::Cell;
+use binpick::pipeline::{Frame, PickResult, Pipeline, aligned_cloud};
 use binpick::seg2d::segment::SegmenterKind;
 use clap::Args;
 
@@ -38,7 +38,7 @@ impl PickArgs {
     /// Runs the command.
     pub fn run(self) -> Result<()> {
         let c = Cell::load(&self.cell)?;
-        let mut settings = PipelineSettings::from_cell(&c)?;
+        let mut settings = c.pipeline.clone();
         let kind = match &self.segmenter {
             Some(name) => Some(name.parse::<SegmenterKind>()?),
             None => self.weights.as_ref().map(|_| SegmenterKind::MaskRcnn),
@@ -51,7 +51,7 @@ impl PickArgs {
             };
             settings = settings.with_segmenter(kind, weights)?;
         }
-        let p = Pipeline::new(&c, settings)?;
+        let p = Pipeline::new(&c.grasp, settings)?;
         let f = Frame::load(&self.frame)?;
         let r = p.pick(&f)?;
         if let Some(dir) = &self.out {
@@ -120,7 +120,12 @@ fn print_summary(r: &PickResult) {
 
 /// The overlay: the intensity image with every mask tinted, the chosen instance in green, and the
 /// grasp's contact point and approach drawn in red.
-fn write_overlay(path: &std::path::Path, f: &Frame, r: &PickResult, cell: &Cell) -> Result<()> {
+fn write_overlay(
+    path: &std::path::Path,
+    f: &Frame,
+    r: &PickResult,
+    cell: &binpick::grasp::Cell,
+) -> Result<()> {
     let (w, h) = (f.intensity.width, f.intensity.height);
     let mut rgb: Vec<u8> = f
         .intensity
@@ -191,6 +196,6 @@ fn write_overlay(path: &std::path::Path, f: &Frame, r: &PickResult, cell: &Cell)
             }
         }
     }
-    binpick::seg2d::image::write_rgb_png(path, w, h, &rgb)?;
+    binpick::image::image::write_rgb_png(path, w, h, &rgb)?;
     Ok(())
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use binpick::seg2d::{colormap, image, polar};
+use binpick::image::{colormap, image, polar};
 use clap::{Args, ValueEnum};
 use serde_json::json;
 

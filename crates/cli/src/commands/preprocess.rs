@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use binpick::seg2d::{image, preprocess};
+use binpick::image::{image, preprocess};
 use clap::Args;
 use serde_json::json;
 

@@ -5,9 +5,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use binpick::image::image;
 use binpick::pipeline::{Frame, load_polar, segment_frame};
 use binpick::seg2d::segment::{SegmenterConfig, SegmenterKind};
-use binpick::seg2d::{coco, image, segment};
+use binpick::seg2d::{coco, segment};
+use binpick::synth::layout::{DatasetFiles, FrameFiles};
 use clap::Args;
 use serde_json::json;
 
@@ -74,11 +76,12 @@ impl SegmentArgs {
         } else {
             Some(plugin(&segmenter, None, self.weights.as_deref())?)
         };
-        let gt = coco::CocoDataset::load(dataset.join("coco.json"))?;
+        let set = DatasetFiles::new(dataset);
+        let gt = coco::CocoDataset::load(set.coco())?;
         let cell_path = self
             .cell
             .clone()
-            .or_else(|| Some(dataset.join("cell.toml")).filter(|p| p.exists()));
+            .or_else(|| Some(set.cell()).filter(|p| p.exists()));
         let cell = cell_path.map(binpick::grasp::Cell::load).transpose()?;
         let t = Instant::now();
         let mut preds = Vec::new();
@@ -146,9 +149,10 @@ impl SegmentArgs {
             .frame
             .as_ref()
             .context("give --frame DIR or --dataset D")?;
-        let intensity = image::read_png(frame.join("intensity.png"))?.image;
+        let files = FrameFiles::new(frame);
+        let intensity = image::read_png(files.intensity())?.image;
         let polar = load_polar(frame)?;
-        let cloud_path = frame.join("cloud.pcd");
+        let cloud_path = files.cloud();
         let xyz: Option<Vec<[f32; 3]>> = if cloud_path.exists() {
             let c = read(&cloud_path)?;
             if !c.is_organized() {
@@ -232,7 +236,7 @@ fn write_tinted(path: &Path, intensity: &image::Image, ids: &image::Image) -> Re
         if id == 0 {
             rgb.extend([g as u8; 3]);
         } else {
-            let c = binpick::seg2d::colormap::cyclic(id as f32 * 0.618, 1.0);
+            let c = binpick::image::colormap::cyclic(id as f32 * 0.618, 1.0);
             rgb.extend((0..3).map(|i| (0.5 * g + 0.5 * c[i] as f32) as u8));
         }
     }

@@ -178,13 +178,15 @@ impl Candidate {
     }
 }
 
+/// The random bits of iteration `i` (a SplitMix64 key of seed and iteration, so iterations are
+/// independent and any thread count draws the same samples).
 fn splitmix(seed: u64, i: u64) -> u64 {
-    let mut z = seed
-        ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(0x6A09_E667_F3BC_C909);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    use binpick_cloud::rng::{GOLDEN_GAMMA, fmix64};
+    fmix64(
+        seed ^ i
+            .wrapping_mul(GOLDEN_GAMMA)
+            .wrapping_add(0x6A09_E667_F3BC_C909),
+    )
 }
 
 /// The transform that best aligns `source` to `target` by RANSAC over `corr` (source index,

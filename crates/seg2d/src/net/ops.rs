@@ -7,7 +7,7 @@
 use tch::{Kind, Tensor};
 
 use crate::error::{Result, Seg2dError};
-use crate::mask::Mask;
+use binpick_image::mask::Mask;
 
 /// A box `[x1, y1, x2, y2]`.
 pub type Bbox = [f32; 4];
@@ -98,35 +98,8 @@ pub fn anchors(fh: usize, fw: usize, stride: f32, size: f32, ratios: &[f32]) -> 
     out
 }
 
-/// A small seeded generator (SplitMix64) for the samplers and augmentation.
-#[derive(Debug, Clone)]
-pub struct Rng(pub u64);
-
-impl Rng {
-    /// The next 64 bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in `[0, 1)`.
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in `0..n` (`n > 0`).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.unit() * n as f64) as usize % n.max(1)
-    }
-    /// Shuffles in place (Fisher-Yates).
-    pub fn shuffle<T>(&mut self, v: &mut [T]) {
-        for i in (1..v.len()).rev() {
-            let j = self.below(i + 1);
-            v.swap(i, j);
-        }
-    }
-}
+/// The seeded generator of the samplers and augmentation (SplitMix64).
+pub use crate::rng::SplitMix64 as Rng;
 
 /// For each box in `items`, the best-overlapping box of `truth` and that IoU (`(-1, 0)` when
 /// `truth` is empty).

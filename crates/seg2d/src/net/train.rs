@@ -1,6 +1,6 @@
 //! Training on a COCO data set as `binpick synth` writes it (`coco.json`, and per image
 //! `intensity.png` with `i0.png .. i135.png` beside it), seeded, with AoLP-aware geometric
-//! augmentation ([`crate::augment`]): the polarizer channels are flipped and rotated through
+//! augmentation ([`binpick_image::augment`]): the polarizer channels are flipped and rotated through
 //! their Stokes vectors, so DoLP and AoLP come out as a rotated camera would have seen them.
 //!
 //! Sample order and augmentation depend only on the seed and the step, so a run resumed from a
@@ -13,12 +13,12 @@ use tch::{Kind, Tensor};
 
 use super::ops::{Bbox, Rng, to_vec};
 use super::{Arch, Category, Input, MaskRcnn, Target, bad, make_input};
-use crate::augment::{Transform, transform_channels, transform_image, transform_mask};
 use crate::coco::{CocoDataset, segmentation_mask_in};
 use crate::error::{Result, Seg2dError};
-use crate::image::{Image, read_png};
-use crate::mask::Mask;
-use crate::polar::{Channels, products};
+use binpick_image::augment::{Transform, transform_channels, transform_image, transform_mask};
+use binpick_image::image::{Image, read_png};
+use binpick_image::mask::Mask;
+use binpick_image::polar::{Channels, products};
 
 /// One training image.
 #[derive(Debug, Clone)]

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, Seg2dError};
+use crate::error::{ImageError, Result};
 
 /// A binary mask, row-major.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -94,7 +94,7 @@ impl Rle {
         let n = self.height * self.width;
         let total: u64 = self.counts.iter().map(|&c| c as u64).sum();
         if total != n as u64 {
-            return Err(Seg2dError::BadInput {
+            return Err(ImageError::BadInput {
                 op: "RLE",
                 msg: format!(
                     "runs sum to {total} pixels, the mask is {} x {} = {n}",
@@ -153,7 +153,7 @@ impl Rle {
 
     /// Parses pycocotools' compressed string (`rleFrString`) for a `height x width` mask.
     pub fn from_string_form(s: &str, height: usize, width: usize) -> Result<Rle> {
-        let bad = |msg: String| Seg2dError::BadInput {
+        let bad = |msg: String| ImageError::BadInput {
             op: "RLE string",
             msg,
         };
@@ -202,7 +202,7 @@ impl Rle {
 /// over the detection's area (a crowd region may hold many). 0 when the union is empty.
 pub fn iou(d: &Mask, g: &Mask, crowd: bool) -> Result<f64> {
     if (d.width, d.height) != (g.width, g.height) {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op: "mask IoU",
             msg: format!(
                 "a {} x {} mask against a {} x {} one",
@@ -229,7 +229,7 @@ pub fn iou(d: &Mask, g: &Mask, crowd: bool) -> Result<f64> {
 /// upsampled grid and a pixel is inside when its centre lies below a crossing of its column.
 pub fn polygon_mask(xy: &[f64], h: usize, w: usize) -> Result<Mask> {
     if xy.len() < 6 || !xy.len().is_multiple_of(2) || xy.iter().any(|v| !v.is_finite()) {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op: "polygon",
             msg: format!(
                 "{} coordinates; a polygon needs an even number, at least 6, all finite",

@@ -5,7 +5,7 @@
 use std::io::{BufWriter, Read, Write};
 use std::path::Path;
 
-use crate::error::{Result, Seg2dError};
+use crate::error::{ImageError, Result};
 
 /// A row-major single-channel image.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,7 +31,7 @@ impl Image {
     /// An image from row-major values; the length must be `width x height`.
     pub fn new(width: usize, height: usize, data: Vec<f32>) -> Result<Image> {
         if data.len() != width * height {
-            return Err(Seg2dError::BadInput {
+            return Err(ImageError::BadInput {
                 op: "image",
                 msg: format!("{} values for a {width} x {height} image", data.len()),
             });
@@ -58,8 +58,8 @@ pub struct Loaded {
     pub bit_depth: u8,
 }
 
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Seg2dError + '_ {
-    move |source| Seg2dError::Io {
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> ImageError + '_ {
+    move |source| ImageError::Io {
         path: path.display().to_string(),
         source,
     }
@@ -69,7 +69,7 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Seg2dError + '_ {
 pub fn read_png(path: impl AsRef<Path>) -> Result<Loaded> {
     let p = path.as_ref();
     let bytes = std::fs::read(p).map_err(io_err(p))?;
-    let fmt = |msg: String| Seg2dError::Format {
+    let fmt = |msg: String| ImageError::Format {
         path: p.display().to_string(),
         msg,
     };
@@ -123,7 +123,7 @@ pub fn write_gray_png(path: impl AsRef<Path>, img: &Image, bit_depth: u8) -> Res
         8 => (255.0f32, png::BitDepth::Eight),
         16 => (65535.0, png::BitDepth::Sixteen),
         d => {
-            return Err(Seg2dError::BadInput {
+            return Err(ImageError::BadInput {
                 op: "write PNG",
                 msg: format!("bit depth {d}; 8 or 16 are supported"),
             });
@@ -176,7 +176,7 @@ fn write_png(
     bytes: &[u8],
 ) -> Result<()> {
     let f = std::fs::File::create(p).map_err(io_err(p))?;
-    let fmt = |e: png::EncodingError| Seg2dError::Format {
+    let fmt = |e: png::EncodingError| ImageError::Format {
         path: p.display().to_string(),
         msg: format!("PNG encoding failed: {e}"),
     };
@@ -198,7 +198,7 @@ pub fn write_npy(path: impl AsRef<Path>, img: &Image) -> Result<()> {
 pub fn write_npy_f32(path: impl AsRef<Path>, shape: &[usize], data: &[f32]) -> Result<()> {
     let p = path.as_ref();
     if shape.iter().product::<usize>() != data.len() {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op: "write .npy",
             msg: format!("shape {shape:?} does not hold {} values", data.len()),
         });
@@ -231,7 +231,7 @@ pub fn write_npy_f32(path: impl AsRef<Path>, shape: &[usize], data: &[f32]) -> R
 /// shape `(rows, cols)`.
 pub fn read_npy(path: impl AsRef<Path>) -> Result<(usize, usize, Vec<f64>)> {
     let p = path.as_ref();
-    let fmt = |msg: String| Seg2dError::Format {
+    let fmt = |msg: String| ImageError::Format {
         path: p.display().to_string(),
         msg,
     };

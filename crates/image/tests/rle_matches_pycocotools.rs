@@ -2,7 +2,7 @@
 //! fixtures/coco/make_rle_oracle.py (a disc, a box, noise, empty, border-touching, full).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::mask::{Mask, Rle, iou};
+use binpick_image::mask::{Mask, Rle, iou};
 use proptest::prelude::*;
 
 fn oracle() -> serde_json::Value {

@@ -2,8 +2,8 @@
 //! input, and the files (PNG 8/16-bit, .npy).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::image::{Image, read_npy, read_png, write_gray_png, write_npy, write_rgb_png};
-use binpick_seg2d::polar::{Channels, Demosaic, Layout, demosaic, products};
+use binpick_image::image::{Image, read_npy, read_png, write_gray_png, write_npy, write_rgb_png};
+use binpick_image::polar::{Channels, Demosaic, Layout, demosaic, products};
 use proptest::prelude::*;
 
 /// Malus: an ideal polarizer at `theta` passes `s0/2 (1 + p cos 2(theta - phi))`.
@@ -12,7 +12,7 @@ fn through(s0: f64, p: f64, phi: f64, theta_deg: f64) -> f32 {
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("binpick-seg2d-{}", std::process::id()));
+    let d = std::env::temp_dir().join(format!("binpick-image-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }

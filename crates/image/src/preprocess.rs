@@ -18,7 +18,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, Seg2dError};
+use crate::error::{ImageError, Result};
 use crate::image::Image;
 
 /// CLAHE parameters (OpenCV's defaults).
@@ -66,7 +66,7 @@ fn levels(depth: u8, op: &'static str) -> Result<usize> {
     match depth {
         8 => Ok(256),
         16 => Ok(65536),
-        d => Err(Seg2dError::BadInput {
+        d => Err(ImageError::BadInput {
             op,
             msg: format!("bit depth {d}: 8 or 16 are supported"),
         }),
@@ -75,7 +75,7 @@ fn levels(depth: u8, op: &'static str) -> Result<usize> {
 
 fn check_pixels(img: &Image, bins: usize, op: &'static str) -> Result<()> {
     if img.width == 0 || img.height == 0 {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op,
             msg: "the image is empty".into(),
         });
@@ -86,7 +86,7 @@ fn check_pixels(img: &Image, bins: usize, op: &'static str) -> Result<()> {
         .iter()
         .find(|v| !(v.is_finite() && **v >= 0.0 && **v <= max && v.fract() == 0.0))
     {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op,
             msg: format!("pixel value {v} is not an integer in 0..={max} for this bit depth"),
         });
@@ -121,7 +121,7 @@ pub fn clahe(img: &Image, depth: u8, p: &Clahe) -> Result<Image> {
         || ty > img.height
         || !(p.clip_limit.is_finite() && p.clip_limit >= 0.0)
     {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op: "CLAHE",
             msg: format!(
                 "tiles {tx} x {ty} and clip limit {} on a {} x {} image: tiles must be 1..=size, the limit >= 0",
@@ -225,7 +225,7 @@ pub fn nlm(img: &Image, depth: u8, p: &Nlm) -> Result<Image> {
         || p.search == 0
         || !(p.h.is_finite() && p.h > 0.0)
     {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op: "NLM",
             msg: format!(
                 "template {} and search {} must be odd and positive, h {} positive",

@@ -2,8 +2,8 @@
 //! (fixtures/preprocess/, made by make_oracle.py there), at 8 and 16 bits.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::image::{Image, read_png};
-use binpick_seg2d::preprocess::{Clahe, Nlm, clahe, denoise_and_equalize, nlm};
+use binpick_image::image::{Image, read_png};
+use binpick_image::preprocess::{Clahe, Nlm, clahe, denoise_and_equalize, nlm};
 
 fn fx(name: &str) -> Image {
     read_png(format!(

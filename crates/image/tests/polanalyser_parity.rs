@@ -3,8 +3,8 @@
 //! ones in the interior (>= 2 px from the border) as OpenCV rounds them.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::image::{Image, read_npy};
-use binpick_seg2d::polar::{Demosaic, Layout, Products, demosaic, products};
+use binpick_image::image::{Image, read_npy};
+use binpick_image::polar::{Demosaic, Layout, Products, demosaic, products};
 
 fn dir(crop: &str) -> String {
     format!(
@@ -22,7 +22,7 @@ fn raw(crop: &str) -> Image {
     Image::new(w, h, v.into_iter().map(|x| x as f32).collect()).unwrap()
 }
 
-fn run(crop: &str, m: Demosaic) -> (binpick_seg2d::polar::Channels, Products) {
+fn run(crop: &str, m: Demosaic) -> (binpick_image::polar::Channels, Products) {
     let ch = demosaic(&raw(crop), &Layout::default(), m).unwrap();
     let p = products(&ch).unwrap();
     (ch, p)

@@ -2,11 +2,11 @@
 //! rendered through ideal polarizers, transformed, compared with rendering the transformed field.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use binpick_seg2d::augment::{
+use binpick_image::augment::{
     Transform, transform_aolp, transform_channels, transform_image, transform_mask,
 };
-use binpick_seg2d::image::Image;
-use binpick_seg2d::polar::{Channels, products};
+use binpick_image::image::Image;
+use binpick_image::polar::{Channels, products};
 use std::f64::consts::PI;
 
 const W: usize = 96;

@@ -13,7 +13,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, Seg2dError};
+use crate::error::{ImageError, Result};
 use crate::image::Image;
 
 /// Where each polarizer angle sits in the 2x2 super-pixel: `grid[row][col]` in degrees.
@@ -35,7 +35,7 @@ impl Default for Layout {
 impl Layout {
     /// Parses `"90,45,135,0"` (row 0 then row 1).
     pub fn parse(s: &str) -> Result<Layout> {
-        let bad = || Seg2dError::BadInput {
+        let bad = || ImageError::BadInput {
             op: "layout",
             msg: format!(
                 "{s:?}: expected four angles row by row, each of 0, 45, 90, 135 once, e.g. 90,45,135,0"
@@ -118,7 +118,7 @@ pub struct Products {
 pub fn demosaic(raw: &Image, layout: &Layout, method: Demosaic) -> Result<Channels> {
     let (w, h) = (raw.width, raw.height);
     if w == 0 || h == 0 || w % 2 == 1 || h % 2 == 1 {
-        return Err(Seg2dError::BadInput {
+        return Err(ImageError::BadInput {
             op: "demosaic",
             msg: format!(
                 "a {w} x {h} mosaic: width and height must be even and non-zero (whole 2x2 super-pixels)"
@@ -195,7 +195,7 @@ pub fn products(ch: &Channels) -> Result<Products> {
     let (w, h) = (ch.i0.width, ch.i0.height);
     for (name, c) in [("i45", &ch.i45), ("i90", &ch.i90), ("i135", &ch.i135)] {
         if (c.width, c.height) != (w, h) {
-            return Err(Seg2dError::BadInput {
+            return Err(ImageError::BadInput {
                 op: "polarization",
                 msg: format!(
                     "{name} is {} x {} but i0 is {w} x {h}: the four channels must match",

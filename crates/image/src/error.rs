@@ -1,0 +1,34 @@
+//! The crate's one error type.
+
+/// Everything that can go wrong in `binpick-image`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ImageError {
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A file is not in a format this crate reads (or is truncated).
+    #[error("{path}: {msg}")]
+    Format {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        msg: String,
+    },
+    /// Images or parameters that do not fit together (sizes, bit depths, an odd mosaic).
+    #[error("{op}: {msg}")]
+    BadInput {
+        /// The operation.
+        op: &'static str,
+        /// What is wrong and what would work.
+        msg: String,
+    },
+}
+
+/// `Result` with [`ImageError`].
+pub type Result<T, E = ImageError> = std::result::Result<T, E>;
