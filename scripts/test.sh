@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Everything CI checks, on a fresh clone: formatting, clippy with warnings as errors (without
-# and with the `torch` feature), and every test (unit, integration, doc) with the networks on.
+# and with the `torch` feature), rustdoc's links, and every test (unit, integration, doc) with
+# the networks on.
 # Needs the Rust toolchain and Python 3 with pip: libtorch 2.13 (CPU) comes from PyPI's torch
 # wheel through scripts/setup-libtorch.sh (idempotent; ~540 MB download the first time).
 # BINPICK_NO_TORCH=1 skips libtorch and tests the default build only.
@@ -18,6 +19,8 @@ echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy -D warnings (default features)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
+echo "== cargo doc (broken intra-doc links are errors)"
+RUSTDOCFLAGS="-D rustdoc::broken_intra_doc_links" cargo doc --workspace --no-deps --locked -q
 if [[ -n "${BINPICK_NO_TORCH:-}" ]]; then
   echo "== cargo test (default features)"
   cargo test --workspace --locked --no-fail-fast

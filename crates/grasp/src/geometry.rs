@@ -81,7 +81,7 @@ impl Solid {
         }
     }
 
-    /// Is `p` inside (or on) the shape? (One query; many go through [`Prepared`].)
+    /// Is `p` inside (or on) the shape? (One query; many go through `Prepared`.)
     pub fn contains(&self, p: &Point3<f64>) -> bool {
         Prepared::new(self).contains(p)
     }

@@ -1,7 +1,7 @@
 //! # binpick-seg2d
 //!
 //! 2D instance segmentation: the [`segment::Segmenter`] interface with its plugins (`masks`,
-//! `depth`, and with the feature `torch` the Mask R-CNNs of [`net`]: intensity, concatenated and
+//! `depth`, and with the feature `torch` the Mask R-CNNs of `net`: intensity, concatenated and
 //! polarized with attention fusion, their training and weights), COCO files ([`coco`]) and COCO
 //! evaluation as pycocotools computes it ([`metrics`]). The images, polarization products,
 //! preprocessing, augmentation and masks it works on are `binpick-image`'s.

@@ -9,8 +9,8 @@
 //! (the suction cup's contact, or the centre between the fingertips).
 
 //!
-//! The file's tables are [`file`]'s serde types, read and written with `toml`; [`Cell::new`]
-//! validates them ([`validate`]) and resolves poses and grasps. `[pipeline]` is the `binpick`
+//! The file's tables are [`file`](mod@file)'s serde types, read and written with `toml`; [`Cell::new`]
+//! validates them (`validate.rs`) and resolves poses and grasps. `[pipeline]` is the `binpick`
 //! crate's (its `cell` module).
 
 use std::collections::BTreeMap;
