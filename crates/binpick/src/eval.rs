@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use binpick_grasp::{Planner, target_mask};
+use binpick_image::image::Image;
 use binpick_image::mask::Mask;
 use binpick_seg2d::coco::{CocoAnnotation, CocoCategory, CocoDataset, Counts, Segmentation};
 use binpick_seg2d::metrics;
@@ -14,7 +15,7 @@ use binpick_synth::layout::{DatasetFiles, FrameFiles};
 use nalgebra::{Isometry3, Matrix4, Point3};
 use serde::Serialize;
 
-use crate::pipeline::{Frame, Pipeline, PipelineError};
+use crate::pipeline::{Frame, PickResult, Pipeline, PipelineError};
 
 type Result<T> = std::result::Result<T, PipelineError>;
 
@@ -136,68 +137,20 @@ pub fn evaluate(
         dir: dataset.to_path_buf(),
         msg,
     };
-    let mut coco = CocoDataset::load(DatasetFiles::new(dataset).coco())?;
-    // The depth segmenter is class-agnostic: every object is category 1.
-    for a in &mut coco.annotations {
-        a.category_id = 1;
-    }
-    coco.categories = vec![CocoCategory {
-        id: 1,
-        name: "object".into(),
-    }];
-    let images: Vec<_> = coco
-        .images
-        .iter()
-        .take(limit.unwrap_or(usize::MAX))
-        .cloned()
-        .collect();
-    if images.is_empty() {
-        return Err(bad("coco.json lists no images".into()));
-    }
-    coco.images = images.clone();
-    let ids: Vec<u64> = images.iter().map(|i| i.id).collect();
-    coco.annotations.retain(|a| ids.contains(&a.image_id));
+    let coco = ground_truth(dataset, limit)?;
     let mut results: Vec<CocoAnnotation> = Vec::new();
     let mut per_frame = Vec::new();
-    let (mut iou_sum, mut tp_all, mut fp_all, mut fn_all) = (0.0f64, 0, 0, 0);
-    for (n, img) in images.iter().enumerate() {
+    let mut matched = Matched::default();
+    for (n, img) in coco.images.iter().enumerate() {
         let dir: PathBuf = dataset.join(
             Path::new(&img.file_name)
                 .parent()
                 .ok_or_else(|| bad(format!("image {}: no frame folder", img.id)))?,
         );
         let frame = Frame::load(&dir)?;
-        let files = FrameFiles::new(&dir);
-        let gt_text = std::fs::read_to_string(files.truth())
-            .map_err(|e| bad(format!("{}: {e}", files.truth().display())))?;
-        let gt: serde_json::Value = serde_json::from_str(&gt_text)
-            .map_err(|e| bad(format!("{}: {e}", files.truth().display())))?;
-        let truth_ids = binpick_image::image::read_png(files.instances())?.image;
-        let (w, h) = (frame.cloud.width(), frame.cloud.height());
+        let truth = read_truth(&dir)?;
         let r = pipe.pick(&frame)?;
-        // Detections, matched one-to-one at IoU 0.5.
-        let mut frame_results = Vec::new();
-        for det in &r.detections {
-            let score = det.score;
-            let d = Mask {
-                width: w,
-                height: h,
-                bits: det.mask.clone(),
-            };
-            frame_results.push(CocoAnnotation {
-                id: 0,
-                image_id: img.id,
-                category_id: 1,
-                segmentation: Some(Segmentation::Rle {
-                    size: [h, w],
-                    counts: Counts::Compressed(d.to_rle().to_string_form()),
-                }),
-                bbox: Some(d.bbox()),
-                area: 0.0,
-                iscrowd: 0,
-                score: Some(score as f64),
-            });
-        }
+        let frame_results = detections(&r, img.id, frame.cloud.width(), frame.cloud.height());
         let one = CocoDataset {
             images: vec![img.clone()],
             annotations: coco
@@ -209,13 +162,8 @@ pub fn evaluate(
             categories: coco.categories.clone(),
         };
         let m = metrics::match_at(&one, &frame_results, 0.5, 0.0)?;
-        let (tp, fp, fneg) = (m.tp, m.fp, m.fn_);
-        iou_sum += m.mean_iou * tp as f64;
-        tp_all += tp;
-        fp_all += fp;
-        fn_all += fneg;
+        matched.add(m.tp, m.fp, m.fn_, m.mean_iou);
         results.extend(frame_results);
-        // Pose and pick.
         let mut fe = FrameEval {
             frame: dir.display().to_string(),
             picked: r.picked.is_some(),
@@ -225,9 +173,9 @@ pub fn evaluate(
             rotation_deg: None,
             translation: None,
             pick_ok: false,
-            tp,
-            fp,
-            fn_: fneg,
+            tp: m.tp,
+            fp: m.fp,
+            fn_: m.fn_,
             stages_ms: r
                 .stages_ms
                 .iter()
@@ -235,74 +183,170 @@ pub fn evaluate(
                 .collect(),
             compute_ms: r.compute_ms,
         };
-        if let Some(picked) = &r.picked {
-            let (pose, model) = (picked.pose, &picked.model);
-            let mask = &r.detections[picked.instance_id as usize - 1].mask;
-            let mut votes: BTreeMap<u16, usize> = BTreeMap::new();
-            for (i, &b) in mask.iter().enumerate() {
-                let t = truth_ids.data[i] as u16;
-                if b && t > 0 {
-                    *votes.entry(t).or_insert(0) += 1;
-                }
-            }
-            let obj = votes.iter().max_by_key(|(_, v)| **v).map(|(k, _)| *k);
-            let truth = obj.and_then(|o| {
-                gt["instances"]
-                    .as_array()?
-                    .iter()
-                    .find(|x| x["id"].as_u64() == Some(o as u64))
-                    .cloned()
-            });
-            let pm = pipe.models.iter().find(|m| &m.name == model);
-            if let (Some(t), Some(pm)) = (truth, pm) {
-                let rows: Option<[[f64; 4]; 4]> = serde_json::from_value(t["pose"].clone()).ok();
-                let same_model = t["model"].as_str() == Some(model.as_str());
-                if let (Some(gp), true) = (rows.as_ref().and_then(iso), same_model) {
-                    fe.object = obj;
-                    let e = add_s(&pm.points, &pose, &gp);
-                    fe.add_s = Some(e);
-                    fe.pose_ok = e < 0.1 * pm.diameter;
-                    fe.rotation_deg =
-                        Some((pose.rotation.inverse() * gp.rotation).angle().to_degrees());
-                    fe.translation = Some((pose.translation.vector - gp.translation.vector).norm());
-                    // The chosen grasp against the true scene, with the true target.
-                    {
-                        let g = &picked.grasp;
-                        let scene = frame.finite_points();
-                        let g32 = gp.cast::<f32>();
-                        let posed: Vec<_> = pm.points.iter().map(|p| g32 * p).collect();
-                        let tm =
-                            target_mask(&scene, &posed, pipe.cell.file.checks.target_distance)?;
-                        let planner = Planner::new(&pipe.cell, &scene, &tm)?;
-                        let tool: Option<Isometry3<f64>> = iso(&g.pose);
-                        fe.pick_ok = tool.is_some_and(|t| planner.evaluate(&g.name, &t).feasible);
-                    }
-                }
-            }
-        }
+        score_pick(pipe, &frame, &truth, &r, &mut fe)?;
         per_frame.push(fe);
-        progress(n + 1, images.len());
+        progress(n + 1, coco.images.len());
     }
-    let all = metrics::evaluate(
-        &coco,
-        &results,
-        metrics::IouType::Segm,
-        &metrics::Params::default(),
-    )?;
-    let lo = metrics::evaluate(
-        &coco,
-        &results,
-        metrics::IouType::Segm,
-        &metrics::Params::with_thresholds(&metrics::linspace(0.5, 0.7, 5)),
-    )?;
-    let hi = metrics::evaluate(
-        &coco,
-        &results,
-        metrics::IouType::Segm,
-        &metrics::Params::with_thresholds(&metrics::linspace(0.75, 0.9, 4)),
-    )?;
-    let precision = tp_all as f64 / (tp_all + fp_all).max(1) as f64;
-    let recall = tp_all as f64 / (tp_all + fn_all).max(1) as f64;
+    summarize(&coco, &results, &matched, per_frame)
+}
+
+/// The data set's ground truth, its first `limit` images. The depth segmenter is
+/// class-agnostic: every object becomes category 1.
+fn ground_truth(dataset: &Path, limit: Option<usize>) -> Result<CocoDataset> {
+    let mut coco = CocoDataset::load(DatasetFiles::new(dataset).coco())?;
+    for a in &mut coco.annotations {
+        a.category_id = 1;
+    }
+    coco.categories = vec![CocoCategory {
+        id: 1,
+        name: "object".into(),
+    }];
+    coco.images.truncate(limit.unwrap_or(usize::MAX));
+    if coco.images.is_empty() {
+        return Err(PipelineError::Frame {
+            dir: dataset.to_path_buf(),
+            msg: "coco.json lists no images".into(),
+        });
+    }
+    let ids: Vec<u64> = coco.images.iter().map(|i| i.id).collect();
+    coco.annotations.retain(|a| ids.contains(&a.image_id));
+    Ok(coco)
+}
+
+/// A pick's detections as COCO results (category 1, RLE masks, the segmenter's scores).
+fn detections(r: &PickResult, image_id: u64, w: usize, h: usize) -> Vec<CocoAnnotation> {
+    r.detections
+        .iter()
+        .map(|det| {
+            let d = Mask {
+                width: w,
+                height: h,
+                bits: det.mask.clone(),
+            };
+            CocoAnnotation {
+                id: 0,
+                image_id,
+                category_id: 1,
+                segmentation: Some(Segmentation::Rle {
+                    size: [h, w],
+                    counts: Counts::Compressed(d.to_rle().to_string_form()),
+                }),
+                bbox: Some(d.bbox()),
+                area: 0.0,
+                iscrowd: 0,
+                score: Some(det.score as f64),
+            }
+        })
+        .collect()
+}
+
+/// One-to-one matches at IoU 0.5, summed over the frames.
+#[derive(Debug, Default)]
+struct Matched {
+    tp: usize,
+    fp: usize,
+    fn_: usize,
+    iou_sum: f64,
+}
+
+impl Matched {
+    fn add(&mut self, tp: usize, fp: usize, fn_: usize, mean_iou: f64) {
+        self.tp += tp;
+        self.fp += fp;
+        self.fn_ += fn_;
+        self.iou_sum += mean_iou * tp as f64;
+    }
+}
+
+/// A frame's `gt.json` and true id image.
+fn read_truth(dir: &Path) -> Result<(serde_json::Value, Image)> {
+    let bad = |msg: String| PipelineError::Frame {
+        dir: dir.to_path_buf(),
+        msg,
+    };
+    let files = FrameFiles::new(dir);
+    let gt_text = std::fs::read_to_string(files.truth())
+        .map_err(|e| bad(format!("{}: {e}", files.truth().display())))?;
+    let gt: serde_json::Value = serde_json::from_str(&gt_text)
+        .map_err(|e| bad(format!("{}: {e}", files.truth().display())))?;
+    let truth_ids = binpick_image::image::read_png(files.instances())?.image;
+    Ok((gt, truth_ids))
+}
+
+/// The picked object (the true id under most of the chosen mask), its pose error, and whether
+/// the chosen grasp is feasible against the true scene and pose, into `fe`.
+fn score_pick(
+    pipe: &Pipeline,
+    frame: &Frame,
+    (gt, truth_ids): &(serde_json::Value, Image),
+    r: &PickResult,
+    fe: &mut FrameEval,
+) -> Result<()> {
+    let Some(picked) = &r.picked else {
+        return Ok(());
+    };
+    let (pose, model) = (picked.pose, &picked.model);
+    let mask = &r.detections[picked.instance_id as usize - 1].mask;
+    let mut votes: BTreeMap<u16, usize> = BTreeMap::new();
+    for (i, &b) in mask.iter().enumerate() {
+        let t = truth_ids.data[i] as u16;
+        if b && t > 0 {
+            *votes.entry(t).or_insert(0) += 1;
+        }
+    }
+    let obj = votes.iter().max_by_key(|(_, v)| **v).map(|(k, _)| *k);
+    let truth = obj.and_then(|o| {
+        gt["instances"]
+            .as_array()?
+            .iter()
+            .find(|x| x["id"].as_u64() == Some(o as u64))
+            .cloned()
+    });
+    let pm = pipe.models.iter().find(|m| &m.name == model);
+    let (Some(t), Some(pm)) = (truth, pm) else {
+        return Ok(());
+    };
+    let rows: Option<[[f64; 4]; 4]> = serde_json::from_value(t["pose"].clone()).ok();
+    let same_model = t["model"].as_str() == Some(model.as_str());
+    let (Some(gp), true) = (rows.as_ref().and_then(iso), same_model) else {
+        return Ok(());
+    };
+    fe.object = obj;
+    let e = add_s(&pm.points, &pose, &gp);
+    fe.add_s = Some(e);
+    fe.pose_ok = e < 0.1 * pm.diameter;
+    fe.rotation_deg = Some((pose.rotation.inverse() * gp.rotation).angle().to_degrees());
+    fe.translation = Some((pose.translation.vector - gp.translation.vector).norm());
+    // The chosen grasp against the true scene, with the true target.
+    let g = &picked.grasp;
+    let scene = frame.finite_points();
+    let g32 = gp.cast::<f32>();
+    let posed: Vec<_> = pm.points.iter().map(|p| g32 * p).collect();
+    let tm = target_mask(&scene, &posed, pipe.cell.file.checks.target_distance)?;
+    let planner = Planner::new(&pipe.cell, &scene, &tm)?;
+    let tool: Option<Isometry3<f64>> = iso(&g.pose);
+    fe.pick_ok = tool.is_some_and(|t| planner.evaluate(&g.name, &t).feasible);
+    Ok(())
+}
+
+/// The report: COCO mask AP over the frames, paper 2's match figures, pose and pick rates, and
+/// each stage's mean, median and 95th percentile.
+fn summarize(
+    coco: &CocoDataset,
+    results: &[CocoAnnotation],
+    m: &Matched,
+    per_frame: Vec<FrameEval>,
+) -> Result<Report> {
+    let segm = |p: &metrics::Params| metrics::evaluate(coco, results, metrics::IouType::Segm, p);
+    let all = segm(&metrics::Params::default())?;
+    let lo = segm(&metrics::Params::with_thresholds(&metrics::linspace(
+        0.5, 0.7, 5,
+    )))?;
+    let hi = segm(&metrics::Params::with_thresholds(&metrics::linspace(
+        0.75, 0.9, 4,
+    )))?;
+    let precision = m.tp as f64 / (m.tp + m.fp).max(1) as f64;
+    let recall = m.tp as f64 / (m.tp + m.fn_).max(1) as f64;
     let f1 = if precision + recall > 0.0 {
         2.0 * precision * recall / (precision + recall)
     } else {
@@ -325,6 +369,7 @@ pub fn evaluate(
             (k, StageTiming { mean, median, p95 })
         })
         .collect();
+    let rate = |f: fn(&FrameEval) -> bool| per_frame.iter().filter(|x| f(x)).count();
     Ok(Report {
         frames: n,
         mask_ap: all.ap[0],
@@ -334,14 +379,14 @@ pub fn evaluate(
         precision,
         recall,
         f1,
-        mask_iou: if tp_all > 0 {
-            iou_sum / tp_all as f64
+        mask_iou: if m.tp > 0 {
+            m.iou_sum / m.tp as f64
         } else {
             0.0
         },
-        picked: per_frame.iter().filter(|f| f.picked).count(),
-        pose_success: per_frame.iter().filter(|f| f.pose_ok).count() as f64 / n.max(1) as f64,
-        pick_success: per_frame.iter().filter(|f| f.pick_ok).count() as f64 / n.max(1) as f64,
+        picked: rate(|f| f.picked),
+        pose_success: rate(|f| f.pose_ok) as f64 / n.max(1) as f64,
+        pick_success: rate(|f| f.pick_ok) as f64 / n.max(1) as f64,
         stages_ms,
         per_frame,
     })

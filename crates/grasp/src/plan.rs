@@ -303,10 +303,11 @@ impl<'a> Planner<'a> {
         }
     }
 
-    /// Evaluates one grasp whose tool frame (camera frame) is `tool`.
+    /// Evaluates one grasp whose tool frame (camera frame) is `tool`: every check (each failure a
+    /// [`Rejection`]), then the cost.
     pub fn evaluate(&self, name: &str, tool: &Isometry3<f64>) -> Candidate {
         let cell = self.cell;
-        let (checks, w) = (&cell.file.checks, &cell.file.weights);
+        let checks = &cell.file.checks;
         let mut reasons = Vec::new();
         let approach = tool.rotation * Vector3::z();
         let down = -cell.up.into_inner();
@@ -338,66 +339,117 @@ impl<'a> Planner<'a> {
                 max_points: checks.max_scene_points,
             });
         }
-        let mut width = None;
-        match cell.file.gripper {
+        let width = match cell.file.gripper {
             Gripper::ParallelJaw {
-                finger,
                 max_opening,
                 stroke,
                 depth,
+                finger,
                 ..
-            } => {
-                let o = max_opening / 2.0;
-                let region = tool_box(
-                    tool,
-                    [-o, o],
-                    [-finger[1] / 2.0, finger[1] / 2.0],
-                    [-depth, 0.0],
-                );
-                let x = tool.rotation * Vector3::x();
-                match self.index.target_extent_inside(&region, &p, &x) {
-                    None => reasons.push(Rejection::NothingBetweenJaws),
-                    Some((a, b)) => {
-                        let wdt = b - a;
-                        width = Some(wdt);
-                        if wdt > max_opening - checks.width_margin {
-                            reasons.push(Rejection::TooWide {
-                                width: wdt,
-                                max_opening,
-                                margin: checks.width_margin,
-                            });
-                        } else if wdt < max_opening - stroke {
-                            reasons.push(Rejection::TooNarrow {
-                                width: wdt,
-                                closed: max_opening - stroke,
-                            });
-                        }
-                    }
-                }
-            }
+            } => self.check_jaws(
+                tool,
+                &p,
+                [finger[1], max_opening, stroke, depth],
+                &mut reasons,
+            ),
             Gripper::Suction {
                 radius,
                 max_tilt_deg,
                 ..
             } => {
-                let under = tool_cylinder(tool, radius, [-radius, radius]);
-                let pts = self.index.target_points_inside(&under);
-                match surface_normal(&pts) {
-                    None => reasons.push(Rejection::NoSurface),
-                    Some(nrm) => {
-                        // The surface faces the gripper: its outward normal points against the approach.
-                        let out = if nrm.dot(&approach) > 0.0 { -nrm } else { nrm };
-                        let tilt = (-out).dot(&approach).clamp(-1.0, 1.0).acos().to_degrees();
-                        if tilt > max_tilt_deg {
-                            reasons.push(Rejection::Tilt {
-                                tilt_deg: tilt,
-                                max_deg: max_tilt_deg,
-                            });
-                        }
-                    }
-                }
+                self.check_cup(tool, &approach, radius, max_tilt_deg, &mut reasons);
+                None
             }
+        };
+        let (raw, terms) = self.cost(tool, &p, &in_base);
+        Candidate {
+            name: name.to_string(),
+            pose: *tool,
+            cost: terms.total(),
+            terms,
+            raw,
+            feasible: reasons.is_empty(),
+            reasons,
+            width,
         }
+    }
+
+    /// The parallel jaw's width check: the target's extent between the fingers along the
+    /// closing axis (returned), within the opening less the margin and at least the closed jaws'.
+    /// `jaw` is `[finger width, max_opening, stroke, depth]`.
+    fn check_jaws(
+        &self,
+        tool: &Isometry3<f64>,
+        p: &Point3<f64>,
+        [finger_width, max_opening, stroke, depth]: [f64; 4],
+        reasons: &mut Vec<Rejection>,
+    ) -> Option<f64> {
+        let checks = &self.cell.file.checks;
+        let o = max_opening / 2.0;
+        let region = tool_box(
+            tool,
+            [-o, o],
+            [-finger_width / 2.0, finger_width / 2.0],
+            [-depth, 0.0],
+        );
+        let x = tool.rotation * Vector3::x();
+        let Some((a, b)) = self.index.target_extent_inside(&region, p, &x) else {
+            reasons.push(Rejection::NothingBetweenJaws);
+            return None;
+        };
+        let wdt = b - a;
+        if wdt > max_opening - checks.width_margin {
+            reasons.push(Rejection::TooWide {
+                width: wdt,
+                max_opening,
+                margin: checks.width_margin,
+            });
+        } else if wdt < max_opening - stroke {
+            reasons.push(Rejection::TooNarrow {
+                width: wdt,
+                closed: max_opening - stroke,
+            });
+        }
+        Some(wdt)
+    }
+
+    /// The suction cup's tilt check: the surface under the cup (a plane fit of the target's
+    /// points) within `max_tilt_deg` of the approach.
+    fn check_cup(
+        &self,
+        tool: &Isometry3<f64>,
+        approach: &Vector3<f64>,
+        radius: f64,
+        max_tilt_deg: f64,
+        reasons: &mut Vec<Rejection>,
+    ) {
+        let under = tool_cylinder(tool, radius, [-radius, radius]);
+        let pts = self.index.target_points_inside(&under);
+        let Some(nrm) = surface_normal(&pts) else {
+            reasons.push(Rejection::NoSurface);
+            return;
+        };
+        // The surface faces the gripper: its outward normal points against the approach.
+        let out = if nrm.dot(approach) > 0.0 { -nrm } else { nrm };
+        let tilt = (-out).dot(approach).clamp(-1.0, 1.0).acos().to_degrees();
+        if tilt > max_tilt_deg {
+            reasons.push(Rejection::Tilt {
+                tilt_deg: tilt,
+                max_deg: max_tilt_deg,
+            });
+        }
+    }
+
+    /// The cost terms, unweighted and weighted, of the tool at `p` (`in_base`: the same point in
+    /// the base frame).
+    fn cost(
+        &self,
+        tool: &Isometry3<f64>,
+        p: &Point3<f64>,
+        in_base: &Point3<f64>,
+    ) -> (Terms, Terms) {
+        let cell = self.cell;
+        let (checks, w) = (&cell.file.checks, &cell.file.weights);
         // Cost. Clearance is exact to CLEARANCE_TOLERANCE (a cost term, not a check).
         let grasp = self.gripper_solids(tool, 0.0);
         let ct = checks.clearance_target;
@@ -431,16 +483,7 @@ impl<'a> Planner<'a> {
             yaw: w.yaw * raw.yaw,
             clearance: w.clearance * (ct - clearance).max(0.0),
         };
-        Candidate {
-            name: name.to_string(),
-            pose: *tool,
-            cost: terms.total(),
-            terms,
-            raw,
-            feasible: reasons.is_empty(),
-            reasons,
-            width,
-        }
+        (raw, terms)
     }
 
     /// Every grasp of `model` moved by `pose` (model to camera), evaluated and ranked.

@@ -255,6 +255,20 @@ impl Segmenter for DepthSegmenter {
 
     fn segment(&self, frame: &Frame<'_>) -> Result<Vec<Instance>> {
         let p = &self.params;
+        let cloud = self.checked_cloud(frame)?;
+        let (w, h) = (cloud.width, cloud.height);
+        let pts = cloud.xyz;
+        let keep = off_floor(pts, p);
+        let normals = pixel_normals(pts, w, h, p.normal_step);
+        let regions = grow_regions(pts, &keep, &normals, w, h, p);
+        Ok(nearest_first(regions, pts, w, h, p))
+    }
+}
+
+impl DepthSegmenter {
+    /// The frame's organized cloud, when it fits the image and the parameters are usable.
+    fn checked_cloud<'a>(&self, frame: &Frame<'a>) -> Result<Points<'a>> {
+        let p = &self.params;
         let Some(cloud) = frame.cloud else {
             return Err(Seg2dError::BadInput {
                 op: "depth segmenter",
@@ -280,126 +294,162 @@ impl Segmenter for DepthSegmenter {
                 msg: "max_jump, max_normal_deg and floor_distance must be finite and >= 0".into(),
             });
         }
-        let pts = cloud.xyz;
-        let mut keep: Vec<bool> = pts.iter().map(finite).collect();
-        if p.floor_distance > 0.0 {
-            let valid: Vec<usize> = (0..w * h).filter(|&i| keep[i]).collect();
-            if let Some((n, d)) = dominant_plane(pts, &valid, p.floor_distance, p.seed) {
-                let on: Vec<usize> = valid
-                    .iter()
-                    .copied()
-                    .filter(|&i| (dot(n, pts[i]) + d).abs() <= p.floor_distance)
-                    .collect();
-                if on.len() as f32 >= p.floor_min_fraction * valid.len() as f32 {
-                    for i in on {
-                        keep[i] = false;
-                    }
-                }
-            }
-        }
-        // Normals by central differences (one-sided at the edges), unit length or NaN.
-        let at = |x: usize, y: usize| pts[y * w + x];
-        // The stencil reaches `normal_step` pixels (range noise swamps 1-pixel differences at
-        // high resolution), falling back to 1 pixel where the wider one leaves the surface.
-        let st = p.normal_step.max(1);
-        let normal = |x: usize, y: usize| -> Option<[f32; 3]> {
-            for s in [st, 1] {
-                let (l, r) = (at(x.saturating_sub(s), y), at((x + s).min(w - 1), y));
-                let (u, d) = (at(x, y.saturating_sub(s)), at(x, (y + s).min(h - 1)));
-                if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
-                    continue;
-                }
-                let n = cross(sub(r, l), sub(d, u));
-                let len = dot(n, n).sqrt();
-                if len > 0.0 {
-                    return Some([n[0] / len, n[1] / len, n[2] / len]);
-                }
-            }
-            None
-        };
-        let normals: Vec<Option<[f32; 3]>> = (0..w * h).map(|i| normal(i % w, i / w)).collect();
-        let cos_max = p.max_normal_deg.to_radians().cos();
-        let joins = |a: usize, b: usize| -> bool {
-            if !(keep[a] && keep[b]) {
-                return false;
-            }
-            let (za, zb) = (pts[a][2], pts[b][2]);
-            if (za - zb).abs() > p.max_jump * za.abs().max(zb.abs()) {
-                return false;
-            }
-            match (normals[a], normals[b]) {
-                (Some(na), Some(nb)) => {
-                    if dot(na, nb) >= cos_max {
-                        return true;
-                    }
-                    // The normals point away from the camera; the edge is convex when the
-                    // outward normals (their negatives) diverge along the step from a to b.
-                    p.join_convex && dot(sub(pts[b], pts[a]), sub(na, nb)) > 0.0
-                }
-                _ => true,
-            }
-        };
-        // Union-find over 4-neighbours.
-        let mut parent: Vec<usize> = (0..w * h).collect();
-        fn find(parent: &mut [usize], mut i: usize) -> usize {
-            while parent[i] != i {
-                parent[i] = parent[parent[i]];
-                i = parent[i];
-            }
-            i
-        }
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                for j in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)]
-                    .into_iter()
-                    .flatten()
-                {
-                    if joins(i, j) {
-                        let (a, b) = (find(&mut parent, i), find(&mut parent, j));
-                        if a != b {
-                            parent[a.max(b)] = a.min(b);
-                        }
-                    }
-                }
-            }
-        }
-        let mut regions: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-        for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
-            let r = find(&mut parent, i);
-            regions.entry(r).or_default().push(i);
-        }
-        let mut out: Vec<(f32, Instance)> = regions
-            .into_values()
-            .filter(|px| {
-                px.len() >= p.min_pixels.max(1)
-                    && px.len() as f32 >= p.min_fraction * (w * h) as f32
-            })
-            .map(|px| {
-                let z = px.iter().map(|&i| pts[i][2]).sum::<f32>() / px.len() as f32;
-                let mut mask = Mask::empty(w, h);
-                for &i in &px {
-                    mask.bits[i] = true;
-                }
-                (
-                    z,
-                    Instance {
-                        bbox: mask.bbox(),
-                        mask,
-                        score: 1.0,
-                        class: 1,
-                    },
-                )
-            })
-            .collect();
-        // Nearest first (the pick candidates), ties by box position.
-        out.sort_by(|a, b| {
-            a.0.total_cmp(&b.0)
-                .then(a.1.bbox[1].total_cmp(&b.1.bbox[1]))
-                .then(a.1.bbox[0].total_cmp(&b.1.bbox[0]))
-        });
-        Ok(out.into_iter().map(|(_, i)| i).collect())
+        Ok(cloud)
     }
+}
+
+/// The valid points that are not on the floor: the dominant plane (seeded RANSAC) within
+/// `floor_distance`, when it holds at least `floor_min_fraction` of the valid points.
+fn off_floor(pts: &[[f32; 3]], p: &DepthParams) -> Vec<bool> {
+    let n_px = pts.len();
+    let mut keep: Vec<bool> = pts.iter().map(finite).collect();
+    if p.floor_distance > 0.0 {
+        let valid: Vec<usize> = (0..n_px).filter(|&i| keep[i]).collect();
+        if let Some((n, d)) = dominant_plane(pts, &valid, p.floor_distance, p.seed) {
+            let on: Vec<usize> = valid
+                .iter()
+                .copied()
+                .filter(|&i| (dot(n, pts[i]) + d).abs() <= p.floor_distance)
+                .collect();
+            if on.len() as f32 >= p.floor_min_fraction * valid.len() as f32 {
+                for i in on {
+                    keep[i] = false;
+                }
+            }
+        }
+    }
+    keep
+}
+
+/// Each pixel's unit normal by central differences (one-sided at the edges), `None` where the
+/// stencil leaves the surface.
+fn pixel_normals(pts: &[[f32; 3]], w: usize, h: usize, step: usize) -> Vec<Option<[f32; 3]>> {
+    // Normals by central differences (one-sided at the edges), unit length or NaN.
+    let at = |x: usize, y: usize| pts[y * w + x];
+    // The stencil reaches `normal_step` pixels (range noise swamps 1-pixel differences at
+    // high resolution), falling back to 1 pixel where the wider one leaves the surface.
+    let st = step.max(1);
+    let normal = |x: usize, y: usize| -> Option<[f32; 3]> {
+        for s in [st, 1] {
+            let (l, r) = (at(x.saturating_sub(s), y), at((x + s).min(w - 1), y));
+            let (u, d) = (at(x, y.saturating_sub(s)), at(x, (y + s).min(h - 1)));
+            if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
+                continue;
+            }
+            let n = cross(sub(r, l), sub(d, u));
+            let len = dot(n, n).sqrt();
+            if len > 0.0 {
+                return Some([n[0] / len, n[1] / len, n[2] / len]);
+            }
+        }
+        None
+    };
+    (0..w * h).map(|i| normal(i % w, i / w)).collect()
+}
+
+/// Regions of 4-connected kept pixels (union-find), neighbours joining across small relative
+/// depth steps and similar normals (or convex edges with `join_convex`); each region's pixels
+/// in row-major order, regions by their first pixel.
+fn grow_regions(
+    pts: &[[f32; 3]],
+    keep: &[bool],
+    normals: &[Option<[f32; 3]>],
+    w: usize,
+    h: usize,
+    p: &DepthParams,
+) -> Vec<Vec<usize>> {
+    let cos_max = p.max_normal_deg.to_radians().cos();
+    let joins = |a: usize, b: usize| -> bool {
+        if !(keep[a] && keep[b]) {
+            return false;
+        }
+        let (za, zb) = (pts[a][2], pts[b][2]);
+        if (za - zb).abs() > p.max_jump * za.abs().max(zb.abs()) {
+            return false;
+        }
+        match (normals[a], normals[b]) {
+            (Some(na), Some(nb)) => {
+                if dot(na, nb) >= cos_max {
+                    return true;
+                }
+                // The normals point away from the camera; the edge is convex when the
+                // outward normals (their negatives) diverge along the step from a to b.
+                p.join_convex && dot(sub(pts[b], pts[a]), sub(na, nb)) > 0.0
+            }
+            _ => true,
+        }
+    };
+    // Union-find over 4-neighbours.
+    let mut parent: Vec<usize> = (0..w * h).collect();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            for j in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)]
+                .into_iter()
+                .flatten()
+            {
+                if joins(i, j) {
+                    let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                    if a != b {
+                        parent[a.max(b)] = a.min(b);
+                    }
+                }
+            }
+        }
+    }
+    let mut regions: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+        let r = find(&mut parent, i);
+        regions.entry(r).or_default().push(i);
+    }
+    regions.into_values().collect()
+}
+
+/// The regions large enough to keep, as instances sorted nearest first (by mean depth; ties by
+/// box position).
+fn nearest_first(
+    regions: Vec<Vec<usize>>,
+    pts: &[[f32; 3]],
+    w: usize,
+    h: usize,
+    p: &DepthParams,
+) -> Vec<Instance> {
+    let mut out: Vec<(f32, Instance)> = regions
+        .into_iter()
+        .filter(|px| {
+            px.len() >= p.min_pixels.max(1) && px.len() as f32 >= p.min_fraction * (w * h) as f32
+        })
+        .map(|px| {
+            let z = px.iter().map(|&i| pts[i][2]).sum::<f32>() / px.len() as f32;
+            let mut mask = Mask::empty(w, h);
+            for &i in &px {
+                mask.bits[i] = true;
+            }
+            (
+                z,
+                Instance {
+                    bbox: mask.bbox(),
+                    mask,
+                    score: 1.0,
+                    class: 1,
+                },
+            )
+        })
+        .collect();
+    // Nearest first (the pick candidates), ties by box position.
+    out.sort_by(|a, b| {
+        a.0.total_cmp(&b.0)
+            .then(a.1.bbox[1].total_cmp(&b.1.bbox[1]))
+            .then(a.1.bbox[0].total_cmp(&b.1.bbox[0]))
+    });
+    out.into_iter().map(|(_, i)| i).collect()
 }
 
 /// The segmenter plugins by name, as a cell's `segmenter = "..."` and `--segmenter` spell them.

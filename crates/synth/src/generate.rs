@@ -400,100 +400,17 @@ pub fn spoof_sprite(model: &Arc<Model>, seed: u64) -> Result<Sprite> {
     })
 }
 
-/// Builds frame `frame` of a data set.
+/// Builds frame `frame` of a data set. Every random choice draws from one stream seeded by
+/// `(seed, frame)`, in a fixed order: surroundings, print-outs, the pile, materials, lights.
 pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     cfg.validate()?;
     let seed = key(&[cfg.seed, frame as u64]);
     let mut rng = Rng::new(seed);
     let camera = cfg.camera();
     let bin_pose = cfg.bin_pose();
-    let mut instances = Vec::new();
-    // The table, under the bin.
-    let table = Arc::new(Model::cuboid("table", [1.5, 1.5, 0.01])?);
     let novel = cfg.backdrop == Backdrop::Novel;
-    let (material, texture) = if novel {
-        (
-            Material::metal(rng.range(0.5, 0.9) as f32),
-            Texture::Checker {
-                size: rng.range(0.004, 0.012) as f32,
-                a: 1.0,
-                b: rng.range(0.05, 0.2) as f32,
-            },
-        )
-    } else {
-        (
-            Material::paper(rng.range(0.25, 0.85) as f32),
-            random_texture(&mut rng),
-        )
-    };
-    instances.push(Instance {
-        model: table,
-        pose: bin_pose * Isometry3::translation(0.0, 0.0, -(cfg.bin.wall as f64) - 0.01),
-        material,
-        texture,
-        role: Role::Table,
-    });
-    let bin = Arc::new(Model::from_mesh("bin", bin_mesh(&cfg.bin))?);
-    instances.push(Instance {
-        model: bin,
-        pose: bin_pose,
-        material: if novel {
-            Material::metal(rng.range(0.3, 0.8) as f32)
-        } else {
-            Material::plastic(rng.range(0.2, 0.7) as f32)
-        },
-        texture: if rng.unit() < 0.5 {
-            Texture::Plain
-        } else {
-            Texture::Noise {
-                amp: 0.3,
-                freq: rng.range(20.0, 60.0) as f32,
-                seed: rng.next_u64(),
-            }
-        },
-        role: Role::Bin,
-    });
-    // Spoofs: flat print-outs on the floor.
-    let n_spoofs = cfg.spoofs.unwrap_or(match cfg.preset {
-        Preset::TransparentSpoofs => 2,
-        _ => 0,
-    });
-    let mut obstacles = Vec::new();
-    let mut spoofs = Vec::new();
-    for _ in 0..n_spoofs {
-        let m = &cfg.models[rng.below(cfg.models.len())];
-        let sprite = Arc::new(spoof_sprite(m, rng.next_u64())?);
-        let [hx, hy] = sprite.half;
-        let half = [hx, hy, 0.0005];
-        let (lx, ly) = (cfg.bin.inner[0] / 2.0 - hx, cfg.bin.inner[1] / 2.0 - hy);
-        let x = if lx > 0.0 {
-            rng.range(-lx as f64, lx as f64)
-        } else {
-            0.0
-        };
-        let y = if ly > 0.0 {
-            rng.range(-ly as f64, ly as f64)
-        } else {
-            0.0
-        };
-        let yaw = rng.range(0.0, std::f64::consts::TAU);
-        let in_bin = Isometry3::from_parts(
-            Translation3::new(x, y, 0.0005 + 0.0011 * obstacles.len() as f64),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-        );
-        obstacles.push(Obstacle { half, pose: in_bin });
-        let paper = Arc::new(Model::cuboid("spoof", half)?);
-        let pose = bin_pose * in_bin;
-        spoofs.push((pose, m.name.clone()));
-        instances.push(Instance {
-            model: paper,
-            pose,
-            material: Material::paper(0.9),
-            texture: Texture::Image(sprite),
-            role: Role::Spoof,
-        });
-    }
-    // The pile.
+    let mut instances = surroundings(cfg, &mut rng, &bin_pose, novel)?;
+    let (obstacles, spoofs) = print_outs(cfg, &mut rng, &bin_pose, &mut instances)?;
     let which: Vec<usize> = (0..cfg.objects)
         .map(|_| rng.below(cfg.models.len()))
         .collect();
@@ -534,21 +451,7 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
             role: Role::Object(id),
         });
     }
-    let env = if novel {
-        Environment {
-            base: rng.range(0.02, 0.08) as f32,
-            panel: rng.range(3.0, 5.0) as f32,
-            period: rng.range(0.25, 0.4) as f32,
-            offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
-        }
-    } else {
-        Environment {
-            base: rng.range(0.15, 0.4) as f32,
-            panel: rng.range(1.0, 2.2) as f32,
-            period: rng.range(0.4, 0.9) as f32,
-            offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
-        }
-    };
+    let env = environment(&mut rng, novel);
     let light = Vector3::new(rng.range(0.1, 0.2), rng.range(-0.08, 0.08), 0.0);
     Ok(FrameScene {
         scene: Scene {
@@ -565,4 +468,128 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
         pile_steps: pile.steps,
         max_penetration: pile.max_penetration,
     })
+}
+
+/// The table under the bin and the bin, with their materials (shiny metal for the novel
+/// backdrop).
+fn surroundings(
+    cfg: &SynthConfig,
+    rng: &mut Rng,
+    bin_pose: &Isometry3<f64>,
+    novel: bool,
+) -> Result<Vec<Instance>> {
+    let mut instances = Vec::new();
+    let table = Arc::new(Model::cuboid("table", [1.5, 1.5, 0.01])?);
+    let (material, texture) = if novel {
+        (
+            Material::metal(rng.range(0.5, 0.9) as f32),
+            Texture::Checker {
+                size: rng.range(0.004, 0.012) as f32,
+                a: 1.0,
+                b: rng.range(0.05, 0.2) as f32,
+            },
+        )
+    } else {
+        (
+            Material::paper(rng.range(0.25, 0.85) as f32),
+            random_texture(rng),
+        )
+    };
+    instances.push(Instance {
+        model: table,
+        pose: bin_pose * Isometry3::translation(0.0, 0.0, -(cfg.bin.wall as f64) - 0.01),
+        material,
+        texture,
+        role: Role::Table,
+    });
+    let bin = Arc::new(Model::from_mesh("bin", bin_mesh(&cfg.bin))?);
+    instances.push(Instance {
+        model: bin,
+        pose: *bin_pose,
+        material: if novel {
+            Material::metal(rng.range(0.3, 0.8) as f32)
+        } else {
+            Material::plastic(rng.range(0.2, 0.7) as f32)
+        },
+        texture: if rng.unit() < 0.5 {
+            Texture::Plain
+        } else {
+            Texture::Noise {
+                amp: 0.3,
+                freq: rng.range(20.0, 60.0) as f32,
+                seed: rng.next_u64(),
+            }
+        },
+        role: Role::Bin,
+    });
+    Ok(instances)
+}
+
+/// The preset's flat print-outs on the bin floor (added to `instances`): their boxes, which the
+/// pile rests on, and their poses with the model each shows.
+fn print_outs(
+    cfg: &SynthConfig,
+    rng: &mut Rng,
+    bin_pose: &Isometry3<f64>,
+    instances: &mut Vec<Instance>,
+) -> Result<(Vec<Obstacle>, Vec<(Isometry3<f64>, String)>)> {
+    let n_spoofs = cfg.spoofs.unwrap_or(match cfg.preset {
+        Preset::TransparentSpoofs => 2,
+        _ => 0,
+    });
+    let mut obstacles = Vec::new();
+    let mut spoofs = Vec::new();
+    for _ in 0..n_spoofs {
+        let m = &cfg.models[rng.below(cfg.models.len())];
+        let sprite = Arc::new(spoof_sprite(m, rng.next_u64())?);
+        let [hx, hy] = sprite.half;
+        let half = [hx, hy, 0.0005];
+        let (lx, ly) = (cfg.bin.inner[0] / 2.0 - hx, cfg.bin.inner[1] / 2.0 - hy);
+        let x = if lx > 0.0 {
+            rng.range(-lx as f64, lx as f64)
+        } else {
+            0.0
+        };
+        let y = if ly > 0.0 {
+            rng.range(-ly as f64, ly as f64)
+        } else {
+            0.0
+        };
+        let yaw = rng.range(0.0, std::f64::consts::TAU);
+        let in_bin = Isometry3::from_parts(
+            Translation3::new(x, y, 0.0005 + 0.0011 * obstacles.len() as f64),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        obstacles.push(Obstacle { half, pose: in_bin });
+        let paper = Arc::new(Model::cuboid("spoof", half)?);
+        let pose = bin_pose * in_bin;
+        spoofs.push((pose, m.name.clone()));
+        instances.push(Instance {
+            model: paper,
+            pose,
+            material: Material::paper(0.9),
+            texture: Texture::Image(sprite),
+            role: Role::Spoof,
+        });
+    }
+    Ok((obstacles, spoofs))
+}
+
+/// The lights and ceiling panels the surfaces reflect (harsh for the novel backdrop).
+fn environment(rng: &mut Rng, novel: bool) -> Environment {
+    if novel {
+        Environment {
+            base: rng.range(0.02, 0.08) as f32,
+            panel: rng.range(3.0, 5.0) as f32,
+            period: rng.range(0.25, 0.4) as f32,
+            offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
+        }
+    } else {
+        Environment {
+            base: rng.range(0.15, 0.4) as f32,
+            panel: rng.range(1.0, 2.2) as f32,
+            period: rng.range(0.4, 0.9) as f32,
+            offset: [rng.range(0.0, 1.0) as f32, rng.range(0.0, 1.0) as f32],
+        }
+    }
 }

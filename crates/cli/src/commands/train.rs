@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::path::PathBuf;
 
+#[cfg(feature = "torch")]
+use crate::commands::net::plot_loss;
 use anyhow::Result;
 #[cfg(feature = "torch")]
 use anyhow::{Context, bail};
@@ -113,7 +115,7 @@ fn list(s: &str, what: &str) -> Result<Vec<i64>> {
 
 #[cfg(feature = "torch")]
 fn run(a: TrainArgs) -> Result<()> {
-    use binpick::seg2d::net::{Arch, MaskRcnn, NetConfig, train as tr, weights};
+    use binpick::seg2d::net::{Arch, train as tr, weights};
     use serde_json::json;
     use std::io::Write;
     if let Some(t) = a.threads {
@@ -134,36 +136,7 @@ fn run(a: TrainArgs) -> Result<()> {
         rotate_deg: a.rotate,
         ..Default::default()
     };
-    let (mut net, start, mut history) = if a.resume {
-        if !a.out.exists() {
-            bail!(
-                "--resume: {} does not exist yet (train without --resume first)",
-                a.out.display()
-            );
-        }
-        let (net, state) = weights::load_expecting(&a.out, arch)?;
-        let state = state.with_context(|| {
-            format!("{}: no training state (not a checkpoint)", a.out.display())
-        })?;
-        let step = state["step"]
-            .as_u64()
-            .context("checkpoint without `step`")? as usize;
-        cfg.seed = state["seed"].as_u64().unwrap_or(cfg.seed);
-        cfg.lr = state["lr"].as_f64().unwrap_or(cfg.lr);
-        if step >= cfg.steps {
-            bail!("--resume: the checkpoint reached step {step}; ask for more --steps than that");
-        }
-        let hist = read_log(&log_csv, step);
-        eprintln!("train: resuming at step {step} of {}", cfg.steps);
-        (net, step, hist)
-    } else {
-        binpick::seg2d::net::tch::manual_seed(a.seed as i64);
-        let mut c = NetConfig::slim(arch, set.categories.clone());
-        c.widths = list(&a.widths, "widths")?;
-        c.blocks = list(&a.blocks, "blocks")?;
-        c.fpn = a.fpn;
-        (MaskRcnn::new(c)?, 0, Vec::new())
-    };
+    let (mut net, start, mut history) = start_or_resume(&a, arch, &set, &mut cfg, &log_csv)?;
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
     }
@@ -234,27 +207,14 @@ fn run(a: TrainArgs) -> Result<()> {
         return Err(e).with_context(|| log_csv.display().to_string());
     }
     history.extend(logs.iter().map(|l| l.total));
-    crate::commands::net::plot_loss(&log_png, &history)?;
-    let last: Vec<f32> = history.iter().rev().take(100).copied().collect();
-    let first: Vec<f32> = history.iter().take(100).copied().collect();
-    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+    plot_loss(&log_png, &history)?;
     let v = json!({
         "arch": arch.name(), "weights": a.out.display().to_string(), "steps": cfg.steps,
         "images": set.samples.len(), "parameters": net.parameter_count(),
-        "loss_first100": mean(&first), "loss_last100": mean(&last),
         "train_s": t_train.elapsed().as_secs_f64(), "total_s": t0.elapsed().as_secs_f64(),
         "loss_csv": log_csv.display().to_string(), "loss_png": log_png.display().to_string(),
     });
-    if a.json {
-        println!("{v}");
-    } else {
-        eprintln!(
-            "train: loss {:.3} -> {:.3} (mean of the first and last 100 steps) -> {}",
-            mean(&first),
-            mean(&last),
-            a.out.display()
-        );
-    }
+    print_result(&a, v, &history);
     Ok(())
 }
 
@@ -272,4 +232,67 @@ fn read_log(path: &Path, upto: usize) -> Vec<f32> {
             (step <= upto).then_some(total)
         })
         .collect()
+}
+
+/// A new network (seeded, with the widths asked for) or, with `--resume`, the checkpoint in
+/// `--out` with its step, seed, learning rate and the loss history before it.
+#[cfg(feature = "torch")]
+fn start_or_resume(
+    a: &TrainArgs,
+    arch: binpick::seg2d::net::Arch,
+    set: &binpick::seg2d::net::train::TrainSet,
+    cfg: &mut binpick::seg2d::net::train::TrainConfig,
+    log_csv: &Path,
+) -> Result<(binpick::seg2d::net::MaskRcnn, usize, Vec<f32>)> {
+    use binpick::seg2d::net::{MaskRcnn, NetConfig, weights};
+    Ok(if a.resume {
+        if !a.out.exists() {
+            bail!(
+                "--resume: {} does not exist yet (train without --resume first)",
+                a.out.display()
+            );
+        }
+        let (net, state) = weights::load_expecting(&a.out, arch)?;
+        let state = state.with_context(|| {
+            format!("{}: no training state (not a checkpoint)", a.out.display())
+        })?;
+        let step = state["step"]
+            .as_u64()
+            .context("checkpoint without `step`")? as usize;
+        cfg.seed = state["seed"].as_u64().unwrap_or(cfg.seed);
+        cfg.lr = state["lr"].as_f64().unwrap_or(cfg.lr);
+        if step >= cfg.steps {
+            bail!("--resume: the checkpoint reached step {step}; ask for more --steps than that");
+        }
+        let hist = read_log(log_csv, step);
+        eprintln!("train: resuming at step {step} of {}", cfg.steps);
+        (net, step, hist)
+    } else {
+        binpick::seg2d::net::tch::manual_seed(a.seed as i64);
+        let mut c = NetConfig::slim(arch, set.categories.clone());
+        c.widths = list(&a.widths, "widths")?;
+        c.blocks = list(&a.blocks, "blocks")?;
+        c.fpn = a.fpn;
+        (MaskRcnn::new(c)?, 0, Vec::new())
+    })
+}
+
+/// The end of a run: the loss over the first and last 100 steps, as JSON or one line.
+#[cfg(feature = "torch")]
+fn print_result(a: &TrainArgs, mut v: serde_json::Value, history: &[f32]) {
+    let last: Vec<f32> = history.iter().rev().take(100).copied().collect();
+    let first: Vec<f32> = history.iter().take(100).copied().collect();
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+    v["loss_first100"] = serde_json::json!(mean(&first));
+    v["loss_last100"] = serde_json::json!(mean(&last));
+    if a.json {
+        println!("{v}");
+    } else {
+        eprintln!(
+            "train: loss {:.3} -> {:.3} (mean of the first and last 100 steps) -> {}",
+            mean(&first),
+            mean(&last),
+            a.out.display()
+        );
+    }
 }
