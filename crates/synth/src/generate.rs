@@ -525,6 +525,9 @@ fn surroundings(
     Ok(instances)
 }
 
+/// A print-out's pose and the name of the model printed on it.
+type Print = (Isometry3<f64>, String);
+
 /// The preset's flat print-outs on the bin floor (added to `instances`): their boxes, which the
 /// pile rests on, and their poses with the model each shows.
 fn print_outs(
@@ -532,7 +535,7 @@ fn print_outs(
     rng: &mut Rng,
     bin_pose: &Isometry3<f64>,
     instances: &mut Vec<Instance>,
-) -> Result<(Vec<Obstacle>, Vec<(Isometry3<f64>, String)>)> {
+) -> Result<(Vec<Obstacle>, Vec<Print>)> {
     let n_spoofs = cfg.spoofs.unwrap_or(match cfg.preset {
         Preset::TransparentSpoofs => 2,
         _ => 0,
