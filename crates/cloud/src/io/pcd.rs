@@ -88,6 +88,83 @@ pub fn read_pcd(path: impl AsRef<Path>) -> Result<(PointCloud, PcdHeader)> {
 /// Parses PCD bytes; `path` is used in error messages only.
 pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<(PointCloud, PcdHeader)> {
     let ferr = |line: Option<usize>, msg: String| CloudError::format(path, line, msg);
+    let HeaderLines {
+        fields,
+        sizes,
+        types,
+        counts,
+        width,
+        height,
+        npoints,
+        encoding,
+        data: pos,
+        lineno,
+    } = header_lines(bytes, path)?;
+    let fields = fields.ok_or_else(|| ferr(None, "header has no FIELDS line".into()))?;
+    let nf = fields.len();
+    let sizes = sizes.ok_or_else(|| ferr(None, "header has no SIZE line".into()))?;
+    let types = types.ok_or_else(|| ferr(None, "header has no TYPE line".into()))?;
+    let counts = counts.unwrap_or_else(|| vec![1; nf]);
+    if sizes.len() != nf || types.len() != nf || counts.len() != nf {
+        return Err(ferr(
+            None,
+            format!(
+                "FIELDS has {nf} entries but SIZE has {}, TYPE {}, COUNT {}",
+                sizes.len(),
+                types.len(),
+                counts.len()
+            ),
+        ));
+    }
+    let width = width.ok_or_else(|| ferr(None, "header has no WIDTH line".into()))?;
+    let height = height.unwrap_or(1);
+    let grid = width
+        .checked_mul(height)
+        .ok_or_else(|| ferr(None, format!("WIDTH {width} x HEIGHT {height} overflows")))?;
+    let npoints = npoints.unwrap_or(grid);
+    if npoints != grid {
+        return Err(ferr(
+            None,
+            format!("POINTS {npoints} does not equal WIDTH {width} x HEIGHT {height} = {grid}"),
+        ));
+    }
+    let (specs, point_size) = field_specs(&fields, &sizes, &types, &counts, path)?;
+    let header = PcdHeader {
+        fields: fields.clone(),
+        width,
+        height,
+        points: npoints,
+        encoding,
+    };
+    let body = &bytes[pos..];
+    let cloud = match encoding {
+        PcdEncoding::Ascii => read_ascii(body, &specs, npoints, lineno, path)?,
+        PcdEncoding::Binary => decode_binary(body, &specs, npoints, point_size, path)?,
+        PcdEncoding::BinaryCompressed => {
+            decode_compressed(body, &specs, npoints, point_size, path)?
+        }
+    };
+    Ok((cloud, header))
+}
+
+/// The header's values as its lines give them (none checked against another yet), where the
+/// data starts, and the line number there.
+struct HeaderLines {
+    fields: Option<Vec<String>>,
+    sizes: Option<Vec<usize>>,
+    types: Option<Vec<u8>>,
+    counts: Option<Vec<usize>>,
+    width: Option<usize>,
+    height: Option<usize>,
+    npoints: Option<usize>,
+    encoding: PcdEncoding,
+    data: usize,
+    lineno: usize,
+}
+
+/// Reads the header: text lines until and including `DATA`, each error naming its line.
+fn header_lines(bytes: &[u8], path: &Path) -> Result<HeaderLines> {
+    let ferr = |line: Option<usize>, msg: String| CloudError::format(path, line, msg);
     // Header: text lines until and including DATA.
     let mut pos = 0usize;
     let mut lineno = 0usize;
@@ -190,34 +267,31 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<(PointCloud, PcdHeader)> {
             }
         }
     }
-    let fields = fields.ok_or_else(|| ferr(None, "header has no FIELDS line".into()))?;
+    Ok(HeaderLines {
+        fields,
+        sizes,
+        types,
+        counts,
+        width,
+        height,
+        npoints,
+        encoding,
+        data: pos,
+        lineno,
+    })
+}
+
+/// Each field's layout in a point record (checked: scalar sizes, counts, roles), and the
+/// record's size.
+fn field_specs(
+    fields: &[String],
+    sizes: &[usize],
+    types: &[u8],
+    counts: &[usize],
+    path: &Path,
+) -> Result<(Vec<FieldSpec>, usize)> {
+    let ferr = |line: Option<usize>, msg: String| CloudError::format(path, line, msg);
     let nf = fields.len();
-    let sizes = sizes.ok_or_else(|| ferr(None, "header has no SIZE line".into()))?;
-    let types = types.ok_or_else(|| ferr(None, "header has no TYPE line".into()))?;
-    let counts = counts.unwrap_or_else(|| vec![1; nf]);
-    if sizes.len() != nf || types.len() != nf || counts.len() != nf {
-        return Err(ferr(
-            None,
-            format!(
-                "FIELDS has {nf} entries but SIZE has {}, TYPE {}, COUNT {}",
-                sizes.len(),
-                types.len(),
-                counts.len()
-            ),
-        ));
-    }
-    let width = width.ok_or_else(|| ferr(None, "header has no WIDTH line".into()))?;
-    let height = height.unwrap_or(1);
-    let grid = width
-        .checked_mul(height)
-        .ok_or_else(|| ferr(None, format!("WIDTH {width} x HEIGHT {height} overflows")))?;
-    let npoints = npoints.unwrap_or(grid);
-    if npoints != grid {
-        return Err(ferr(
-            None,
-            format!("POINTS {npoints} does not equal WIDTH {width} x HEIGHT {height} = {grid}"),
-        ));
-    }
     let mut specs = Vec::with_capacity(nf);
     let mut offset = 0usize;
     for i in 0..nf {
@@ -275,96 +349,103 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<(PointCloud, PcdHeader)> {
             return Err(ferr(None, format!("FIELDS has no `{n}`")));
         }
     }
-    let header = PcdHeader {
-        fields: fields.clone(),
-        width,
-        height,
-        points: npoints,
-        encoding,
+    Ok((specs, point_size))
+}
+
+/// `DATA binary`: point-major records.
+fn decode_binary(
+    body: &[u8],
+    specs: &[FieldSpec],
+    npoints: usize,
+    point_size: usize,
+    path: &Path,
+) -> Result<PointCloud> {
+    let ferr = |line: Option<usize>, msg: String| CloudError::format(path, line, msg);
+    let need = npoints
+        .checked_mul(point_size)
+        .ok_or_else(|| ferr(None, "data size overflows".into()))?;
+    if body.len() < need {
+        return Err(ferr(
+            None,
+            format!(
+                "binary data is truncated: {npoints} points x {point_size} bytes = {need} bytes expected, {} present",
+                body.len()
+            ),
+        ));
+    }
+    Ok(decode_records(&body[..need], specs, npoints, |s, i| {
+        i * point_size + s.offset
+    }))
+}
+
+/// `DATA binary_compressed`: two size words, then LZF of the field-major records.
+fn decode_compressed(
+    body: &[u8],
+    specs: &[FieldSpec],
+    npoints: usize,
+    point_size: usize,
+    path: &Path,
+) -> Result<PointCloud> {
+    let ferr = |line: Option<usize>, msg: String| CloudError::format(path, line, msg);
+    if body.len() < 8 {
+        return Err(ferr(
+            None,
+            "binary_compressed data is truncated before its two size words".into(),
+        ));
+    }
+    let csize = u32::from_le_bytes([body[0], body[1], body[2], body[3]]) as usize;
+    let usize_ = u32::from_le_bytes([body[4], body[5], body[6], body[7]]) as usize;
+    let need = npoints
+        .checked_mul(point_size)
+        .ok_or_else(|| ferr(None, "data size overflows".into()))?;
+    if usize_ != need {
+        return Err(ferr(
+            None,
+            format!(
+                "binary_compressed: uncompressed size {usize_} bytes does not match {npoints} points x {point_size} bytes = {need}"
+            ),
+        ));
+    }
+    // LZF expands at most ~132x (a 3-byte back-reference covers 264 bytes): a larger
+    // declared size is a lying header, refused before allocating for it.
+    if need > csize.saturating_mul(140).saturating_add(64) {
+        return Err(ferr(
+            None,
+            format!(
+                "binary_compressed: {csize} compressed bytes cannot expand to the {need} bytes the header declares"
+            ),
+        ));
+    }
+    if body.len() - 8 < csize {
+        return Err(ferr(
+            None,
+            format!(
+                "binary_compressed data is truncated: {csize} compressed bytes declared, {} present",
+                body.len() - 8
+            ),
+        ));
+    }
+    let raw = if npoints == 0 {
+        Vec::new()
+    } else {
+        super::lzf::decompress(&body[8..8 + csize], need)
+            .map_err(|m| ferr(None, format!("binary_compressed: {m}")))?
     };
-    let body = &bytes[pos..];
-    let cloud = match encoding {
-        PcdEncoding::Ascii => read_ascii(body, &specs, npoints, lineno, path)?,
-        PcdEncoding::Binary => {
-            let need = npoints
-                .checked_mul(point_size)
-                .ok_or_else(|| ferr(None, "data size overflows".into()))?;
-            if body.len() < need {
-                return Err(ferr(
-                    None,
-                    format!(
-                        "binary data is truncated: {npoints} points x {point_size} bytes = {need} bytes expected, {} present",
-                        body.len()
-                    ),
-                ));
-            }
-            decode_records(&body[..need], &specs, npoints, |s, i| {
-                i * point_size + s.offset
-            })
-        }
-        PcdEncoding::BinaryCompressed => {
-            if body.len() < 8 {
-                return Err(ferr(
-                    None,
-                    "binary_compressed data is truncated before its two size words".into(),
-                ));
-            }
-            let csize = u32::from_le_bytes([body[0], body[1], body[2], body[3]]) as usize;
-            let usize_ = u32::from_le_bytes([body[4], body[5], body[6], body[7]]) as usize;
-            let need = npoints
-                .checked_mul(point_size)
-                .ok_or_else(|| ferr(None, "data size overflows".into()))?;
-            if usize_ != need {
-                return Err(ferr(
-                    None,
-                    format!(
-                        "binary_compressed: uncompressed size {usize_} bytes does not match {npoints} points x {point_size} bytes = {need}"
-                    ),
-                ));
-            }
-            // LZF expands at most ~132x (a 3-byte back-reference covers 264 bytes): a larger
-            // declared size is a lying header, refused before allocating for it.
-            if need > csize.saturating_mul(140).saturating_add(64) {
-                return Err(ferr(
-                    None,
-                    format!(
-                        "binary_compressed: {csize} compressed bytes cannot expand to the {need} bytes the header declares"
-                    ),
-                ));
-            }
-            if body.len() - 8 < csize {
-                return Err(ferr(
-                    None,
-                    format!(
-                        "binary_compressed data is truncated: {csize} compressed bytes declared, {} present",
-                        body.len() - 8
-                    ),
-                ));
-            }
-            let raw = if npoints == 0 {
-                Vec::new()
-            } else {
-                super::lzf::decompress(&body[8..8 + csize], need)
-                    .map_err(|m| ferr(None, format!("binary_compressed: {m}")))?
-            };
-            // Field-major layout: each field's values for all points, one after another.
-            let mut starts = Vec::with_capacity(specs.len());
-            let mut acc = 0usize;
-            for s in &specs {
-                starts.push(acc);
-                acc += s.size * s.count * npoints;
-            }
-            let specs2: Vec<FieldSpec> = specs
-                .iter()
-                .zip(&starts)
-                .map(|(s, &st)| FieldSpec { offset: st, ..*s })
-                .collect();
-            decode_records(&raw, &specs2, npoints, |s, i| {
-                s.offset + i * s.size * s.count
-            })
-        }
-    };
-    Ok((cloud, header))
+    // Field-major layout: each field's values for all points, one after another.
+    let mut starts = Vec::with_capacity(specs.len());
+    let mut acc = 0usize;
+    for s in specs {
+        starts.push(acc);
+        acc += s.size * s.count * npoints;
+    }
+    let specs2: Vec<FieldSpec> = specs
+        .iter()
+        .zip(&starts)
+        .map(|(s, &st)| FieldSpec { offset: st, ..*s })
+        .collect();
+    Ok(decode_records(&raw, &specs2, npoints, |s, i| {
+        s.offset + i * s.size * s.count
+    }))
 }
 
 fn scalar(bytes: &[u8], kind: u8, size: usize) -> f64 {
