@@ -117,6 +117,8 @@ struct EvalImg {
     gt_ignored: Vec<bool>,
 }
 
+// Long on purpose: pycocotools' `evaluateImg`, step for step (matching per threshold, crowd
+// and area ignores), so the two read side by side; `accumulate` is its own function.
 /// Evaluates `results` (as loaded by [`crate::coco::load_results`]) against `gt`.
 pub fn evaluate(
     gt: &CocoDataset,
@@ -253,8 +255,15 @@ pub fn evaluate(
         }
         evals.push(per_area);
     }
+    Ok(accumulate(&evals, p, cats.len()))
+}
+
+/// pycocotools' `accumulate` and `summarize`: precision at each recall point and recall, per
+/// threshold, category, area range and detection cap, then the 12 summary numbers.
+fn accumulate(evals: &[Vec<Vec<Option<EvalImg>>>], p: &Params, k_n: usize) -> Summary {
+    let t_n = p.thresholds.len();
     // accumulate: precision[t][r][k][a][m], recall[t][k][a][m]
-    let (r_n, k_n, a_n, m_n) = (p.recall_points.len(), cats.len(), 4, 3);
+    let (r_n, a_n, m_n) = (p.recall_points.len(), 4, 3);
     let mut precision = vec![-1.0f64; t_n * r_n * k_n * a_n * m_n];
     let mut recall = vec![-1.0f64; t_n * k_n * a_n * m_n];
     let pidx = |t: usize, r: usize, k: usize, a: usize, m: usize| {
@@ -349,7 +358,7 @@ pub fn evaluate(
         mean(v)
     };
     let at = |x: f64| thr(x).map_or(-1.0, |t| ap(Some(t), 0, 2));
-    Ok(Summary {
+    Summary {
         ap: [
             ap(None, 0, 2),
             at(0.5),
@@ -359,7 +368,7 @@ pub fn evaluate(
             ap(None, 3, 2),
         ],
         ar: [ar(0, 0), ar(0, 1), ar(0, 2), ar(1, 2), ar(2, 2), ar(3, 2)],
-    })
+    }
 }
 
 /// Detections matched one-to-one to ground truth at an IoU threshold (paper 2's precision,

@@ -91,6 +91,8 @@ impl Aabb {
 impl Bvh {
     /// Builds the tree over triangles given by their corners. Degenerate triangles are kept (a ray
     /// never hits them).
+    // Long on purpose: binned SAH over an explicit stack of ranges; the bins, the centroid
+    // bounds and the node array are one state that every split step updates.
     pub fn build(corners: &[[Vector3<f32>; 3]]) -> Bvh {
         let n = corners.len();
         let boxes: Vec<Aabb> = corners

@@ -91,6 +91,8 @@ fn from_pose(p: &Pose) -> Isometry3<f64> {
 
 /// Drops `which.len()` objects (`which[k]` indexes `models`) into the bin. Starting poses are
 /// random (seeded) on a grid of cells one diameter wide above the rim, layer by layer.
+// Long on purpose: one rapier world is built, stepped and read back here, and its bodies,
+// colliders and handles are shared by every phase; split, each part would take them all.
 pub fn drop_pile(
     models: &[&Model],
     which: &[usize],

@@ -38,6 +38,8 @@ const INDEX_LIMIT: f32 = 4.611_686e18; // 2^62
 const CHUNK: usize = 1 << 15;
 
 /// Down-samples `cloud`; see the module doc.
+// Long on purpose: the hot path (bounds, keys, radix sort, centroids in PCL's order) kept in
+// one place so that its chunked parallel passes share their buffers without indirection.
 pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> {
     let leaf = params.leaf;
     if !(leaf.is_finite() && leaf > 0.0) {

@@ -122,6 +122,8 @@ pub fn compute_fpfh_at(
     fpfh(cloud, Some(keypoints), params)
 }
 
+// Long on purpose: PCL's two passes (SPFH of every needed point, then the weighted sum over
+// neighbours) share one kd-tree and one neighbour cache; each pass reads best next to the other.
 fn fpfh(cloud: &PointCloud, keypoints: Option<&[usize]>, params: &FpfhParams) -> Result<Vec<Fpfh>> {
     if !(params.radius.is_finite() && params.radius > 0.0) {
         return Err(PoseError::InvalidParameter {

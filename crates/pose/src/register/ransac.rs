@@ -192,6 +192,9 @@ fn splitmix(seed: u64, i: u64) -> u64 {
 /// The transform that best aligns `source` to `target` by RANSAC over `corr` (source index,
 /// target index). Fewer than 3 correspondences is an error; no acceptable sample gives the
 /// identity with 0 inliers (a failed result, never a silent pose).
+// Long on purpose: Open3D's RANSAC loop (sample, edge-length and distance checks, score,
+// early exit) and the re-fit of the best hypotheses, in one parallel pass whose per-iteration
+// state (seeds, the shared best) would otherwise be threaded through several functions.
 pub fn ransac(
     source: &PointCloud,
     target: &PointCloud,
