@@ -1,14 +1,17 @@
 //! Weights as safetensors, with the network's [`NetConfig`] (and, for checkpoints, the training
 //! state) in the header's `__metadata__`, so that a file alone says which network it is.
 //!
-//! Layout (the safetensors format): 8 bytes little-endian header length, the JSON header
-//! (`{"__metadata__": {...}, name: {"dtype": "F32", "shape": [...], "data_offsets": [a, b]}}`),
-//! then the tensors' bytes. `dtype` is `F32`, or `F16` for files written with
-//! [`Precision::F16`] (half the size; read back as F32).
+//! Layout (the safetensors format; read through the `safetensors` crate that tch brings in,
+//! which checks the header and every tensor's offsets; written here, so that the same weights
+//! give the same bytes): 8 bytes little-endian header length, the JSON header (`{"__metadata__": {...},
+//! name: {"dtype": "F32", "shape": [...], "data_offsets": [a, b]}}`), then the tensors' bytes.
+//! `dtype` is `F32`, or `F16` for files written with [`Precision::F16`] (half the size; read
+//! back as F32).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use safetensors::tensor::{Dtype, SafeTensorError, SafeTensors};
 use serde_json::{Value, json};
 use tch::Tensor;
 
@@ -45,12 +48,6 @@ impl Precision {
             Precision::F16 => "F16",
         }
     }
-    fn bytes(self) -> usize {
-        match self {
-            Precision::F32 => 4,
-            Precision::F16 => 2,
-        }
-    }
 }
 
 /// Writes the network in F32, with `train` (any JSON, e.g. the step reached) as training state.
@@ -67,6 +64,8 @@ pub fn save_as(
 ) -> Result<()> {
     let path = path.as_ref();
     let vars: BTreeMap<String, Tensor> = net.var_store().variables().into_iter().collect();
+    // Written here rather than by `safetensors::serialize`, whose `__metadata__` is a HashMap
+    // serialised in a different order each run: the same weights must give the same bytes.
     let mut header = serde_json::Map::new();
     let mut meta = serde_json::Map::new();
     meta.insert("format".into(), json!(FORMAT));
@@ -142,59 +141,45 @@ pub fn read_header(path: impl AsRef<Path>) -> Result<(NetConfig, Option<Value>)>
         path: path.display().to_string(),
         source,
     })?;
-    let (cfg, train, _, _) = parse(path, &bytes)?;
+    let (cfg, train, _) = parse(path, &bytes)?;
     Ok((cfg, train))
 }
 
-type Parsed<'a> = (
-    NetConfig,
-    Option<Value>,
-    serde_json::Map<String, Value>,
-    &'a [u8],
-);
+/// What the safetensors crate's refusal means for a person.
+fn describe(e: &SafeTensorError) -> String {
+    match e {
+        SafeTensorError::HeaderTooSmall => "too short for a safetensors file (truncated?)".into(),
+        SafeTensorError::HeaderTooLarge | SafeTensorError::InvalidHeaderLength => {
+            "the header length runs past the file (truncated, or not safetensors)".into()
+        }
+        SafeTensorError::InvalidHeader
+        | SafeTensorError::InvalidHeaderStart
+        | SafeTensorError::InvalidHeaderDeserialization => {
+            "the header is not safetensors JSON: not a safetensors file".into()
+        }
+        SafeTensorError::MetadataIncompleteBuffer
+        | SafeTensorError::InvalidOffset(_)
+        | SafeTensorError::TensorInvalidInfo
+        | SafeTensorError::ValidationOverflow => {
+            format!("the tensors' data does not fit the header ({e:?}; truncated?)")
+        }
+        other => format!("not a readable safetensors file ({other:?})"),
+    }
+}
 
-fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<Parsed<'a>> {
-    if bytes.len() < 8 {
-        return Err(fmt_err(
-            path,
-            "too short for a safetensors file (truncated?)",
-        ));
-    }
-    let mut n = [0u8; 8];
-    n.copy_from_slice(&bytes[..8]);
-    let n = u64::from_le_bytes(n);
-    if n > (bytes.len() - 8) as u64 || n > 100 << 20 {
-        return Err(fmt_err(
-            path,
-            format!(
-                "header length {n} runs past the file's {} bytes (truncated, or not safetensors)",
-                bytes.len()
-            ),
-        ));
-    }
-    let n = n as usize;
-    let header: Value = serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| {
-        fmt_err(
-            path,
-            format!("header is not JSON ({e}): not a safetensors file"),
-        )
-    })?;
-    let Value::Object(mut header) = header else {
-        return Err(fmt_err(path, "header is not a JSON object"));
-    };
-    let meta = header.remove("__metadata__");
-    let format = meta
-        .as_ref()
-        .and_then(|m| m.get("format"))
-        .and_then(Value::as_str);
-    if format != Some(FORMAT) {
+/// The file's safetensors view, and the network configuration and training state of its
+/// `__metadata__` (every value a string, as safetensors requires).
+fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<(NetConfig, Option<Value>, SafeTensors<'a>)> {
+    let st = SafeTensors::deserialize(bytes).map_err(|e| fmt_err(path, describe(&e)))?;
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| fmt_err(path, describe(&e)))?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    if meta.get("format").map(String::as_str) != Some(FORMAT) {
         return Err(fmt_err(
             path,
             "a safetensors file without binpick's network metadata (not written by `binpick train`); its architecture is unknown",
         ));
     }
-    let meta = meta.unwrap_or(Value::Null);
-    let version = meta.get("version").and_then(Value::as_str).unwrap_or("?");
+    let version = meta.get("version").map_or("?", String::as_str);
     if version != VERSION {
         return Err(fmt_err(
             path,
@@ -203,7 +188,6 @@ fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<Parsed<'a>> {
     }
     let cfg: NetConfig = meta
         .get("config")
-        .and_then(Value::as_str)
         .ok_or_else(|| fmt_err(path, "metadata has no `config`"))
         .and_then(|s| {
             serde_json::from_str(s).map_err(|e| fmt_err(path, format!("metadata `config`: {e}")))
@@ -212,12 +196,11 @@ fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<Parsed<'a>> {
         .map_err(|e| fmt_err(path, format!("metadata `config`: {e}")))?;
     let train = meta
         .get("train")
-        .and_then(Value::as_str)
         .map(|s| {
             serde_json::from_str(s).map_err(|e| fmt_err(path, format!("metadata `train`: {e}")))
         })
         .transpose()?;
-    Ok((cfg, train, header, &bytes[8 + n..]))
+    Ok((cfg, train, st))
 }
 
 /// Loads a weights file: builds the network its metadata describes and fills it. Every tensor
@@ -234,7 +217,7 @@ pub fn load_with_precision(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<V
         path: path.display().to_string(),
         source,
     })?;
-    let (cfg, train, mut header, data) = parse(path, &bytes)?;
+    let (cfg, train, st) = parse(path, &bytes)?;
     let net = MaskRcnn::new(cfg)?;
     let arch = net.config().arch.name();
     let vars = net.var_store().variables();
@@ -243,59 +226,32 @@ pub fn load_with_precision(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<V
     let mut stored = Precision::F32;
     tch::no_grad(|| -> Result<()> {
         for name in names {
-            let entry = header.remove(name.as_str()).ok_or_else(|| {
+            let view = st.tensor(name).map_err(|_| {
                 fmt_err(path, format!("tensor `{name}` of the {arch} network is missing: the file does not fit its own architecture"))
             })?;
             let mut t = vars[name].shallow_clone();
             let want = t.size();
-            let shape: Vec<i64> = entry
-                .get("shape")
-                .and_then(Value::as_array)
-                .map(|a| a.iter().filter_map(Value::as_i64).collect())
-                .unwrap_or_default();
+            let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
             if shape != want {
                 return Err(fmt_err(
                     path,
                     format!("tensor `{name}` is {shape:?}; the {arch} network needs {want:?}"),
                 ));
             }
-            let precision = match entry.get("dtype").and_then(Value::as_str) {
-                Some("F32") => Precision::F32,
-                Some("F16") => Precision::F16,
+            let precision = match view.dtype() {
+                Dtype::F32 => Precision::F32,
+                Dtype::F16 => Precision::F16,
                 other => {
                     return Err(fmt_err(
                         path,
-                        format!(
-                            "tensor `{name}` is {}; binpick reads F32 or F16",
-                            other.unwrap_or("of no dtype")
-                        ),
+                        format!("tensor `{name}` is {other:?}; binpick reads F32 or F16"),
                     ));
                 }
             };
             if precision == Precision::F16 {
                 stored = Precision::F16;
             }
-            let off: Vec<u64> = entry
-                .get("data_offsets")
-                .and_then(Value::as_array)
-                .map(|a| a.iter().filter_map(Value::as_u64).collect())
-                .unwrap_or_default();
-            let count: usize = want.iter().product::<i64>() as usize;
-            if off.len() != 2
-                || off[1] < off[0]
-                || off[1] > data.len() as u64
-                || (off[1] - off[0]) as usize != precision.bytes() * count
-            {
-                return Err(fmt_err(
-                    path,
-                    format!(
-                        "tensor `{name}`: data offsets {off:?} do not fit {count} {} values in {} bytes (truncated?)",
-                        precision.name(),
-                        data.len()
-                    ),
-                ));
-            }
-            let raw = &data[off[0] as usize..off[1] as usize];
+            let raw = view.data();
             let v: Vec<f32> = match precision {
                 Precision::F32 => raw
                     .chunks_exact(4)
@@ -323,7 +279,13 @@ pub fn load_with_precision(path: impl AsRef<Path>) -> Result<(MaskRcnn, Option<V
         }
         Ok(())
     })?;
-    if let Some(extra) = header.keys().next() {
+    let mut extra: Vec<&String> = st
+        .names()
+        .into_iter()
+        .filter(|n| !vars.contains_key(*n))
+        .collect();
+    extra.sort();
+    if let Some(extra) = extra.first() {
         return Err(fmt_err(
             path,
             format!(
