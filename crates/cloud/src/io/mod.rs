@@ -1,6 +1,7 @@
 //! Reading and writing clouds and meshes. Files are chosen by extension: `.pcd`, `.ply` for
-//! clouds; `.obj`, `.ply`, `.stl` for meshes. Naming: one file per format (`pcd.rs`, `ply.rs`,
-//! `mesh.rs` for all mesh formats, `lzf.rs` for PCD's compression).
+//! clouds; `.obj`, `.ply`, `.stl` for meshes. Naming: one module per format (`pcd/`, split into
+//! header, records and writing; `ply.rs`; `mesh.rs` for all mesh formats; `lzf.rs` for PCD's
+//! compression).
 
 mod lzf;
 pub mod mesh;
