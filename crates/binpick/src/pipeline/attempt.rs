@@ -271,27 +271,12 @@ impl Pipeline {
                 ]
             });
             for (model, voxel, seed) in tries {
-                let params = RegisterParams {
-                    voxel,
-                    seed,
-                    icp: IcpMethod::PointToPlane,
-                    ..Default::default()
-                };
-                match register_model(model, crop, &params, None) {
-                    Ok(reg) => {
-                        let violation =
-                            self.violation(frame, k, &reg.transform, (2.0 * voxel).max(0.003));
-                        let ok = reg.icp.fitness >= s.min_fitness && violation <= s.max_violation;
-                        let score = reg.icp.fitness - violation;
-                        keep(
-                            Posed {
-                                model: k,
-                                reg,
-                                score,
-                                violation,
-                            },
-                            &mut best,
-                        );
+                let tol = (2.0 * voxel).max(0.003);
+                match self.register(frame, k, model, crop, voxel, seed, None, tol) {
+                    Ok(p) => {
+                        let ok =
+                            p.reg.icp.fitness >= s.min_fitness && p.violation <= s.max_violation;
+                        keep(p, &mut best);
                         if ok {
                             break;
                         }
@@ -312,30 +297,45 @@ impl Pipeline {
             .map(|b| (b.model, b.reg.transform));
         if let Some((k, pose)) = flip_from {
             let m = &self.models[k];
+            let (voxel, tol) = (0.6 * m.voxel, (1.2 * m.voxel).max(0.003));
             for flip in half_turns(crop) {
-                let params = RegisterParams {
-                    voxel: 0.6 * m.voxel,
-                    seed: s.seed,
-                    icp: IcpMethod::PointToPlane,
-                    ..Default::default()
-                };
-                if let Ok(reg) = register_model(&m.fine, crop, &params, Some(flip * pose)) {
-                    let violation =
-                        self.violation(frame, k, &reg.transform, (1.2 * m.voxel).max(0.003));
-                    let score = reg.icp.fitness - violation;
-                    keep(
-                        Posed {
-                            model: k,
-                            reg,
-                            score,
-                            violation,
-                        },
-                        &mut best,
-                    );
+                let init = Some(flip * pose);
+                if let Ok(p) = self.register(frame, k, &m.fine, crop, voxel, s.seed, init, tol) {
+                    keep(p, &mut best);
                 }
             }
         }
         best
+    }
+
+    /// One point-to-plane registration of model `k` (its `model` at `voxel`) to the crop, from
+    /// RANSAC or from `init`, scored by fitness less its free-space violation (tolerance `tol`).
+    #[allow(clippy::too_many_arguments)] // the pose stage's whole context, from one caller
+    fn register(
+        &self,
+        frame: &Frame,
+        k: usize,
+        model: &binpick_pose::Model,
+        crop: &PointCloud,
+        voxel: f32,
+        seed: u64,
+        init: Option<Isometry3<f64>>,
+        tol: f32,
+    ) -> std::result::Result<Posed, binpick_pose::PoseError> {
+        let params = RegisterParams {
+            voxel,
+            seed,
+            icp: IcpMethod::PointToPlane,
+            ..Default::default()
+        };
+        let reg = register_model(model, crop, &params, init)?;
+        let violation = self.violation(frame, k, &reg.transform, tol);
+        Ok(Posed {
+            model: k,
+            score: reg.icp.fitness - violation,
+            reg,
+            violation,
+        })
     }
 
     /// Model `k` posed by `pose` against the frame ([`free_space_violation`]); 0 without a
