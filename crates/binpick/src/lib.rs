@@ -7,11 +7,18 @@
 //! line is the `binpick-cli` crate, over this library.
 //!
 //! ```
-//! use binpick::cloud::{PointCloud, Point, filter::{passthrough, PassThrough}, Axis};
-//! let c = PointCloud::from_points(vec![Point::new(0.0, 0.0, 0.5), Point::new(0.0, 0.0, 2.0)]);
-//! let near = passthrough(&c, &PassThrough { axis: Axis::Z, min: 0.0, max: 1.0, negative: false })?;
-//! assert_eq!(near.len(), 1);
-//! # Ok::<(), binpick::cloud::CloudError>(())
+//! use binpick::cell::Cell;
+//! use binpick::pipeline::{Frame, Pipeline, Status};
+//!
+//! let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/synth/fandisk");
+//! // Once per cell: read the models' meshes and precompute their features.
+//! let pipeline = Pipeline::from_cell(&Cell::load(format!("{dir}/cell.toml"))?)?;
+//! // Per frame: segment, choose the closest instance, register, verify, plan grasps.
+//! let pick = pipeline.pick(&Frame::load(format!("{dir}/frames/000000"))?)?;
+//! assert_eq!(pick.status, Status::Picked);
+//! let chosen = pick.picked.as_ref().ok_or("nothing picked")?;
+//! assert!(chosen.fitness > 0.9 && chosen.grasp.feasible);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 pub mod cell;
