@@ -1,10 +1,11 @@
 //! # binpick
 //!
-//! The pipeline that turns what a bin-picking cell sees into the next pick: [`pipeline`] ties
-//! the stages together (segment, choose the closest instance, crop and filter, register and
-//! verify, plan grasps), [`eval`] scores it over a data set with ground truth. The stage crates
-//! are re-exported: [`cloud`], [`image`], [`pose`], [`grasp`], [`seg2d`], [`synth`]. The `binpick` command
-//! line is the `binpick-cli` crate, over this library.
+//! The pipeline that turns what a bin-picking cell sees into the next pick: [`cell`] reads the
+//! whole cell file, [`pipeline`] ties the stages together (segment, choose the closest instance,
+//! crop and filter, register and verify, plan grasps), [`eval`] scores it over a data set with
+//! ground truth. The stage crates are re-exported: [`cloud`], [`image`], [`pose`], [`grasp`],
+//! [`seg2d`], [`synth`]. The `binpick` command line is the `binpick-cli` crate, over this
+//! library.
 //!
 //! ```
 //! use binpick::cell::Cell;
