@@ -8,8 +8,7 @@ use binpick_cloud::io::mesh::{TriMesh, encode_stl_binary};
 use binpick_cloud::io::pcd::{PcdEncoding, write_pcd};
 use binpick_cloud::{Point, PointCloud};
 use binpick_grasp::cell::{
-    Bin, CameraIntrinsics, CellFile, Checks, Gripper, ModelEntry, PoseSpec, Robot, TaughtGrasp,
-    Weights,
+    Bin, CellFile, Checks, Gripper, ModelEntry, PoseSpec, Robot, TaughtGrasp, Weights,
 };
 use binpick_image::image::{Image, write_gray_png};
 use binpick_image::mask::Mask;
@@ -443,14 +442,7 @@ fn cell_file(cfg: &SynthConfig, models: BTreeMap<String, ModelEntry>) -> CellFil
         },
         weights: Weights::default(),
         models,
-        camera: Some(CameraIntrinsics {
-            fx: cam.fx,
-            fy: cam.fy,
-            cx: cam.cx,
-            cy: cam.cy,
-            width: cam.width,
-            height: cam.height,
-        }),
+        camera: Some(cam),
         pipeline: Default::default(),
     }
 }

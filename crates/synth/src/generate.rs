@@ -182,7 +182,7 @@ impl SynthConfig {
 
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
-        self.camera().validate()?;
+        crate::scene::check_camera(&self.camera())?;
         if self.objects > 200 {
             return Err(SynthError::param(
                 "objects",

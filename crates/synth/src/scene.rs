@@ -11,65 +11,23 @@ use crate::error::{Result, SynthError};
 use crate::model::Model;
 use crate::rng::fbm;
 
-/// A pinhole camera in OpenCV's frame (x right, y down, z forward; the camera at the origin).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Camera {
-    /// Focal length in pixels, x.
-    pub fx: f64,
-    /// Focal length in pixels, y.
-    pub fy: f64,
-    /// Principal point, x (pixels; pixel centres at integers + 0.5 from the image's corner).
-    pub cx: f64,
-    /// Principal point, y.
-    pub cy: f64,
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-}
+/// The rendering camera: a pinhole in OpenCV's frame (x right, y down, z forward; the camera at
+/// the origin), the same type the cell and the pipeline use.
+pub use binpick_cloud::camera::CameraIntrinsics as Camera;
 
-impl Camera {
-    /// Checks the intrinsics.
-    pub fn validate(&self) -> Result<()> {
-        let ok = [self.fx, self.fy, self.cx, self.cy]
-            .iter()
-            .all(|v| v.is_finite())
-            && self.fx > 0.0
-            && self.fy > 0.0;
-        if !ok {
-            return Err(SynthError::param(
-                "camera",
-                format!(
-                    "fx {} fy {} must be positive and all intrinsics finite",
-                    self.fx, self.fy
-                ),
-            ));
-        }
-        if self.width < 8 || self.height < 8 || self.width > 16384 || self.height > 16384 {
-            return Err(SynthError::param(
-                "camera",
-                format!(
-                    "{} x {} pixels; use 8..=16384 in each direction",
-                    self.width, self.height
-                ),
-            ));
-        }
-        Ok(())
+/// Checks a rendering camera: valid intrinsics, 8..=16384 pixels each way.
+pub fn check_camera(cam: &Camera) -> Result<()> {
+    cam.validate()?;
+    if cam.width < 8 || cam.height < 8 || cam.width > 16384 || cam.height > 16384 {
+        return Err(SynthError::param(
+            "camera",
+            format!(
+                "{} x {} pixels; use 8..=16384 in each direction",
+                cam.width, cam.height
+            ),
+        ));
     }
-
-    /// The (unnormalised, z = 1) direction through the centre of pixel `(x, y)`.
-    pub fn ray_dir(&self, x: usize, y: usize) -> Vector3<f64> {
-        Vector3::new(
-            (x as f64 + 0.5 - self.cx) / self.fx,
-            (y as f64 + 0.5 - self.cy) / self.fy,
-            1.0,
-        )
-    }
-
-    /// Pixel coordinates of a camera-frame point (`None` behind the camera).
-    pub fn project(&self, p: &Vector3<f64>) -> Option<(f64, f64)> {
-        (p.z > 1e-9).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
-    }
+    Ok(())
 }
 
 /// The kind of surface, recorded in the ground truth.
