@@ -80,32 +80,34 @@ impl Cell {
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
     use super::*;
     use crate::pipeline::RankBy;
     use binpick_seg2d::segment::SegmenterConfig;
+
+    type R = std::result::Result<(), Box<dyn std::error::Error>>;
 
     fn fixture(rel: &str) -> String {
         format!("{}/../../fixtures/{rel}", env!("CARGO_MANIFEST_DIR"))
     }
 
     #[test]
-    fn a_cell_with_its_pipeline_round_trips_through_toml() {
-        let mut cell = Cell::load(fixture("synth/fandisk/cell.toml")).unwrap();
+    fn a_cell_with_its_pipeline_round_trips_through_toml() -> R {
+        let mut cell = Cell::load(fixture("synth/fandisk/cell.toml"))?;
         cell.pipeline.rank_by = RankBy::Window;
         cell.pipeline.segmenter = SegmenterConfig::MaskRcnn {
             weights: "nets/parts.safetensors".into(),
         };
         cell.pipeline.max_attempts = 5;
-        let text = cell.to_toml().unwrap();
-        let back = Cell::from_toml(&text, &cell.grasp.path).unwrap();
+        let text = cell.to_toml()?;
+        let back = Cell::from_toml(&text, &cell.grasp.path)?;
         assert_eq!(back, cell, "{text}");
-        assert_eq!(back.to_toml().unwrap(), text);
+        assert_eq!(back.to_toml()?, text);
+        Ok(())
     }
 
     #[test]
-    fn pipeline_errors_name_the_file_and_the_line() {
-        let text = std::fs::read_to_string(fixture("synth/fandisk/cell.toml")).unwrap();
+    fn pipeline_errors_name_the_file_and_the_line() -> R {
+        let text = std::fs::read_to_string(fixture("synth/fandisk/cell.toml"))?;
         let bad = format!("{text}\n[pipeline]\nrank_by = \"median\"\n");
         let line = text.lines().count() + 3;
         let e = Cell::from_toml(&bad, "c.toml").unwrap_err().to_string();
@@ -117,8 +119,9 @@ mod tests {
         );
         // No [pipeline]: the defaults.
         assert_eq!(
-            Cell::from_toml(&text, "c.toml").unwrap().pipeline,
+            Cell::from_toml(&text, "c.toml")?.pipeline,
             PipelineSettings::default()
         );
+        Ok(())
     }
 }

@@ -106,7 +106,7 @@ mod tests {
                 }
             })
             .collect();
-        OrganizedCloud::new(40, 30, PointCloud::from_points(pts)).unwrap()
+        OrganizedCloud::new(40, 30, PointCloud::from_points(pts)).unwrap() // ok: the sizes agree
     }
 
     /// A 2 cm square of points in the model's z = 0 plane.

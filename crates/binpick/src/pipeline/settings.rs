@@ -239,15 +239,16 @@ impl From<PipelineSettings> for PipelineFile {
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
     use super::*;
+
+    type R = std::result::Result<(), Box<dyn std::error::Error>>;
 
     fn parse(text: &str) -> std::result::Result<PipelineSettings, String> {
         toml::from_str(text).map_err(|e| e.to_string())
     }
 
     #[test]
-    fn settings_round_trip_through_toml() {
+    fn settings_round_trip_through_toml() -> R {
         let mut s = PipelineSettings {
             segmenter: SegmenterConfig::MaskRcnn {
                 weights: "models/net.safetensors".into(),
@@ -256,27 +257,28 @@ mod tests {
             max_attempts: 5,
             ..Default::default()
         };
-        let text = toml::to_string(&s).unwrap();
+        let text = toml::to_string(&s)?;
         assert!(
             text.contains("segmenter = \"mask-rcnn\"") && text.contains("rank_by = \"window\""),
             "{text}"
         );
-        assert_eq!(parse(&text).unwrap(), s);
+        assert_eq!(parse(&text)?, s);
         s.segmenter = SegmenterConfig::Depth(DepthParams {
             min_pixels: 77,
             ..Default::default()
         });
-        let text = toml::to_string(&s).unwrap();
+        let text = toml::to_string(&s)?;
         assert!(
             text.contains("[depth]") && text.contains("min_pixels = 77"),
             "{text}"
         );
-        assert_eq!(parse(&text).unwrap(), s);
-        assert_eq!(parse("").unwrap(), PipelineSettings::default());
+        assert_eq!(parse(&text)?, s);
+        assert_eq!(parse("")?, PipelineSettings::default());
+        Ok(())
     }
 
     #[test]
-    fn bad_settings_say_what_is_wrong() {
+    fn bad_settings_say_what_is_wrong() -> R {
         for (text, want) in [
             ("segmenter = \"maskrcnn\"", "maskrcnn"),
             ("segmenter = \"mask-rcnn\"", "needs a weights file"),
@@ -288,24 +290,23 @@ mod tests {
             let e = parse(text).unwrap_err();
             assert!(e.contains(want), "{text}: {e}");
         }
+        Ok(())
     }
 
     #[test]
-    fn the_segmenter_flag_keeps_the_cells_weights_and_depth_parameters() {
-        let s = parse("segmenter = \"mask-rcnn\"\nweights = \"w.safetensors\"").unwrap();
-        let d = s
-            .clone()
-            .with_segmenter(SegmenterKind::Depth, None)
-            .unwrap();
+    fn the_segmenter_flag_keeps_the_cells_weights_and_depth_parameters() -> R {
+        let s = parse("segmenter = \"mask-rcnn\"\nweights = \"w.safetensors\"")?;
+        let d = s.clone().with_segmenter(SegmenterKind::Depth, None)?;
         assert_eq!(d.segmenter, SegmenterConfig::Depth(DepthParams::default()));
         let back = d.with_segmenter(SegmenterKind::MaskRcnn, None);
         assert!(back.is_err(), "depth has no weights to return to");
-        let m = s.with_segmenter(SegmenterKind::MaskRcnn, None).unwrap();
+        let m = s.with_segmenter(SegmenterKind::MaskRcnn, None)?;
         assert_eq!(
             m.segmenter,
             SegmenterConfig::MaskRcnn {
                 weights: "w.safetensors".into()
             }
         );
+        Ok(())
     }
 }
