@@ -146,10 +146,8 @@ pub fn timed<T>(f: impl FnOnce() -> cloud::Result<T>) -> Result<(T, f64)> {
     Ok((v, ms_since(t)))
 }
 
-/// Milliseconds since `t`.
-pub fn ms_since(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
+/// Milliseconds since `t` (the library's own definition, so `compute_ms` means one thing).
+pub use binpick::pose::timing::ms_since;
 
 /// `x,y,z` in metres (for `--viewpoint`).
 pub fn parse_point(s: &str) -> Result<Point3<f32>> {

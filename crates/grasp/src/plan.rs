@@ -121,22 +121,6 @@ pub enum Rejection {
     },
 }
 
-impl Rejection {
-    /// The check's name, as the line starts.
-    pub fn check(&self) -> &'static str {
-        match self {
-            Rejection::Approach { .. } => "approach",
-            Rejection::Workspace { .. } => "workspace",
-            Rejection::Bin { .. } => "bin",
-            Rejection::Scene { .. } => "scene",
-            Rejection::NothingBetweenJaws
-            | Rejection::TooWide { .. }
-            | Rejection::TooNarrow { .. } => "width",
-            Rejection::NoSurface | Rejection::Tilt { .. } => "tilt",
-        }
-    }
-}
-
 impl std::fmt::Display for Rejection {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
