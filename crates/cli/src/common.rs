@@ -5,10 +5,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use binpick::cloud::{
-    self, PointCloud,
-    io::{self, PcdEncoding, PlyEncoding},
-};
+use binpick::cloud::{self, PointCloud, io};
 use clap::{Args, ValueEnum};
 use nalgebra::Point3;
 use serde_json::json;
@@ -81,41 +78,13 @@ pub fn write(
     if path.as_os_str() == "-" {
         return Ok(());
     }
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
-    match (ext.as_str(), enc) {
-        ("pcd", Some(Encoding::BinaryBigEndian)) => {
-            bail!("{}: PCD has no big-endian encoding", path.display())
-        }
-        ("pcd", e) => io::write_pcd(
-            path,
-            c,
-            match e {
-                Some(Encoding::Ascii) => PcdEncoding::Ascii,
-                Some(Encoding::BinaryCompressed) => PcdEncoding::BinaryCompressed,
-                _ => PcdEncoding::Binary,
-            },
-            organized,
-        )?,
-        ("ply", Some(Encoding::BinaryCompressed)) => {
-            bail!("{}: PLY has no compressed encoding", path.display())
-        }
-        ("ply", e) => io::write_ply(
-            path,
-            c,
-            match e {
-                Some(Encoding::Ascii) => PlyEncoding::Ascii,
-                Some(Encoding::BinaryBigEndian) => PlyEncoding::BinaryBigEndian,
-                _ => PlyEncoding::BinaryLittleEndian,
-            },
-            organized,
-        )?,
-        _ => io::write_cloud(path, c, organized)?,
-    }
-    Ok(())
+    let encoding = match enc {
+        None | Some(Encoding::Binary) => io::Encoding::Binary,
+        Some(Encoding::Ascii) => io::Encoding::Ascii,
+        Some(Encoding::BinaryCompressed) => io::Encoding::BinaryCompressed,
+        Some(Encoding::BinaryBigEndian) => io::Encoding::BinaryBigEndian,
+    };
+    Ok(io::write_cloud_encoded(path, c, organized, encoding)?)
 }
 
 /// The cloud commands' report: `{"input_points", "output_points", "compute_ms", ...extra}` with

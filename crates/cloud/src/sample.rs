@@ -14,6 +14,36 @@ use crate::error::{CloudError, Result};
 use crate::io::TriMesh;
 use crate::kdtree::KdTree;
 
+/// A reference cloud from a file, as `binpick register` and `binpick model` read their
+/// `--model`: a mesh (OBJ, STL, or PLY with faces) scaled by `scale` and sampled uniformly to
+/// `points` points with face normals (seed 1); a cloud file (PCD, PLY without faces) read as
+/// is, unscaled.
+pub fn read_or_sample(path: &std::path::Path, scale: f32, points: usize) -> Result<PointCloud> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let opts = crate::io::MeshOptions { scale };
+    let mesh = match ext.as_str() {
+        "obj" | "stl" => Some(crate::io::read_mesh(path, &opts)?),
+        // A PLY may hold a mesh or a bare cloud.
+        "ply" => crate::io::read_mesh(path, &opts).ok(),
+        _ => None,
+    };
+    match &mesh {
+        Some(m) => sample_mesh(
+            m,
+            &MeshSampling {
+                points,
+                seed: 1,
+                ..Default::default()
+            },
+        ),
+        None => Ok(crate::io::read_cloud(path)?.cloud),
+    }
+}
+
 /// The most points one call samples.
 pub const MAX_SAMPLES: usize = 100_000_000;
 

@@ -162,6 +162,38 @@ pub enum KeypointMethod {
     Iss(IssParams),
 }
 
+impl std::str::FromStr for KeypointMethod {
+    type Err = PoseError;
+
+    /// `all`, `voxel:LEAF` or `iss:RADIUS` (metres; ISS with the salient and non-maximum radii
+    /// both `RADIUS`), as `binpick register --keypoints` and the Python `keypoints=` spell it.
+    fn from_str(s: &str) -> Result<KeypointMethod> {
+        let bad = |reason: &str| PoseError::InvalidParameter {
+            name: "keypoints",
+            value: s.to_string(),
+            reason: reason.to_string(),
+        };
+        let metres = |v: &str| -> Result<f32> {
+            v.trim()
+                .parse::<f32>()
+                .map_err(|_| bad("the number after the colon must be metres, e.g. voxel:0.005"))
+        };
+        match s.trim().split_once(':') {
+            None if s.trim() == "all" => Ok(KeypointMethod::All),
+            Some(("voxel", v)) => Ok(KeypointMethod::Voxel { leaf: metres(v)? }),
+            Some(("iss", v)) => {
+                let r = metres(v)?;
+                Ok(KeypointMethod::Iss(IssParams {
+                    salient_radius: r,
+                    non_max_radius: r,
+                    ..Default::default()
+                }))
+            }
+            _ => Err(bad("expected all, voxel:LEAF or iss:RADIUS")),
+        }
+    }
+}
+
 impl KeypointMethod {
     /// The keypoints of `cloud` (sorted indices); every index for [`KeypointMethod::All`].
     pub fn select(&self, cloud: &PointCloud) -> Result<Vec<usize>> {

@@ -22,6 +22,12 @@ pub enum IouType {
     Bbox,
 }
 
+/// The names of [`Summary::stats`]' twelve numbers, in pycocotools' order (`binpick eval-seg
+/// --json` keys).
+pub const STAT_NAMES: [&str; 12] = [
+    "AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm", "ARl",
+];
+
 /// Evaluation parameters (COCO's defaults).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Params {

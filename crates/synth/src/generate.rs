@@ -116,6 +116,82 @@ impl Backdrop {
     }
 }
 
+/// What `binpick synth` (and `binpick.synth` in Python) is asked for: mesh files and the
+/// options of the command, turned into a [`SynthConfig`] by [`SynthOptions::config`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthOptions {
+    /// Model meshes (OBJ, PLY, STL), one COCO category each, named by file stem.
+    pub meshes: Vec<std::path::PathBuf>,
+    /// Multiplies the meshes' coordinates (0.001 for millimetres).
+    pub mesh_scale: f32,
+    /// `parts`, `procedural` or `transparent-spoofs`; `None`: parts with meshes, procedural
+    /// without.
+    pub preset: Option<String>,
+    /// Objects dropped per frame.
+    pub objects: usize,
+    /// Print-out spoofs per frame (`None`: the preset's).
+    pub spoofs: Option<usize>,
+    /// `standard` or `novel`.
+    pub backdrop: String,
+    /// Seed of every random step.
+    pub seed: u64,
+    /// Image columns.
+    pub width: usize,
+    /// Image rows.
+    pub height: usize,
+    /// No image noise and no scanner noise, dropouts or outliers.
+    pub no_noise: bool,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        SynthOptions {
+            meshes: Vec::new(),
+            mesh_scale: 1.0,
+            preset: None,
+            objects: 8,
+            spoofs: None,
+            backdrop: "standard".into(),
+            seed: 1,
+            width: 640,
+            height: 480,
+            no_noise: false,
+        }
+    }
+}
+
+impl SynthOptions {
+    /// The preset these options name or imply.
+    pub fn preset(&self) -> Result<Preset> {
+        match &self.preset {
+            Some(p) => Preset::parse(p),
+            None if self.meshes.is_empty() => Ok(Preset::Procedural),
+            None => Ok(Preset::Parts),
+        }
+    }
+
+    /// Reads the meshes and builds the configuration.
+    pub fn config(&self) -> Result<SynthConfig> {
+        let models = self
+            .meshes
+            .iter()
+            .map(|m| Model::from_mesh_file(m, self.mesh_scale).map(Arc::new))
+            .collect::<Result<Vec<_>>>()?;
+        let mut cfg = SynthConfig::new(self.preset()?, models)?;
+        cfg.width = self.width;
+        cfg.height = self.height;
+        cfg.objects = self.objects;
+        cfg.seed = self.seed;
+        cfg.spoofs = self.spoofs;
+        cfg.backdrop = Backdrop::parse(&self.backdrop)?;
+        if self.no_noise {
+            cfg.render.image_noise = false;
+            cfg.render.scanner_noise = false;
+        }
+        Ok(cfg)
+    }
+}
+
 impl SynthConfig {
     /// Defaults for a preset and models: 640 x 480, 8 objects, a 40 x 30 x 20 cm bin.
     pub fn new(preset: Preset, models: Vec<Arc<Model>>) -> Result<SynthConfig> {

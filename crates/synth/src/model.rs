@@ -46,6 +46,33 @@ impl Model {
         Self::build(name, mesh, Collider::Hull, None)
     }
 
+    /// A model from a mesh file (OBJ, PLY, STL) scaled by `scale` (0.001 for millimetres),
+    /// named after the file's stem with every character other than ASCII letters, digits, `-`
+    /// and `_` replaced by `_` (the COCO category and the cell's model key).
+    pub fn from_mesh_file(path: &std::path::Path, scale: f32) -> Result<Model> {
+        let mesh = binpick_cloud::io::read_mesh(path, &binpick_cloud::io::MeshOptions { scale })?;
+        let name: String = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "model".into())
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        Self::from_mesh(&name, mesh).map_err(|e| match e {
+            SynthError::BadMesh { msg, .. } => SynthError::BadMesh {
+                name: path.display().to_string(),
+                msg,
+            },
+            e => e,
+        })
+    }
+
     /// A ball of radius `r` (metres), as a subdivided icosahedron rendered with exact normals.
     pub fn ball(name: &str, r: f32) -> Result<Model> {
         Self::build(name, icosphere(r, 3), Collider::Ball(r), Some(r))

@@ -42,6 +42,53 @@ pub fn load_polar(dir: &Path) -> Result<Option<Channels>> {
 }
 
 impl Frame {
+    /// A frame from its parts, checked: the image, the cloud and the polarizer channels must
+    /// all have the same width and height. `ids` is an `instances.png` for the `masks`
+    /// segmenter.
+    pub fn new(
+        intensity: Image,
+        cloud: OrganizedCloud,
+        ids: Option<PathBuf>,
+        polar: Option<Channels>,
+    ) -> Result<Frame> {
+        let bad = |msg: String| PipelineError::BadFrame { msg };
+        let (w, h) = (intensity.width, intensity.height);
+        if intensity.data.len() != w * h {
+            return Err(bad(format!(
+                "the intensity image says {w}x{h} but holds {} values",
+                intensity.data.len()
+            )));
+        }
+        if (cloud.width(), cloud.height()) != (w, h) {
+            return Err(bad(format!(
+                "the intensity image is {w}x{h} but the cloud is {}x{}",
+                cloud.width(),
+                cloud.height()
+            )));
+        }
+        if let Some(p) = &polar {
+            for (name, c) in [
+                ("i0", &p.i0),
+                ("i45", &p.i45),
+                ("i90", &p.i90),
+                ("i135", &p.i135),
+            ] {
+                if (c.width, c.height) != (w, h) || c.data.len() != w * h {
+                    return Err(bad(format!(
+                        "the {name} channel is {}x{} but the intensity image is {w}x{h}",
+                        c.width, c.height
+                    )));
+                }
+            }
+        }
+        Ok(Frame {
+            intensity,
+            cloud,
+            ids,
+            polar,
+        })
+    }
+
     /// Reads `intensity.png` and `cloud.pcd` from a frame folder (the layout `binpick synth`
     /// writes, [`FrameFiles`]), and `instances.png` and `i0.png .. i135.png` when it has them.
     pub fn load(dir: impl AsRef<Path>) -> Result<Frame> {
@@ -65,30 +112,11 @@ impl Frame {
             return Err(bad("cloud.pcd is not organized (width x height)".into()));
         }
         let cloud = loaded.into_organized()?;
-        if (cloud.width(), cloud.height()) != (intensity.width, intensity.height) {
-            return Err(bad(format!(
-                "intensity.png is {}x{} but cloud.pcd is {}x{}",
-                intensity.width,
-                intensity.height,
-                cloud.width(),
-                cloud.height()
-            )));
-        }
         let ids = files.instances();
         let polar = load_polar(dir)?;
-        if let Some(p) = &polar
-            && (p.i0.width, p.i0.height) != (intensity.width, intensity.height)
-        {
-            return Err(bad(format!(
-                "i0.png is {}x{} but intensity.png is {}x{}",
-                p.i0.width, p.i0.height, intensity.width, intensity.height
-            )));
-        }
-        Ok(Frame {
-            intensity,
-            cloud,
-            ids: ids.exists().then_some(ids),
-            polar,
+        Frame::new(intensity, cloud, ids.exists().then_some(ids), polar).map_err(|e| match e {
+            PipelineError::BadFrame { msg } => bad(msg),
+            e => e,
         })
     }
 

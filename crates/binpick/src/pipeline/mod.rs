@@ -62,6 +62,12 @@ pub enum PipelineError {
         /// What is wrong.
         msg: String,
     },
+    /// A frame built in memory ([`Frame::new`]) whose parts do not fit together.
+    #[error("frame: {msg}")]
+    BadFrame {
+        /// What is wrong.
+        msg: String,
+    },
     /// From the cloud crate.
     #[error(transparent)]
     Cloud(#[from] binpick_cloud::CloudError),

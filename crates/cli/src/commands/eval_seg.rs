@@ -24,11 +24,6 @@ pub struct EvalSegArgs {
     json: bool,
 }
 
-/// pycocotools' twelve summary numbers, in its order.
-const STATS: [&str; 12] = [
-    "AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm", "ARl",
-];
-
 impl EvalSegArgs {
     /// Runs the command.
     pub fn run(self) -> Result<()> {
@@ -64,7 +59,7 @@ impl EvalSegArgs {
             let lo = at(0.5, 0.7, 5)?;
             let hi = at(0.75, 0.9, 4)?;
             let mut m = serde_json::Map::new();
-            for (n, v) in STATS.iter().zip(all.stats()) {
+            for (n, v) in metrics::STAT_NAMES.iter().zip(all.stats()) {
                 m.insert(n.to_string(), json!(v));
             }
             m.insert("mAP_50_70".into(), json!(lo.ap[0]));

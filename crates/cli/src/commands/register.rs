@@ -4,13 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
-use binpick::cloud::{
-    self,
-    io::{self, MeshOptions},
-    sample::MeshSampling,
-};
-use binpick::pose::keypoints::{IssParams, KeypointMethod};
+use anyhow::{Context, Result};
+use binpick::cloud;
+use binpick::pose::keypoints::KeypointMethod;
 use binpick::pose::register::{IcpMethod, Matching, RegisterParams, RobustKernel};
 use clap::{Args, ValueEnum};
 use serde_json::json;
@@ -206,36 +202,13 @@ impl ModelArgs {
 }
 
 fn parse_keypoints(s: &str) -> Result<KeypointMethod> {
-    let num = |v: &str| -> Result<f32> {
-        v.parse::<f32>()
-            .with_context(|| format!("--keypoints {s}: {v:?} is not a number of metres"))
-    };
-    Ok(match s.split_once(':') {
-        None if s == "all" => KeypointMethod::All,
-        Some(("voxel", v)) => KeypointMethod::Voxel { leaf: num(v)? },
-        Some(("iss", v)) => {
-            let r = num(v)?;
-            KeypointMethod::Iss(IssParams {
-                salient_radius: r,
-                non_max_radius: r,
-                ..Default::default()
-            })
-        }
-        _ => bail!("--keypoints {s}: expected all, voxel:LEAF or iss:RADIUS"),
-    })
+    s.parse::<KeypointMethod>()
+        .with_context(|| format!("--keypoints {s}"))
 }
 
 fn parse_kernel(s: &str) -> Result<RobustKernel> {
-    let num = |v: &str| -> Result<f64> {
-        v.parse::<f64>()
-            .with_context(|| format!("--kernel {s}: {v:?} is not a number of metres"))
-    };
-    Ok(match s.split_once(':') {
-        None if s == "none" => RobustKernel::None,
-        Some(("huber", v)) => RobustKernel::Huber(num(v)?),
-        Some(("tukey", v)) => RobustKernel::Tukey(num(v)?),
-        _ => bail!("--kernel {s}: expected none, huber:K or tukey:K"),
-    })
+    s.parse::<RobustKernel>()
+        .with_context(|| format!("--kernel {s}"))
 }
 
 fn parse_symmetry(s: &str) -> Result<Vec<nalgebra::Isometry3<f64>>> {
@@ -260,28 +233,9 @@ fn parse_symmetry(s: &str) -> Result<Vec<nalgebra::Isometry3<f64>>> {
 
 /// A cloud to build a model from: a mesh is sampled (seed 1), a cloud read as is.
 fn model_source(path: &Path, o: &ModelOpts) -> Result<cloud::PointCloud> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
-    let opts = MeshOptions {
-        scale: o.mesh_scale,
-    };
-    let mesh = match ext.as_str() {
-        "obj" | "stl" => Some(io::read_mesh(path, &opts)?),
-        "ply" => io::read_mesh(path, &opts).ok(),
-        _ => None,
-    };
-    Ok(match &mesh {
-        Some(m) => cloud::sample::sample_mesh(
-            m,
-            &MeshSampling {
-                points: o.model_points,
-                seed: 1,
-                ..Default::default()
-            },
-        )?,
-        None => read(path)?.cloud,
-    })
+    Ok(cloud::sample::read_or_sample(
+        path,
+        o.mesh_scale,
+        o.model_points,
+    )?)
 }

@@ -1,11 +1,9 @@
 //! `binpick synth`: a rendered data set of bins with ground truth.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
-use anyhow::{Context, Result};
-use binpick::cloud::io::{self, MeshOptions};
-use binpick::synth::{dataset, generate, model::Model};
+use anyhow::Result;
+use binpick::synth::{dataset, generate};
 use clap::Args;
 
 use crate::common::{Unit, mesh_scale, progress_bar};
@@ -63,43 +61,20 @@ pub struct SynthArgs {
 impl SynthArgs {
     /// Runs the command.
     pub fn run(self) -> Result<()> {
-        let scale = mesh_scale(self.mesh_scale, self.mesh_unit);
-        let preset = match &self.preset {
-            Some(p) => generate::Preset::parse(p)?,
-            None if self.mesh.is_empty() => generate::Preset::Procedural,
-            None => generate::Preset::Parts,
+        let opts = generate::SynthOptions {
+            meshes: self.mesh.clone(),
+            mesh_scale: mesh_scale(self.mesh_scale, self.mesh_unit),
+            preset: self.preset.clone(),
+            objects: self.objects,
+            spoofs: self.spoofs,
+            backdrop: self.backdrop.clone(),
+            seed: self.seed,
+            width: self.width,
+            height: self.height,
+            no_noise: self.no_noise,
         };
-        let mut models = Vec::new();
-        for m in &self.mesh {
-            let tm = io::read_mesh(m, &MeshOptions { scale })?;
-            let name: String = m
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "model".into())
-                .chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                        c
-                    } else {
-                        '_'
-                    }
-                })
-                .collect();
-            models.push(Arc::new(
-                Model::from_mesh(&name, tm).with_context(|| m.display().to_string())?,
-            ));
-        }
-        let mut cfg = generate::SynthConfig::new(preset, models)?;
-        cfg.width = self.width;
-        cfg.height = self.height;
-        cfg.objects = self.objects;
-        cfg.seed = self.seed;
-        cfg.spoofs = self.spoofs;
-        cfg.backdrop = generate::Backdrop::parse(&self.backdrop)?;
-        if self.no_noise {
-            cfg.render.image_noise = false;
-            cfg.render.scanner_noise = false;
-        }
+        let preset = opts.preset()?;
+        let cfg = opts.config()?;
         let mut bar = progress_bar("synth");
         let out = &self.out;
         let sum = dataset::write_dataset(out, &cfg, self.count, &mut bar)?;

@@ -85,6 +85,82 @@ pub fn read_cloud(path: impl AsRef<Path>) -> Result<LoadedCloud> {
     }
 }
 
+/// A cloud file's encoding, whichever the format (`.pcd` or `.ply`) the extension names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Encoding {
+    /// Text.
+    Ascii,
+    /// Binary: PCD `binary`, PLY `binary_little_endian`.
+    #[default]
+    Binary,
+    /// PCD's LZF-compressed `binary_compressed` (PCD only).
+    BinaryCompressed,
+    /// PLY's `binary_big_endian` (PLY only).
+    BinaryBigEndian,
+}
+
+impl std::str::FromStr for Encoding {
+    type Err = CloudError;
+
+    /// `ascii`, `binary`, `binary_compressed` or `binary_big_endian` (`-` for `_` also).
+    fn from_str(s: &str) -> Result<Encoding> {
+        match s.replace('-', "_").as_str() {
+            "ascii" => Ok(Encoding::Ascii),
+            "binary" => Ok(Encoding::Binary),
+            "binary_compressed" => Ok(Encoding::BinaryCompressed),
+            "binary_big_endian" => Ok(Encoding::BinaryBigEndian),
+            _ => Err(CloudError::param(
+                "encoding",
+                s,
+                "expected ascii, binary, binary_compressed (PCD) or binary_big_endian (PLY)",
+            )),
+        }
+    }
+}
+
+/// Writes a cloud by extension in `encoding`: an encoding the format lacks (big-endian PCD,
+/// compressed PLY) is an error naming the file.
+pub fn write_cloud_encoded(
+    path: impl AsRef<Path>,
+    cloud: &PointCloud,
+    organized: Option<(usize, usize)>,
+    encoding: Encoding,
+) -> Result<()> {
+    let path = path.as_ref();
+    let lacks = |format: &str, what: &str| {
+        CloudError::param(
+            "encoding",
+            format!("{encoding:?} for {}", path.display()),
+            format!("{format} has no {what} encoding"),
+        )
+    };
+    match (ext_of(path).as_str(), encoding) {
+        ("pcd", Encoding::BinaryBigEndian) => Err(lacks("PCD", "big-endian")),
+        ("pcd", e) => write_pcd(
+            path,
+            cloud,
+            match e {
+                Encoding::Ascii => PcdEncoding::Ascii,
+                Encoding::BinaryCompressed => PcdEncoding::BinaryCompressed,
+                _ => PcdEncoding::Binary,
+            },
+            organized,
+        ),
+        ("ply", Encoding::BinaryCompressed) => Err(lacks("PLY", "compressed")),
+        ("ply", e) => write_ply(
+            path,
+            cloud,
+            match e {
+                Encoding::Ascii => PlyEncoding::Ascii,
+                Encoding::BinaryBigEndian => PlyEncoding::BinaryBigEndian,
+                _ => PlyEncoding::BinaryLittleEndian,
+            },
+            organized,
+        ),
+        _ => write_cloud(path, cloud, organized),
+    }
+}
+
 /// Writes a cloud by extension: `.pcd` as `binary` (use [`write_pcd`] for another encoding),
 /// `.ply` as binary little endian. `organized` keeps width and height.
 pub fn write_cloud(

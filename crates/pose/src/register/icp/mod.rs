@@ -51,6 +51,31 @@ pub enum RobustKernel {
     Tukey(f64),
 }
 
+impl std::str::FromStr for RobustKernel {
+    type Err = PoseError;
+
+    /// `none`, `huber:K` or `tukey:K` (K in metres), as `binpick register --kernel` and the
+    /// Python `kernel=` spell it.
+    fn from_str(s: &str) -> Result<RobustKernel> {
+        let bad = |reason: &str| PoseError::InvalidParameter {
+            name: "kernel",
+            value: s.to_string(),
+            reason: reason.to_string(),
+        };
+        let k = |v: &str| -> Result<f64> {
+            v.trim()
+                .parse::<f64>()
+                .map_err(|_| bad("the number after the colon must be metres, e.g. huber:0.01"))
+        };
+        match s.trim().split_once(':') {
+            None if s.trim() == "none" => Ok(RobustKernel::None),
+            Some(("huber", v)) => Ok(RobustKernel::Huber(k(v)?)),
+            Some(("tukey", v)) => Ok(RobustKernel::Tukey(k(v)?)),
+            _ => Err(bad("expected none, huber:K or tukey:K")),
+        }
+    }
+}
+
 impl RobustKernel {
     /// The weight of residual `r`.
     pub fn weight(&self, r: f64) -> f64 {
