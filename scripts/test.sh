@@ -4,7 +4,9 @@
 # the networks on.
 # Needs the Rust toolchain and Python 3 with pip: libtorch 2.13 (CPU) comes from PyPI's torch
 # wheel through scripts/setup-libtorch.sh (idempotent; ~540 MB download the first time).
-# BINPICK_NO_TORCH=1 skips libtorch and tests the default build only.
+# BINPICK_NO_TORCH=1 skips libtorch and tests the default build only. Both end with the Python
+# package: built by `pip install ./python` into .venv-py and tested with pytest
+# (scripts/python-test.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 for c in rustfmt clippy; do
@@ -23,7 +25,9 @@ echo "== cargo doc (broken intra-doc links are errors)"
 RUSTDOCFLAGS="-D rustdoc::broken_intra_doc_links" cargo doc --workspace --no-deps --locked -q
 if [[ -n "${BINPICK_NO_TORCH:-}" ]]; then
   echo "== cargo test (default features)"
-  cargo test --workspace --locked --no-fail-fast
+  cargo test --workspace --exclude binpick-python --locked --no-fail-fast
+  echo "== Python package"
+  bash scripts/python-test.sh
   exit 0
 fi
 echo "== libtorch"
@@ -32,4 +36,7 @@ TORCH=(--features binpick-seg2d/torch,binpick/torch,binpick-cli/torch,binpick-be
 echo "== cargo clippy -D warnings (--features torch)"
 cargo clippy --workspace --all-targets --locked "${TORCH[@]}" -- -D warnings
 echo "== cargo test (--features torch)"
-cargo test --workspace --locked --no-fail-fast "${TORCH[@]}"
+# binpick-python is a cdylib over libpython: scripts/python-test.sh builds and tests it.
+cargo test --workspace --exclude binpick-python --locked --no-fail-fast "${TORCH[@]}"
+echo "== Python package"
+bash scripts/python-test.sh

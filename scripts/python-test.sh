@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Builds the Python package the way a user does (`pip install ./python`, maturin from PyPI)
+# into a virtual environment (.venv-py, reused), and runs its pytest suite against the
+# `binpick` command line of this checkout. Needs the Rust toolchain and Python >= 3.9.
+# Open3D (for the round-trip tests) needs libusb-1.0, installed from Debian when missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=${BINPICK_VENV:-.venv-py}
+[ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+PY="$VENV/bin/python"
+"$PY" -m pip install -q --upgrade pip >/dev/null
+"$PY" -m pip install -q "maturin>=1.9,<2" numpy pytest pillow "open3d>=0.17"
+if ! "$PY" -c "import ctypes; ctypes.CDLL('libusb-1.0.so.0')" 2>/dev/null; then
+  echo "python-test: installing libusb-1.0-0 (Open3D needs it)" >&2
+  (apt-get update -qq && apt-get install -y -qq libusb-1.0-0 >/dev/null) ||
+    { echo "python-test: could not install libusb-1.0-0; Open3D will not import" >&2; exit 1; }
+fi
+echo "== pip install ./python"
+"$PY" -m pip install -q --force-reinstall --no-deps ./python
+echo "== the command line the tests compare with"
+cargo build --release --locked -q -p binpick-cli
+echo "== pytest python/tests"
+# Run from outside python/ so that `import binpick` is the installed package.
+BINPICK_CLI="$PWD/target/release/binpick" "$PY" -m pytest -q python/tests "$@"
