@@ -22,3 +22,17 @@ cargo build --release --locked -q -p binpick-cli
 echo "== pytest python/tests"
 # Run from outside python/ so that `import binpick` is the installed package.
 BINPICK_CLI="$PWD/target/release/binpick" "$PY" -m pytest -q python/tests "$@"
+# With libtorch set up (LIBTORCH, as scripts/test.sh's torch half does): the torch build too,
+# as docs/python.md tells users to make it, tested against the CLI built with the feature.
+if [[ -n "${BINPICK_PYTHON_TORCH:-}" ]]; then
+  TV=${BINPICK_VENV_TORCH:-.venv-py-torch}
+  [ -x "$TV/bin/python" ] || python3 -m venv "$TV"
+  "$TV/bin/python" -m pip install -q numpy pytest pillow
+  echo "== pip install ./python (--features torch)"
+  MATURIN_PEP517_ARGS="--features torch --auditwheel skip" \
+    "$TV/bin/python" -m pip install -q --force-reinstall --no-deps ./python
+  cargo build --release --locked -q -p binpick-cli --features torch
+  echo "== pytest (torch build): the Mask R-CNN pick and the pipeline"
+  BINPICK_CLI="$PWD/target/release/binpick" "$TV/bin/python" -m pytest -q \
+    python/tests/test_torch.py python/tests/test_pipeline.py
+fi

@@ -38,5 +38,5 @@ cargo clippy --workspace --all-targets --locked "${TORCH[@]}" -- -D warnings
 echo "== cargo test (--features torch)"
 # binpick-python is a cdylib over libpython: scripts/python-test.sh builds and tests it.
 cargo test --workspace --exclude binpick-python --locked --no-fail-fast "${TORCH[@]}"
-echo "== Python package"
-bash scripts/python-test.sh
+echo "== Python package (default build, then with torch)"
+BINPICK_PYTHON_TORCH=1 bash scripts/python-test.sh

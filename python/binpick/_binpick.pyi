@@ -76,7 +76,8 @@ def estimate_normals(
     radius: Optional[float] = None,
     viewpoint: Tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> Cloud:
-    """PCA normals (k nearest, within a radius, or both) toward the viewpoint, with curvature."""
+    """PCA normals toward the viewpoint, with curvature: k nearest (default 30); with radius
+    too, at most k within it (hybrid); k=None with a radius, every point within it."""
 
 def fpfh(cloud: CloudLike, radius: float) -> F32:
     """(N, 33) float32 FPFH descriptors of a cloud with normals (NaN rows where undefined)."""

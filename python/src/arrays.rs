@@ -1,7 +1,7 @@
 //! NumPy in and out.
 //!
 //! Out: [`view`] lends a Rust buffer to NumPy without copying, read-only, kept alive by the
-//! Python object that owns it (the one `unsafe` block of the package). In: [`f32_array`] reads
+//! Python object that owns it (the one `unsafe` block of the package). In: [`contiguous`] reads
 //! a C-contiguous `float32` array in place and converts anything else (lists, `float64`,
 //! strided views) once.
 
@@ -14,6 +14,20 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::errors::{invalid, to_py};
+
+/// [`view`] of an optional per-point attribute with `cols` values a point (1: a `(N,)` array).
+pub(crate) fn optional_view<'py, T: Element>(
+    owner: &Bound<'py, PyAny>,
+    data: Option<&[T]>,
+    cols: usize,
+) -> PyResult<Option<Bound<'py, PyAny>>> {
+    data.map(|d| {
+        let n = d.len() / cols.max(1);
+        let shape: &[usize] = if cols == 1 { &[n] } else { &[n, cols] };
+        view(owner.clone(), d, shape)
+    })
+    .transpose()
+}
 
 /// A read-only NumPy array of `shape` over `data`, which `owner` owns.
 ///
@@ -39,20 +53,21 @@ pub(crate) fn view<'py, T: Element>(
     Ok(arr.into_any())
 }
 
-/// `obj` as a C-contiguous `float32` NumPy array: itself when it already is one, a converted
+/// `obj` as a C-contiguous NumPy array of `T`: itself when it already is one, a converted
 /// copy otherwise (lists, other dtypes, strided views).
-pub(crate) fn f32_array<'py>(
+pub(crate) fn contiguous<'py, T: Element>(
     obj: &Bound<'py, PyAny>,
     what: &str,
-) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+) -> PyResult<Bound<'py, PyArrayDyn<T>>> {
     let py = obj.py();
     let np = py.import("numpy")?;
+    let dtype = T::get_dtype(py);
     let kw = PyDict::new(py);
-    kw.set_item("dtype", "float32")?;
+    kw.set_item("dtype", &dtype)?;
     let a = np
         .call_method("ascontiguousarray", (obj,), Some(&kw))
-        .map_err(|e| invalid(format!("{what}: not convertible to a float32 array ({e})")))?;
-    a.cast_into::<PyArrayDyn<f32>>()
+        .map_err(|e| invalid(format!("{what}: not convertible to a {dtype} array ({e})")))?;
+    a.cast_into::<PyArrayDyn<T>>()
         .map_err(|e| invalid(format!("{what}: {e}")))
 }
 
@@ -62,7 +77,7 @@ pub(crate) type PointsAndGrid = (Vec<Point>, Option<(usize, usize)>);
 /// Points from an `(N, 3)` array, or an organized grid from an `(H, W, 3)` array (NaN where
 /// nothing was measured): the points row by row and `Some((W, H))`.
 pub(crate) fn points_from(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<PointsAndGrid> {
-    let a = f32_array(obj, what)?;
+    let a = contiguous::<f32>(obj, what)?;
     let shape = a.shape().to_vec();
     let organized = match shape.as_slice() {
         [_, 3] => None,
@@ -96,7 +111,7 @@ pub(crate) fn vectors_from(
 /// A grey image from an `(H, W)` array of any real dtype (`uint8`, `uint16`, floats), values
 /// kept as they are (0..255 for 8 bits, 0..65535 for 16).
 pub(crate) fn image_from(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Image> {
-    let a = f32_array(obj, what)?;
+    let a = contiguous::<f32>(obj, what)?;
     let shape = a.shape().to_vec();
     let [h, w] = shape.as_slice() else {
         return Err(invalid(format!(
@@ -126,15 +141,7 @@ pub(crate) fn pose_to<'py>(py: Python<'py>, t: &Isometry3<f64>) -> PyResult<Boun
 
 /// A pose from a `(4, 4)` array (a rigid transform: orthonormal rotation, last row 0 0 0 1).
 pub(crate) fn pose_from(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Isometry3<f64>> {
-    let py = obj.py();
-    let np = py.import("numpy")?;
-    let kw = PyDict::new(py);
-    kw.set_item("dtype", "float64")?;
-    let a = np
-        .call_method("ascontiguousarray", (obj,), Some(&kw))
-        .map_err(|e| invalid(format!("{what}: not convertible to a float64 array ({e})")))?
-        .cast_into::<PyArrayDyn<f64>>()
-        .map_err(|e| invalid(format!("{what}: {e}")))?;
+    let a = contiguous::<f64>(obj, what)?;
     if a.shape() != [4, 4] {
         return Err(invalid(format!(
             "{what}: shape {:?}; a pose is a (4, 4) matrix",

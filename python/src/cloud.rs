@@ -9,7 +9,7 @@ use binpick::pose::features::fpfh::{FpfhParams, compute_fpfh};
 use pyo3::prelude::*;
 use pyo3::types::PyModule;
 
-use crate::arrays::{points_from, vectors_from, view};
+use crate::arrays::{optional_view, points_from, vectors_from, view};
 use crate::errors::{invalid, to_py};
 
 /// A point cloud: positions in metres, with optional normals, curvature, intensity and
@@ -59,51 +59,27 @@ impl Cloud {
     /// The normals, `(N, 3)` float32, or None.
     #[getter]
     fn normals<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let c = slf.get();
-        c.inner
-            .normals
-            .as_ref()
-            .map(|n| {
-                view(
-                    slf.clone().into_any(),
-                    bytemuck::cast_slice::<_, f32>(n),
-                    &[n.len(), 3],
-                )
-            })
-            .transpose()
+        let n = slf.get().inner.normals.as_deref();
+        optional_view(slf.as_any(), n.map(bytemuck::cast_slice::<_, f32>), 3)
     }
 
     /// PCA curvature per point, `(N,)` float32, or None.
     #[getter]
     fn curvature<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let c = slf.get();
-        c.inner
-            .curvature
-            .as_ref()
-            .map(|v| view(slf.clone().into_any(), v, &[v.len()]))
-            .transpose()
+        optional_view(slf.as_any(), slf.get().inner.curvature.as_deref(), 1)
     }
 
     /// Intensity per point, `(N,)` float32, or None.
     #[getter]
     fn intensity<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let c = slf.get();
-        c.inner
-            .intensity
-            .as_ref()
-            .map(|v| view(slf.clone().into_any(), v, &[v.len()]))
-            .transpose()
+        optional_view(slf.as_any(), slf.get().inner.intensity.as_deref(), 1)
     }
 
     /// RGB colours, `(N, 3)` uint8, or None.
     #[getter]
     fn colors<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let c = slf.get();
-        c.inner
-            .colors
-            .as_ref()
-            .map(|v| view(slf.clone().into_any(), v.as_flattened(), &[v.len(), 3]))
-            .transpose()
+        let c = slf.get().inner.colors.as_deref();
+        optional_view(slf.as_any(), c.map(<[[u8; 3]]>::as_flattened), 3)
     }
 
     /// Columns of the sensor grid; the number of points for an unorganized cloud (PCL's
@@ -317,8 +293,9 @@ fn passthrough(
         .map_err(to_py)
 }
 
-/// PCA normals toward `viewpoint`, with curvature: the `k` nearest points, or every point
-/// within `radius` metres, or both (at most `k` within `radius`, Open3D's hybrid search).
+/// PCA normals toward `viewpoint`, with curvature, over the `k` nearest points (default 30);
+/// with `radius` too, at most `k` within `radius` metres (Open3D's hybrid search); with
+/// `k=None, radius=r`, every point within `r`. An organized cloud keeps its grid.
 #[pyfunction]
 #[pyo3(signature = (cloud, k=Some(30), radius=None, viewpoint=(0.0, 0.0, 0.0)))]
 fn estimate_normals(

@@ -64,9 +64,33 @@ pub(crate) trait Classify: std::fmt::Display {
     fn kind(&self) -> Kind;
 }
 
-/// Converts a library error into its Python exception.
-pub(crate) fn to_py<E: Classify>(e: E) -> PyErr {
-    raise(e.kind(), e.to_string())
+/// Converts a library error into its Python exception. A `FileError` also carries the
+/// operating system's `errno`, as an `OSError` does (not `strerror`, which would make Python
+/// print "[Errno N] ..." instead of the library's message, which names the file).
+pub(crate) fn to_py<E: Classify + std::error::Error + 'static>(e: E) -> PyErr {
+    let err = raise(e.kind(), e.to_string());
+    if e.kind() == Kind::File
+        && let Some(io) = io_source(&e)
+    {
+        Python::attach(|py| {
+            let v = err.value(py);
+            // Best effort: the message is the point, the attributes a convenience.
+            let _ = v.setattr("errno", io.raw_os_error());
+        });
+    }
+    err
+}
+
+/// The operating system's error somewhere in `e`'s chain of sources.
+fn io_source<'a>(e: &'a (dyn std::error::Error + 'static)) -> Option<&'a std::io::Error> {
+    let mut cur = Some(e);
+    while let Some(x) = cur {
+        if let Some(io) = x.downcast_ref::<std::io::Error>() {
+            return Some(io);
+        }
+        cur = x.source();
+    }
+    None
 }
 
 impl Classify for CloudError {

@@ -26,10 +26,8 @@ def test_synth_writes_the_same_bytes_as_the_cli(cli, tmp_path):
     s = binpick.synth(meshes=[mesh], out=tmp_path / "py", **args)
     assert s["frames"] == 2 and s["preset"] == "parts"
     a, b = _tree(tmp_path / "cli"), _tree(tmp_path / "py")
-    assert a.keys() == b.keys() and len(a) > 10
-    # cell.toml names its mesh by a path under the output folder; every other file is equal.
-    differ = [k for k in a if a[k] != b[k]]
-    assert differ == [] or differ == ["cell.toml"], differ
+    assert len(a) > 10
+    assert a == b
 
 
 def test_synth_procedural_without_meshes(tmp_path):

@@ -16,8 +16,9 @@ def test_hierarchy():
 
 
 def test_missing_file_is_a_file_error(tmp_path):
-    with pytest.raises(FileError, match="nope.pcd"):
+    with pytest.raises(FileError, match="nope.pcd") as e:
         binpick.read_cloud(tmp_path / "nope.pcd")
+    assert e.value.errno == 2 and isinstance(e.value, OSError)
     with pytest.raises(FileError):
         binpick.Pipeline.from_cell(tmp_path / "nope.toml")
     with pytest.raises(FileError):

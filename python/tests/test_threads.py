@@ -96,3 +96,20 @@ def test_no_leak_over_repeated_picks():
     for _ in range(60):
         p.pick(f)
     assert _rss_mb() - before < 20
+
+
+def test_one_thread_or_many_give_the_same_pose():
+    import subprocess
+    import sys
+    import os
+
+    code = ("import binpick, json; f = binpick.read_cloud; "
+            "r = binpick.register(model=f('{a}'), scene=f('{b}'), voxel=0.01, seed=3); "
+            "print(json.dumps(r.transform.tolist()))").format(
+                a=FIX / "pcl" / "bun0.pcd", b=FIX / "pcl" / "bun4.pcd")
+    outs = []
+    for n in ("1", "2"):
+        env = dict(os.environ, RAYON_NUM_THREADS=n)
+        outs.append(subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                                   capture_output=True, text=True).stdout)
+    assert outs[0] == outs[1]
