@@ -219,3 +219,39 @@ fn regression_masks_segmenter_in_a_cell_reads_each_frames_ids() {
     assert_eq!(r.detections.len(), ids.len());
     assert_eq!(r.status, Status::Picked, "{:?}", r.attempts);
 }
+
+#[test]
+fn frame_new_checks_that_its_parts_fit() {
+    use binpick::cloud::{OrganizedCloud, PointCloud};
+    use binpick::image::image::Image;
+    use binpick::pipeline::PipelineError;
+    let dir =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk/frames/000000");
+    let f = Frame::load(&dir).unwrap();
+    // The folder's parts, put together in memory, make the same frame.
+    let again = Frame::new(f.intensity.clone(), f.cloud.clone(), None, f.polar.clone()).unwrap();
+    assert_eq!(again.intensity, f.intensity);
+    let small = Image::filled(4, 3, 0.0);
+    let e = Frame::new(small.clone(), f.cloud.clone(), None, None).unwrap_err();
+    assert!(matches!(e, PipelineError::BadFrame { .. }), "{e}");
+    assert!(e.to_string().contains("the intensity image is 4x3"), "{e}");
+    let grid =
+        OrganizedCloud::new(4, 3, PointCloud::from_points(vec![Default::default(); 12])).unwrap();
+    let mut polar = binpick::image::polar::Channels {
+        i0: small.clone(),
+        i45: small.clone(),
+        i90: small.clone(),
+        i135: small.clone(),
+    };
+    Frame::new(small.clone(), grid.clone(), None, Some(polar.clone())).unwrap();
+    polar.i90 = Image::filled(2, 2, 0.0);
+    let e = Frame::new(small.clone(), grid.clone(), None, Some(polar)).unwrap_err();
+    assert!(e.to_string().contains("i90"), "{e}");
+    let lying = Image {
+        width: 4,
+        height: 3,
+        data: vec![0.0; 5],
+    };
+    let e = Frame::new(lying, grid, None, None).unwrap_err();
+    assert!(e.to_string().contains("holds 5 values"), "{e}");
+}

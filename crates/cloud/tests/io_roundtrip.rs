@@ -180,3 +180,49 @@ fn obj_ply_stl_read_the_same_cube_and_scale() {
     }
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn write_cloud_encoded_names_every_encoding_and_refuses_what_a_format_lacks() {
+    let c = sample_cloud(50);
+    let dir = std::env::temp_dir().join(format!("binpick-enc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in ["ascii", "binary", "binary_compressed", "binary-compressed"] {
+        let enc: io::Encoding = name.parse().unwrap();
+        let p = dir.join(format!("c_{name}.pcd"));
+        io::write_cloud_encoded(&p, &c, Some((5, 10)), enc).unwrap();
+        let back = io::read_cloud(&p).unwrap();
+        assert_eq!(back.organization(), Some((5, 10)), "{name}");
+        same(&c, &back.cloud);
+    }
+    for name in ["ascii", "binary", "binary_big_endian"] {
+        let p = dir.join(format!("c_{name}.ply"));
+        io::write_cloud_encoded(&p, &c, None, name.parse().unwrap()).unwrap();
+        same(&c, &io::read_cloud(&p).unwrap().cloud);
+    }
+    let e = io::write_cloud_encoded(dir.join("x.pcd"), &c, None, io::Encoding::BinaryBigEndian)
+        .unwrap_err();
+    assert!(e.to_string().contains("PCD has no big-endian"), "{e}");
+    let e = io::write_cloud_encoded(dir.join("x.ply"), &c, None, io::Encoding::BinaryCompressed)
+        .unwrap_err();
+    assert!(e.to_string().contains("PLY has no compressed"), "{e}");
+    let e = "zip".parse::<io::Encoding>().unwrap_err();
+    assert!(e.to_string().contains("encoding"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn read_or_sample_samples_meshes_and_reads_clouds() {
+    use binpick_cloud::sample::read_or_sample;
+    let mesh = read_or_sample(&fixture("meshes/fandisk.obj"), 0.02, 3000).unwrap();
+    assert_eq!(mesh.len(), 3000);
+    assert!(mesh.normals.is_some(), "mesh samples carry face normals");
+    // Seeded: the same points twice.
+    assert_eq!(
+        mesh,
+        read_or_sample(&fixture("meshes/fandisk.obj"), 0.02, 3000).unwrap()
+    );
+    // A cloud file is read as it is, unscaled, whatever the count asked.
+    let bun = read_or_sample(&fixture("pcl/bun0.pcd"), 0.5, 10).unwrap();
+    assert_eq!(bun, io::read_cloud(fixture("pcl/bun0.pcd")).unwrap().cloud);
+    assert!(read_or_sample(&fixture("nope.obj"), 1.0, 10).is_err());
+}

@@ -200,3 +200,42 @@ fn icp_parameters_and_inputs_are_checked() {
         "{r:?}"
     );
 }
+
+#[test]
+fn keypoint_and_kernel_names_parse_or_say_what_is_expected() {
+    use binpick_pose::keypoints::KeypointMethod;
+    assert_eq!(
+        "all".parse::<KeypointMethod>().unwrap(),
+        KeypointMethod::All
+    );
+    assert_eq!(
+        "voxel:0.005".parse::<KeypointMethod>().unwrap(),
+        KeypointMethod::Voxel { leaf: 0.005 }
+    );
+    let KeypointMethod::Iss(p) = "iss:0.01".parse::<KeypointMethod>().unwrap() else {
+        panic!("iss:0.01 is ISS");
+    };
+    assert_eq!((p.salient_radius, p.non_max_radius), (0.01, 0.01));
+    for bad in ["", "some", "voxel:", "voxel:x", "iss"] {
+        let e = bad.parse::<KeypointMethod>().unwrap_err();
+        assert!(e.to_string().contains("keypoints"), "{bad}: {e}");
+    }
+    assert_eq!("none".parse::<RobustKernel>().unwrap(), RobustKernel::None);
+    assert_eq!(
+        "huber:0.01".parse::<RobustKernel>().unwrap(),
+        RobustKernel::Huber(0.01)
+    );
+    assert_eq!(
+        "tukey:2".parse::<RobustKernel>().unwrap(),
+        RobustKernel::Tukey(2.0)
+    );
+    for bad in ["cauchy:1", "huber", ""] {
+        let e = bad.parse::<RobustKernel>().unwrap_err();
+        assert!(
+            e.to_string().contains("expected none, huber:K or tukey:K"),
+            "{bad}: {e}"
+        );
+    }
+    let e = "huber:k".parse::<RobustKernel>().unwrap_err();
+    assert!(e.to_string().contains("must be metres"), "{e}");
+}

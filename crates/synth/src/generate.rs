@@ -672,3 +672,55 @@ fn environment(rng: &mut Rng, novel: bool) -> Environment {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_imply_the_preset_and_fill_the_config() -> Result<()> {
+        let mesh = std::path::PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../fixtures/meshes/fandisk.obj"
+        ));
+        let none = SynthOptions::default();
+        assert_eq!(none.preset()?, Preset::Procedural);
+        let parts = SynthOptions {
+            meshes: vec![mesh.clone()],
+            mesh_scale: 0.02,
+            objects: 3,
+            width: 96,
+            height: 64,
+            seed: 9,
+            no_noise: true,
+            backdrop: "novel".into(),
+            ..Default::default()
+        };
+        assert_eq!(parts.preset()?, Preset::Parts);
+        let cfg = parts.config()?;
+        assert_eq!(
+            (cfg.width, cfg.height, cfg.objects, cfg.seed),
+            (96, 64, 3, 9)
+        );
+        assert_eq!(cfg.backdrop, Backdrop::Novel);
+        assert!(!cfg.render.image_noise && !cfg.render.scanner_noise);
+        assert_eq!(cfg.models.len(), 1);
+        assert_eq!(cfg.models[0].name, "fandisk");
+        let bad = SynthOptions {
+            preset: Some("shiny".into()),
+            ..Default::default()
+        };
+        assert!(bad.preset().is_err() && bad.config().is_err());
+        let missing = SynthOptions {
+            meshes: vec![mesh.with_file_name("no such part.obj")],
+            ..Default::default()
+        };
+        let e = missing
+            .config()
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("no such part.obj"), "{e}");
+        Ok(())
+    }
+}
