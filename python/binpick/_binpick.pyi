@@ -19,9 +19,19 @@ built_with_torch: bool
 class Cloud:
     """A point cloud: positions in metres with optional normals, curvature, intensity and
     colours. `Cloud(points)` takes an (N, 3) array, or (H, W, 3) for an organized cloud (NaN
-    where nothing was measured). Immutable; its arrays are read-only views, not copies."""
+    where nothing was measured). Immutable; its arrays are read-only views, not copies.
+    Clouds pickle (multiprocessing, Ray) with every attribute and the grid."""
 
-    def __init__(self, points: ArrayLike, normals: Optional[ArrayLike] = None) -> None: ...
+    def __init__(
+        self,
+        points: ArrayLike,
+        normals: Optional[ArrayLike] = None,
+        curvature: Optional[ArrayLike] = None,
+        intensity: Optional[ArrayLike] = None,
+        colors: Optional[ArrayLike] = None,
+    ) -> None: ...
+    def __array__(self, dtype: Optional[object] = None, copy: Optional[bool] = None) -> F32:
+        """`numpy.asarray(cloud)`: the (N, 3) points."""
     @property
     def points(self) -> F32:
         """(N, 3) float32, row by row for an organized cloud."""

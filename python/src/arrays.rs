@@ -108,6 +108,36 @@ pub(crate) fn vectors_from(
     Ok(v.into_iter().map(|p| p.coords).collect())
 }
 
+/// `n` values (curvature, intensity) from an `(N,)` array.
+pub(crate) fn values_from(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<f32>> {
+    let a = contiguous::<f32>(obj, what)?;
+    if a.shape() != [n] {
+        return Err(invalid(format!(
+            "{what}: shape {:?} for {n} points; expected ({n},)",
+            a.shape()
+        )));
+    }
+    let ro = a.readonly();
+    Ok(ro
+        .as_slice()
+        .map_err(|e| invalid(format!("{what}: {e}")))?
+        .to_vec())
+}
+
+/// `n` RGB colours from an `(N, 3)` `uint8` array.
+pub(crate) fn colors_from(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<[u8; 3]>> {
+    let a = contiguous::<u8>(obj, "colors")?;
+    if a.shape() != [n, 3] {
+        return Err(invalid(format!(
+            "colors: shape {:?} for {n} points; expected ({n}, 3) uint8",
+            a.shape()
+        )));
+    }
+    let ro = a.readonly();
+    let flat = ro.as_slice().map_err(|e| invalid(format!("colors: {e}")))?;
+    Ok(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
 /// A grey image from an `(H, W)` array of any real dtype (`uint8`, `uint16`, floats), values
 /// kept as they are (0..255 for 8 bits, 0..65535 for 16).
 pub(crate) fn image_from(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Image> {

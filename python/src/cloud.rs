@@ -9,16 +9,18 @@ use binpick::pose::features::fpfh::{FpfhParams, compute_fpfh};
 use pyo3::prelude::*;
 use pyo3::types::PyModule;
 
-use crate::arrays::{optional_view, points_from, vectors_from, view};
+use crate::arrays::{colors_from, optional_view, points_from, values_from, vectors_from, view};
 use crate::errors::{invalid, to_py};
 
 /// A point cloud: positions in metres, with optional normals, curvature, intensity and
 /// colours; organized clouds keep their sensor grid (`width` x `height`, NaN where nothing was
 /// measured).
 ///
-/// `Cloud(points, normals=None)` takes an `(N, 3)` array, or an `(H, W, 3)` array for an
-/// organized cloud. Clouds are immutable: the arrays it gives back (`points`, `normals`, ...)
-/// are read-only views of its memory, not copies.
+/// `Cloud(points, normals=None, curvature=None, intensity=None, colors=None)` takes an
+/// `(N, 3)` array, or an `(H, W, 3)` array for an organized cloud, and optional per-point
+/// `(N, 3)` normals, `(N,)` curvature and intensity, `(N, 3)` uint8 colours. Clouds are
+/// immutable: the arrays it gives back (`points`, `normals`, ...) are read-only views of its
+/// memory, not copies. Clouds pickle (multiprocessing, Ray), every attribute and the grid.
 #[pyclass(frozen, module = "binpick", name = "Cloud")]
 pub(crate) struct Cloud {
     pub(crate) inner: PointCloud,
@@ -38,14 +40,70 @@ impl Cloud {
 #[pymethods]
 impl Cloud {
     #[new]
-    #[pyo3(signature = (points, normals=None))]
-    fn py_new(points: &Bound<'_, PyAny>, normals: Option<&Bound<'_, PyAny>>) -> PyResult<Cloud> {
+    #[pyo3(signature = (points, normals=None, curvature=None, intensity=None, colors=None))]
+    fn py_new(
+        points: &Bound<'_, PyAny>,
+        normals: Option<&Bound<'_, PyAny>>,
+        curvature: Option<&Bound<'_, PyAny>>,
+        intensity: Option<&Bound<'_, PyAny>>,
+        colors: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Cloud> {
         let (pts, organized) = points_from(points, "points")?;
         let mut inner = PointCloud::from_points(pts);
-        if let Some(n) = normals {
-            inner.normals = Some(vectors_from(n, inner.len(), "normals")?);
+        let n = inner.len();
+        if let Some(v) = normals {
+            inner.normals = Some(vectors_from(v, n, "normals")?);
+        }
+        if let Some(v) = curvature {
+            inner.curvature = Some(values_from(v, n, "curvature")?);
+        }
+        if let Some(v) = intensity {
+            inner.intensity = Some(values_from(v, n, "intensity")?);
+        }
+        if let Some(v) = colors {
+            inner.colors = Some(colors_from(v, n)?);
         }
         Ok(Cloud { inner, organized })
+    }
+
+    /// Pickling (multiprocessing, Ray): the points (as the grid when organized) and every
+    /// attribute, copied.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        let py = slf.py();
+        let points = match slf.get().organized {
+            Some(_) => Cloud::grid(slf)?,
+            None => Cloud::points(slf)?,
+        };
+        let args = (
+            points,
+            Cloud::normals(slf)?,
+            Cloud::curvature(slf)?,
+            Cloud::intensity(slf)?,
+            Cloud::colors(slf)?,
+        );
+        Ok((py.get_type::<Cloud>(), args).into_pyobject(py)?.into_any())
+    }
+
+    /// `numpy.asarray(cloud)`: the `(N, 3)` points (a copy when a dtype or `copy=True` asks).
+    #[pyo3(signature = (dtype=None, copy=None))]
+    fn __array__<'py>(
+        slf: &Bound<'py, Self>,
+        dtype: Option<&Bound<'py, PyAny>>,
+        copy: Option<bool>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let pts = Cloud::points(slf)?;
+        match (dtype, copy) {
+            (None, None | Some(false)) => Ok(pts),
+            (d, _) => {
+                let kw = pyo3::types::PyDict::new(slf.py());
+                if let Some(d) = d {
+                    kw.set_item("dtype", d)?;
+                }
+                slf.py()
+                    .import("numpy")?
+                    .call_method("array", (pts,), Some(&kw))
+            }
+        }
     }
 
     /// The positions, `(N, 3)` float32 (row by row for an organized cloud, NaN kept).

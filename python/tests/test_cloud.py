@@ -115,3 +115,35 @@ def test_passthrough_and_radius_outlier_match_numpy():
     d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     keep = (d <= 0.05).sum(axis=1) - 1 >= 2
     np.testing.assert_array_equal(r.points, pts[keep])
+
+
+def test_pickle_keeps_every_attribute_and_the_grid():
+    import pickle
+
+    for c in (binpick.read_cloud(FIX / "pcl" / "milk_cartoon_all_small_clorox.pcd"),
+              binpick.estimate_normals(binpick.read_cloud(BUN0), k=20)):
+        b = pickle.loads(pickle.dumps(c))
+        assert (b.width, b.height, b.is_organized) == (c.width, c.height, c.is_organized)
+        np.testing.assert_array_equal(b.points, c.points)
+        for attr in ("normals", "curvature", "intensity", "colors"):
+            x, y = getattr(c, attr), getattr(b, attr)
+            assert (x is None) == (y is None), attr
+            if x is not None:
+                np.testing.assert_array_equal(x, y, err_msg=attr)
+    assert binpick.read_cloud(MILK).colors is not None
+
+
+def test_asarray_gives_the_points():
+    c = binpick.read_cloud(BUN0)
+    a = np.asarray(c)
+    assert a.shape == (len(c), 3) and np.shares_memory(a, c.points)
+    d = np.asarray(c, dtype=np.float64)
+    assert d.dtype == np.float64 and np.array_equal(d, c.points)
+
+
+def test_attribute_lengths_are_checked():
+    pts = np.zeros((4, 3), np.float32)
+    with pytest.raises(binpick.InvalidInput, match="curvature"):
+        binpick.Cloud(pts, curvature=np.zeros(3))
+    with pytest.raises(binpick.InvalidInput, match="colors"):
+        binpick.Cloud(pts, colors=np.zeros((4, 4), np.uint8))
