@@ -121,12 +121,25 @@ impl Cmd {
 fn main() {
     let cli = Cli::parse();
     if let Err(e) = cli.cmd.run() {
-        // One line, whatever a dependency's message looks like.
-        let msg = format!("{e:#}");
-        eprintln!(
-            "binpick: {}",
-            msg.split_whitespace().collect::<Vec<_>>().join(" ")
-        );
+        eprintln!("binpick: {}", one_line(&e));
         std::process::exit(1);
     }
+}
+
+/// The error and its causes on one line, whatever a dependency's message looks like. A cause
+/// whose text the message already holds (the library's errors name their OS error themselves)
+/// is not said twice.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if msg.contains(&c) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(&c);
+    }
+    msg.split_whitespace().collect::<Vec<_>>().join(" ")
 }

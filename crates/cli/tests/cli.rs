@@ -272,3 +272,12 @@ fn bad_input_gives_one_line_errors() {
     std::fs::write(&nan, "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\nnan 0 0\n0 nan 0\n").unwrap();
     fails_with(&["voxel", &nan, "-", "--leaf", "0.01"], "no finite points");
 }
+
+#[test]
+fn regression_missing_file_says_its_os_error_once() {
+    let o = run(&["voxel", "/nonexistent/nope.pcd", "-", "--leaf", "0.01"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/nope.pcd"), "{err}");
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+}
