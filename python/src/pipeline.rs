@@ -93,7 +93,7 @@ impl Frame {
         image_to(py, self.inner.intensity.clone())
     }
 
-    /// The organized cloud.
+    /// The organized cloud (a copy; read it once and keep it).
     #[getter]
     fn cloud(&self) -> Cloud {
         let c = &self.inner.cloud;

@@ -115,13 +115,13 @@ impl Model {
         self.inner.params.voxel
     }
 
-    /// The full-resolution points with normals (ICP's target).
+    /// The full-resolution points with normals (ICP's target), a copy.
     #[getter]
     fn dense(&self) -> Cloud {
         Cloud::new_unorganized(self.inner.dense.clone())
     }
 
-    /// The voxel-grid points with normals (RANSAC's source).
+    /// The voxel-grid points with normals (RANSAC's source), a copy.
     #[getter]
     fn sparse(&self) -> Cloud {
         Cloud::new_unorganized(self.inner.sparse.clone())
