@@ -12,8 +12,8 @@ mod commands;
 mod common;
 
 use commands::{
-    eval, eval_seg, features, filter, grasp, info, normals, pick, polar, preprocess, register,
-    sample_mesh, segment, synth, train, weights,
+    dataset, eval, eval_seg, features, filter, grasp, info, normals, pick, polar, preprocess,
+    register, sample_mesh, segment, synth, train, weights,
 };
 
 #[derive(Parser)]
@@ -74,6 +74,9 @@ enum Cmd {
     /// Render a data set of bins with ground truth: frames (intensity, I0..I135, raw mosaic,
     /// organized cloud, ids, normals, gt.json), coco.json, the meshes and a ready cell.toml.
     Synth(synth::SynthArgs),
+    /// Data sets: `dataset merge` joins shards rendered with `synth --first-frame` into the
+    /// bytes of one run.
+    Dataset(dataset::DatasetArgs),
     /// Train a Mask R-CNN (intensity, concat or polarized) on a `binpick synth` data set; needs
     /// the `torch` feature. Writes the weights (safetensors, architecture recorded), a loss log
     /// and a loss-curve PNG.
@@ -110,6 +113,7 @@ impl Cmd {
             Cmd::Segment(a) => a.run(),
             Cmd::EvalSeg(a) => a.run(),
             Cmd::Synth(a) => a.run(),
+            Cmd::Dataset(a) => a.run(),
             Cmd::Train(a) => a.run(),
             Cmd::Weights(a) => a.run(),
             Cmd::Pick(a) => a.run(),

@@ -163,11 +163,26 @@ pub struct Summary {
     pub compute_ms: f64,
 }
 
-/// Writes a whole data set: frames `0..count`, `coco.json`, `models/` and `cell.toml`.
-/// `progress(done, count)` is called after each frame.
+/// Writes a whole data set: frames `0..count`, `coco.json`, `models/`, `cell.toml` and
+/// `synth.json`. `progress(done, count)` is called after each frame.
 pub fn write_dataset(
     root: &Path,
     cfg: &SynthConfig,
+    count: usize,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Summary> {
+    write_frames(root, cfg, 0, count, progress)
+}
+
+/// Writes frames `first..first + count` of the data set `cfg` describes, exactly as a single
+/// run of `first + count` frames writes them (each frame's seed comes from the data set's seed
+/// and the frame's index, and image and annotation ids from the index), with a `coco.json` of
+/// those frames and a `synth.json` ([`crate::shard::Manifest`]) naming the range, so that
+/// [`crate::shard::merge`] can join shards into the single run's bytes.
+pub fn write_frames(
+    root: &Path,
+    cfg: &SynthConfig,
+    first: usize,
     count: usize,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Summary> {
@@ -178,13 +193,23 @@ pub fn write_dataset(
             format!("{count} frames; use 1..=100000"),
         ));
     }
+    if first.saturating_add(count) > crate::shard::MAX_FRAMES {
+        return Err(SynthError::param(
+            "first frame",
+            format!(
+                "frames {first}..{} go past the last frame index, {} (frame folders have six digits)",
+                first.saturating_add(count),
+                crate::shard::MAX_FRAMES - 1
+            ),
+        ));
+    }
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(root).map_err(|e| SynthError::io(root, e))?;
     let mut images = Vec::new();
     let mut annotations = Vec::new();
     let mut objects = 0;
     let mut max_pen = 0.0f32;
-    for f in 0..count {
+    for (done, f) in (first..first + count).enumerate() {
         let fs = build_frame(cfg, f)?;
         let dir = frame_dir(root, f);
         let (truth, r) = write_frame(&dir, &fs, cfg)?;
@@ -225,7 +250,7 @@ pub fn write_dataset(
                 "material": o.material,
             }));
         }
-        progress(f + 1, count);
+        progress(done + 1, count);
     }
     let categories: Vec<_> = cfg
         .models
@@ -240,11 +265,9 @@ pub fn write_dataset(
         "annotations": annotations,
         "categories": categories,
     });
-    let p = DatasetFiles::new(root).coco();
-    let text =
-        serde_json::to_string(&coco).map_err(|e| SynthError::param("coco.json", e.to_string()))?;
-    std::fs::write(&p, text).map_err(|e| SynthError::io(&p, e))?;
+    write_coco(root, &coco)?;
     write_models_and_cell(root, cfg)?;
+    crate::shard::Manifest::new(cfg, first, count).write(root)?;
     Ok(Summary {
         frames: count,
         annotations: n_ann,
@@ -252,6 +275,15 @@ pub fn write_dataset(
         max_penetration: max_pen,
         compute_ms: t0.elapsed().as_secs_f64() * 1e3,
     })
+}
+
+/// Writes `coco.json` as every writer of a data set does (compact, keys sorted), so that a
+/// merge of shards gives a single run's bytes.
+pub(crate) fn write_coco(root: &Path, coco: &serde_json::Value) -> Result<()> {
+    let p = DatasetFiles::new(root).coco();
+    let text =
+        serde_json::to_string(coco).map_err(|e| SynthError::param("coco.json", e.to_string()))?;
+    std::fs::write(&p, text).map_err(|e| SynthError::io(&p, e))
 }
 
 /// A suction grasp in the object frame: contact point and tool rotation (z into the surface).

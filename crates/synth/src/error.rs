@@ -27,6 +27,14 @@ pub enum SynthError {
         /// What is wrong.
         msg: String,
     },
+    /// A shard cannot be merged with the others.
+    #[error("shard {}: {msg}", shard.display())]
+    Shard {
+        /// The shard's folder.
+        shard: PathBuf,
+        /// What is wrong (and, where another shard is involved, which).
+        msg: String,
+    },
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io {

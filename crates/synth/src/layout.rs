@@ -3,7 +3,7 @@
 //! `binpick eval`), so a file cannot be renamed on one side only.
 //!
 //! ```text
-//! D/coco.json  D/cell.toml  D/models/NAME.stl
+//! D/coco.json  D/cell.toml  D/synth.json  D/models/NAME.stl
 //! D/frames/NNNNNN/{intensity.png, i0.png, i45.png, i90.png, i135.png, raw.png, cloud.pcd,
 //!                  instances.png, normals.npy, gt.json}
 //! ```
@@ -32,6 +32,15 @@ impl DatasetFiles {
     /// `cell.toml`: a ready cell for the frames.
     pub fn cell(&self) -> PathBuf {
         self.root.join("cell.toml")
+    }
+    /// `synth.json`: the settings that made the frames and which frames these are
+    /// ([`crate::shard::Manifest`]).
+    pub fn manifest(&self) -> PathBuf {
+        self.root.join("synth.json")
+    }
+    /// `frames/`: one folder per frame.
+    pub fn frames(&self) -> PathBuf {
+        self.root.join("frames")
     }
     /// `models/`: the meshes the cell names.
     pub fn models(&self) -> PathBuf {

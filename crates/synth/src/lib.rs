@@ -6,7 +6,9 @@
 //! then ray cast ([`render`], over per-model BVHs, [`bvh`]): per pixel the Stokes vector from
 //! paper 1's polarization physics ([`physics`]), a structured-light scanner's organized cloud
 //! (range noise, dropouts at grazing angles and in projector shadows, outliers), the id image
-//! and normals. [`dataset`] writes the frames, a COCO file, the meshes and a ready `cell.toml`.
+//! and normals. [`dataset`] writes the frames, a COCO file, the meshes and a ready `cell.toml`;
+//! [`shard`] renders a range of frames on one machine and joins such shards into the bytes of one
+//! run.
 //!
 //! Everything random takes a seed; a seed gives the same bytes on any number of threads.
 //!
@@ -35,5 +37,6 @@ pub mod pile;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod shard;
 
 pub use error::{Result, SynthError};

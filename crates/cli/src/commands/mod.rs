@@ -1,6 +1,7 @@
 //! One file per command (or family of commands), each an `Args` struct with a `run()`. A new
 //! command gets a file here and a variant in `main.rs`'s `Cmd`, in its stage's place.
 
+pub mod dataset;
 pub mod eval;
 pub mod eval_seg;
 pub mod features;

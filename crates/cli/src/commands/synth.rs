@@ -28,6 +28,10 @@ pub struct SynthArgs {
     /// Frames.
     #[arg(long, default_value_t = 1)]
     count: usize,
+    /// Render frames F..F+count-1 of the data set (a shard), byte for byte as a single run of
+    /// F+count frames writes them; `binpick dataset merge` joins shards.
+    #[arg(long, default_value_t = 0, value_name = "F")]
+    first_frame: usize,
     /// Objects dropped per frame.
     #[arg(long, default_value_t = 8)]
     objects: usize,
@@ -77,16 +81,19 @@ impl SynthArgs {
         let cfg = opts.config()?;
         let mut bar = progress_bar("synth");
         let out = &self.out;
-        let sum = dataset::write_dataset(out, &cfg, self.count, &mut bar)?;
+        let sum = dataset::write_frames(out, &cfg, self.first_frame, self.count, &mut bar)?;
         if self.json {
             let mut v = serde_json::to_value(&sum)?;
             v["out"] = serde_json::json!(out.display().to_string());
             v["preset"] = serde_json::to_value(preset)?;
+            v["first_frame"] = serde_json::json!(self.first_frame);
             println!("{v}");
         } else {
             eprintln!(
-                "synth: {} frames, {} objects, {} annotations in {} ({:.0} ms)",
+                "synth: {} frames ({}..{}), {} objects, {} annotations in {} ({:.0} ms)",
                 sum.frames,
+                self.first_frame,
+                self.first_frame + sum.frames - 1,
                 sum.objects,
                 sum.annotations,
                 out.display(),
