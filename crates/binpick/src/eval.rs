@@ -13,17 +13,22 @@ use binpick_seg2d::coco::{CocoAnnotation, CocoCategory, CocoDataset, Counts, Seg
 use binpick_seg2d::metrics;
 use binpick_synth::layout::{DatasetFiles, FrameFiles};
 use nalgebra::{Isometry3, Matrix4, Point3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::pipeline::{Frame, PickResult, Pipeline, PipelineError};
 
 type Result<T> = std::result::Result<T, PipelineError>;
 
 /// One frame's outcome.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FrameEval {
     /// The frame folder.
     pub frame: String,
+    /// Its position in the data set's `coco.json` image list (for `binpick synth` data sets,
+    /// the frame's index).
+    pub index: usize,
+    /// Its image id in `coco.json`.
+    pub image_id: u64,
     /// Something was picked.
     pub picked: bool,
     /// The picked object's id in `instances.png` (by mask overlap).
@@ -45,6 +50,11 @@ pub struct FrameEval {
     /// Missed objects.
     #[serde(rename = "fn")]
     pub fn_: usize,
+    /// The sum of the mask IoUs of the matched detections (`tp` of them).
+    pub iou_sum: f64,
+    /// The segmenter's detections as COCO results (category 1, RLE masks), so that reports
+    /// of frame ranges can be merged into the AP of all their frames ([`merge_reports`]).
+    pub detections: Vec<CocoAnnotation>,
     /// Per-stage milliseconds.
     pub stages_ms: BTreeMap<String, f64>,
     /// Total milliseconds.
@@ -52,7 +62,7 @@ pub struct FrameEval {
 }
 
 /// Timing of one stage over the frames.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StageTiming {
     /// Mean, ms.
     pub mean: f64,
@@ -63,10 +73,12 @@ pub struct StageTiming {
 }
 
 /// The whole evaluation.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
     /// Frames evaluated.
     pub frames: usize,
+    /// The first model's diameter, metres (ADD-S is judged against 10 % of it).
+    pub diameter: f64,
     /// Mask AP over IoU .5:.95 (COCO).
     pub mask_ap: f64,
     /// Mask AP at IoU .5.
@@ -125,19 +137,22 @@ fn pct(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Runs the pipeline on every frame of `dataset` (a folder with `coco.json` and `frames/`) and
-/// scores it. `progress(done, total)` after each frame.
+/// Runs the pipeline on the frames of `dataset` (a folder with `coco.json` and `frames/`) and
+/// scores it: all of them, or with `frames` those at these positions of `coco.json`'s image
+/// list (for a `binpick synth` data set, these frame indices). `progress(done, total)` after
+/// each frame. Reports of ranges that tile a data set merge ([`merge_reports`]) into the
+/// report of one run over all of them.
 pub fn evaluate(
     pipe: &Pipeline,
     dataset: &Path,
-    limit: Option<usize>,
+    frames: Option<std::ops::Range<usize>>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Report> {
     let bad = |msg: String| PipelineError::Frame {
         dir: dataset.to_path_buf(),
         msg,
     };
-    let coco = ground_truth(dataset, limit)?;
+    let (first, coco) = ground_truth(dataset, frames)?;
     let mut results: Vec<CocoAnnotation> = Vec::new();
     let mut per_frame = Vec::new();
     let mut matched = Matched::default();
@@ -162,10 +177,13 @@ pub fn evaluate(
             categories: coco.categories.clone(),
         };
         let m = metrics::match_at(&one, &frame_results, 0.5, 0.0)?;
-        matched.add(m.tp, m.fp, m.fn_, m.mean_iou);
-        results.extend(frame_results);
+        let iou_sum = m.mean_iou * m.tp as f64;
+        matched.add(m.tp, m.fp, m.fn_, iou_sum);
+        results.extend(frame_results.iter().cloned());
         let mut fe = FrameEval {
             frame: dir.display().to_string(),
+            index: first + n,
+            image_id: img.id,
             picked: r.picked.is_some(),
             object: None,
             add_s: None,
@@ -176,6 +194,8 @@ pub fn evaluate(
             tp: m.tp,
             fp: m.fp,
             fn_: m.fn_,
+            iou_sum,
+            detections: frame_results,
             stages_ms: r
                 .stages_ms
                 .iter()
@@ -187,12 +207,20 @@ pub fn evaluate(
         per_frame.push(fe);
         progress(n + 1, coco.images.len());
     }
-    summarize(&coco, &results, &matched, per_frame)
+    let diameter = pipe.models.first().map_or(0.1, |m| m.diameter);
+    summarize(&coco, &results, &matched, per_frame, diameter)
 }
 
-/// The data set's ground truth, its first `limit` images. The depth segmenter is
-/// class-agnostic: every object becomes category 1.
-fn ground_truth(dataset: &Path, limit: Option<usize>) -> Result<CocoDataset> {
+/// The data set's ground truth, the images at positions `frames` (all without), and the first
+/// one's position. The depth segmenter is class-agnostic: every object becomes category 1.
+fn ground_truth(
+    dataset: &Path,
+    frames: Option<std::ops::Range<usize>>,
+) -> Result<(usize, CocoDataset)> {
+    let bad = |msg: String| PipelineError::Frame {
+        dir: dataset.to_path_buf(),
+        msg,
+    };
     let mut coco = CocoDataset::load(DatasetFiles::new(dataset).coco())?;
     for a in &mut coco.annotations {
         a.category_id = 1;
@@ -201,16 +229,131 @@ fn ground_truth(dataset: &Path, limit: Option<usize>) -> Result<CocoDataset> {
         id: 1,
         name: "object".into(),
     }];
-    coco.images.truncate(limit.unwrap_or(usize::MAX));
-    if coco.images.is_empty() {
-        return Err(PipelineError::Frame {
-            dir: dataset.to_path_buf(),
-            msg: "coco.json lists no images".into(),
-        });
+    let n = coco.images.len();
+    let r = frames.unwrap_or(0..n);
+    if r.start >= r.end || r.end > n {
+        return Err(bad(if n == 0 {
+            "coco.json lists no images".into()
+        } else {
+            format!(
+                "frames {}-{} asked for, but coco.json lists {n} (frames 0-{})",
+                r.start,
+                r.end.saturating_sub(1),
+                n - 1
+            )
+        }));
     }
-    let ids: Vec<u64> = coco.images.iter().map(|i| i.id).collect();
+    coco.images = coco.images[r.clone()].to_vec();
+    let ids: std::collections::HashSet<u64> = coco.images.iter().map(|i| i.id).collect();
     coco.annotations.retain(|a| ids.contains(&a.image_id));
-    Ok(coco)
+    Ok((r.start, coco))
+}
+
+/// Joins the reports of frame ranges of one data set (`binpick eval --frames A..B` on each
+/// shard) into the report one run over all their frames gives: the same counts, rates and APs
+/// (recomputed from every frame's detections against `dataset`'s ground truth), and timings
+/// over all the frames. `parts` are `(name, report)` pairs in any order; the ranges must
+/// neither overlap nor leave a gap, and each frame must be the image `dataset` lists at its
+/// position: an error names the report.
+pub fn merge_reports(dataset: &Path, parts: &[(String, Report)]) -> Result<Report> {
+    let bad = |name: &str, msg: String| PipelineError::Report {
+        name: name.to_string(),
+        msg,
+    };
+    let Some((_, first)) = parts.first() else {
+        return Err(bad("(none)", "no reports to merge".into()));
+    };
+    for (k, (name, _)) in parts.iter().enumerate() {
+        if parts[..k].iter().any(|(n, _)| n == name) {
+            return Err(bad(name, "is named twice".into()));
+        }
+    }
+    let (_, all) = ground_truth(dataset, None)?;
+    let mut spans: Vec<(usize, usize, &str, &Report)> = Vec::new();
+    for (name, r) in parts {
+        let Some(f) = r.per_frame.first() else {
+            return Err(bad(
+                name,
+                "has no per-frame rows (was it printed with --json?)".into(),
+            ));
+        };
+        for (k, fe) in r.per_frame.iter().enumerate() {
+            if fe.index != f.index + k {
+                return Err(bad(
+                    name,
+                    format!(
+                        "its frames are not one range (row {k} is frame {})",
+                        fe.index
+                    ),
+                ));
+            }
+            match all.images.get(fe.index) {
+                Some(img) if img.id == fe.image_id => {}
+                other => {
+                    return Err(bad(
+                        name,
+                        format!(
+                            "frame {} is image {} there, but {} in {}'s coco.json: evaluated on \
+                             another data set?",
+                            fe.index,
+                            fe.image_id,
+                            other
+                                .map_or("no such frame".to_string(), |i| format!("image {}", i.id)),
+                            dataset.display()
+                        ),
+                    ));
+                }
+            }
+        }
+        if r.diameter != first.diameter {
+            return Err(bad(
+                name,
+                format!(
+                    "was evaluated with a model of diameter {} m, the first report with {} m: \
+                     another cell?",
+                    r.diameter, first.diameter
+                ),
+            ));
+        }
+        spans.push((f.index, f.index + r.per_frame.len(), name, r));
+    }
+    spans.sort_by_key(|s| s.0);
+    for w in spans.windows(2) {
+        let ((_, end, prev, _), (start, _, name, _)) = (w[0], w[1]);
+        if start < end {
+            return Err(bad(
+                name,
+                format!(
+                    "starts at frame {start}, inside report {prev}'s frames (up to {})",
+                    end - 1
+                ),
+            ));
+        }
+        if start > end {
+            return Err(bad(
+                name,
+                format!(
+                    "starts at frame {start}, but no report holds frames {end}-{} (report {prev} \
+                     ends at frame {})",
+                    start - 1,
+                    end - 1
+                ),
+            ));
+        }
+    }
+    let (lo, hi) = (spans[0].0, spans[spans.len() - 1].1);
+    let (_, coco) = ground_truth(dataset, Some(lo..hi))?;
+    let per_frame: Vec<FrameEval> = spans
+        .iter()
+        .flat_map(|s| s.3.per_frame.iter().cloned())
+        .collect();
+    let mut matched = Matched::default();
+    let mut results = Vec::new();
+    for fe in &per_frame {
+        matched.add(fe.tp, fe.fp, fe.fn_, fe.iou_sum);
+        results.extend(fe.detections.iter().cloned());
+    }
+    summarize(&coco, &results, &matched, per_frame, first.diameter)
 }
 
 /// A pick's detections as COCO results (category 1, RLE masks, the segmenter's scores).
@@ -250,11 +393,11 @@ struct Matched {
 }
 
 impl Matched {
-    fn add(&mut self, tp: usize, fp: usize, fn_: usize, mean_iou: f64) {
+    fn add(&mut self, tp: usize, fp: usize, fn_: usize, iou_sum: f64) {
         self.tp += tp;
         self.fp += fp;
         self.fn_ += fn_;
-        self.iou_sum += mean_iou * tp as f64;
+        self.iou_sum += iou_sum;
     }
 }
 
@@ -336,6 +479,7 @@ fn summarize(
     results: &[CocoAnnotation],
     m: &Matched,
     per_frame: Vec<FrameEval>,
+    diameter: f64,
 ) -> Result<Report> {
     let segm = |p: &metrics::Params| metrics::evaluate(coco, results, metrics::IouType::Segm, p);
     let all = segm(&metrics::Params::default())?;
@@ -372,6 +516,7 @@ fn summarize(
     let rate = |f: fn(&FrameEval) -> bool| per_frame.iter().filter(|x| f(x)).count();
     Ok(Report {
         frames: n,
+        diameter,
         mask_ap: all.ap[0],
         mask_ap50: all.ap[1],
         mask_map_50_70: lo.ap[0],

@@ -68,6 +68,14 @@ pub enum PipelineError {
         /// What is wrong.
         msg: String,
     },
+    /// An evaluation report cannot be merged with the others.
+    #[error("report {name}: {msg}")]
+    Report {
+        /// The report (its file, or its place in the list).
+        name: String,
+        /// What is wrong (and, where another report is involved, which).
+        msg: String,
+    },
     /// From the cloud crate.
     #[error(transparent)]
     Cloud(#[from] binpick_cloud::CloudError),
