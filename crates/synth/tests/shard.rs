@@ -117,7 +117,7 @@ fn gaps_overlaps_other_settings_missing_frames_and_non_shards_are_errors_naming_
         m.contains("frame 3") && m.contains(&b.display().to_string()),
         "{m}"
     );
-    let (s, m) = message(merge(&[b.clone()], &out, Transfer::Copy));
+    let (s, m) = message(merge(std::slice::from_ref(&b), &out, Transfer::Copy));
     assert_eq!(s, b);
     assert!(m.contains("no shard holds frames 0-1"), "{m}");
     let (s, m) = message(merge(&[a.clone(), a.clone()], &out, Transfer::Copy));
@@ -148,7 +148,7 @@ fn gaps_overlaps_other_settings_missing_frames_and_non_shards_are_errors_naming_
     assert_eq!(s, b);
     assert!(m.contains("frame 3 is missing"), "{m}");
     std::fs::remove_file(a.join("synth.json")).expect("rm");
-    let (s, m) = message(merge(&[a.clone()], &out, Transfer::Copy));
+    let (s, m) = message(merge(std::slice::from_ref(&a), &out, Transfer::Copy));
     assert_eq!(s, a);
     assert!(m.contains("no synth.json"), "{m}");
     // Nothing was written by any of the failed merges.
@@ -159,7 +159,7 @@ fn gaps_overlaps_other_settings_missing_frames_and_non_shards_are_errors_naming_
     std::fs::create_dir_all(&full).expect("mkdir");
     std::fs::write(full.join("x"), b"x").expect("write");
     assert!(matches!(
-        merge(&[b.clone()], &full, Transfer::Copy),
+        merge(std::slice::from_ref(&b), &full, Transfer::Copy),
         Err(SynthError::BadParam { what: "out", .. })
     ));
     for d in [a, b, gap, over, other, meshes, full] {
