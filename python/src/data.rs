@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use binpick::image::polar::{Channels, Demosaic, Layout, demosaic as demosaic_mosaic, products};
 use binpick::seg2d::{coco, metrics};
-use binpick::synth::{dataset, generate::SynthOptions};
+use binpick::synth::{dataset, generate::SynthOptions, shard};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyModule};
 
@@ -12,11 +12,14 @@ use crate::arrays::{image_from, image_to};
 use crate::errors::{invalid, to_py};
 
 /// Renders a data set, writing exactly the files `binpick synth` writes (frames, `coco.json`,
-/// `models/`, `cell.toml`) under `out`; the same seed writes the same bytes. Returns the
-/// summary `binpick synth --json` prints.
+/// `models/`, `cell.toml`, `synth.json`) under `out`; the same seed writes the same bytes.
+/// With `first_frame`, frames first_frame..first_frame+count-1 only (a shard, as `binpick
+/// synth --first-frame`; `merge_datasets` joins shards). Returns the summary `binpick synth
+/// --json` prints.
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,
-    mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false))]
+    mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false,
+    first_frame=0))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
     py: Python<'py>,
@@ -32,6 +35,7 @@ fn synth<'py>(
     spoofs: Option<usize>,
     backdrop: &str,
     no_noise: bool,
+    first_frame: usize,
 ) -> PyResult<Bound<'py, PyAny>> {
     let opts = SynthOptions {
         meshes,
@@ -48,9 +52,11 @@ fn synth<'py>(
     let json = py.detach(|| -> PyResult<String> {
         let preset = opts.preset().map_err(to_py)?;
         let cfg = opts.config().map_err(to_py)?;
-        let sum = dataset::write_dataset(&out, &cfg, count, &mut |_, _| {}).map_err(to_py)?;
+        let sum = dataset::write_frames(&out, &cfg, first_frame, count, &mut |_, _| {})
+            .map_err(to_py)?;
         let mut v = serde_json::to_value(&sum).map_err(|e| invalid(e.to_string()))?;
         v["out"] = serde_json::json!(out.display().to_string());
+        v["first_frame"] = serde_json::json!(first_frame);
         v["preset"] = serde_json::to_value(preset).map_err(|e| invalid(e.to_string()))?;
         Ok(v.to_string())
     })?;
@@ -177,7 +183,107 @@ fn coco_eval<'py>(
     Ok(d)
 }
 
+/// Joins shards (folders `synth(first_frame=...)` or `binpick synth --first-frame` wrote, in
+/// any order) into `out`, byte for byte the data set one run over all their frames writes, as
+/// `binpick dataset merge`. `move=True` moves the frame folders instead of copying them.
+/// Raises `InvalidInput` naming the shard when shards overlap, leave a gap, or differ in
+/// settings, meshes or cell. Returns `{"shards", "frames", "annotations"}`.
+#[pyfunction]
+#[pyo3(signature = (shards, out, r#move=false))]
+fn merge_datasets<'py>(
+    py: Python<'py>,
+    shards: Vec<PathBuf>,
+    out: PathBuf,
+    r#move: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let transfer = if r#move {
+        shard::Transfer::Move
+    } else {
+        shard::Transfer::Copy
+    };
+    let sum = py
+        .detach(|| shard::merge(&shards, &out, transfer))
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("shards", sum.shards)?;
+    d.set_item("frames", sum.frames)?;
+    d.set_item("annotations", sum.annotations)?;
+    Ok(d)
+}
+
+/// Joins the reports of frame ranges of `dataset` (dicts from `Pipeline.evaluate(dataset,
+/// frames=...)` or `evaluate`, or paths of `eval --report` report.json files) into the report
+/// one run over all their frames gives, as `binpick eval merge`. `names` (default: `shard 0`,
+/// `shard 1`, ... or the paths) name them in errors.
+#[pyfunction]
+#[pyo3(signature = (dataset, reports, names=None))]
+fn merge_reports<'py>(
+    py: Python<'py>,
+    dataset: PathBuf,
+    reports: Vec<Bound<'py, PyAny>>,
+    names: Option<Vec<String>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let json = py.import("json")?;
+    if let Some(n) = &names
+        && n.len() != reports.len()
+    {
+        return Err(invalid(format!(
+            "names: {} names for {} reports",
+            n.len(),
+            reports.len()
+        )));
+    }
+    let mut texts = Vec::with_capacity(reports.len());
+    for (k, r) in reports.iter().enumerate() {
+        let (name, text) = if let Ok(p) = r.extract::<PathBuf>() {
+            let text = std::fs::read_to_string(&p)
+                .map_err(|e| to_py(binpick::synth::SynthError::Io { path: p.clone(), source: e }))?;
+            (p.display().to_string(), text)
+        } else {
+            let t: String = json.call_method1("dumps", (r,))?.extract()?;
+            (format!("shard {k}"), t)
+        };
+        let name = names.as_ref().map_or(name, |n| n[k].clone());
+        texts.push((name, text));
+    }
+    let out = py.detach(|| -> PyResult<String> {
+        let mut parts = Vec::with_capacity(texts.len());
+        for (name, text) in texts {
+            let r: binpick::eval::Report = serde_json::from_str(&text).map_err(|e| {
+                invalid(format!("report {name}: not a binpick evaluation report: {e}"))
+            })?;
+            parts.push((name, r));
+        }
+        let r = binpick::eval::merge_reports(&dataset, &parts).map_err(to_py)?;
+        serde_json::to_string(&r).map_err(|e| invalid(format!("internal: the report as JSON: {e}")))
+    })?;
+    json.call_method1("loads", (out,))
+}
+
+/// `binpick eval` of a cell over a data set: `Pipeline.from_cell(cell).evaluate(dataset,
+/// frames)`.
+#[pyfunction]
+#[pyo3(signature = (cell, dataset, frames=None))]
+fn evaluate<'py>(
+    py: Python<'py>,
+    cell: PathBuf,
+    dataset: PathBuf,
+    frames: Option<(usize, usize)>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let json = py.detach(|| -> PyResult<String> {
+        let c = binpick::cell::Cell::load(&cell).map_err(to_py)?;
+        let p = binpick::pipeline::Pipeline::from_cell(&c).map_err(to_py)?;
+        let r = binpick::eval::evaluate(&p, &dataset, frames.map(|(a, b)| a..b), &mut |_, _| {})
+            .map_err(to_py)?;
+        serde_json::to_string(&r).map_err(|e| invalid(format!("internal: the report as JSON: {e}")))
+    })?;
+    py.import("json")?.call_method1("loads", (json,))
+}
+
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(merge_datasets, m)?)?;
+    m.add_function(wrap_pyfunction!(merge_reports, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(synth, m)?)?;
     m.add_function(wrap_pyfunction!(polar, m)?)?;
     m.add_function(wrap_pyfunction!(coco_eval, m)?)?;

@@ -197,6 +197,31 @@ impl Pipeline {
         py.import("json")?.call_method1("loads", (json,))
     }
 
+    /// `binpick eval` over a data set with ground truth (`binpick synth`'s layout): all its
+    /// frames, or `frames=(start, stop)` (positions in its coco.json, frames start..stop-1).
+    /// Returns the report as a dict (the keys of `eval --report`'s report.json, with
+    /// `per_frame`); reports of ranges join with `binpick.merge_reports`.
+    #[pyo3(signature = (dataset, frames=None))]
+    fn evaluate<'py>(
+        &self,
+        py: Python<'py>,
+        dataset: PathBuf,
+        frames: Option<(usize, usize)>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let json = py.detach(|| -> PyResult<String> {
+            let r = binpick::eval::evaluate(
+                &self.inner,
+                &dataset,
+                frames.map(|(a, b)| a..b),
+                &mut |_, _| {},
+            )
+            .map_err(to_py)?;
+            serde_json::to_string(&r)
+                .map_err(|e| invalid(format!("internal: the report as JSON: {e}")))
+        })?;
+        py.import("json")?.call_method1("loads", (json,))
+    }
+
     /// The models' names, in the cell's order.
     #[getter]
     fn models(&self) -> Vec<String> {

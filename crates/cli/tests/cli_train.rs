@@ -300,3 +300,23 @@ fn weights_describes_and_rewrites_in_f16() {
             && String::from_utf8_lossy(&o.stderr).contains("/nonexistent.safetensors")
     );
 }
+
+#[test]
+fn train_on_two_data_sets_joins_their_images_and_categories_by_name() {
+    let w = tmp("train-two/w.safetensors");
+    let (a, b) = (fixture("synth/fandisk"), fixture("synth/transparent"));
+    let v = json1(&tiny_train(
+        "intensity",
+        &a,
+        &w,
+        "2",
+        &["--dataset", &b, "--json"],
+    ));
+    assert_eq!(v["images"], 2, "{v}");
+    let d = json1(&["weights", &w, "--json"]);
+    assert_eq!(
+        d["categories"],
+        serde_json::json!(["fandisk", "ball", "cup"]),
+        "{d}"
+    );
+}

@@ -19,9 +19,11 @@ pub struct TrainArgs {
     /// fusion).
     #[arg(long)]
     arch: String,
-    /// A data set as `binpick synth` writes it (coco.json, frames/).
-    #[arg(long)]
-    dataset: PathBuf,
+    /// A data set as `binpick synth` writes it (coco.json, frames/); repeat to train on
+    /// several as one (shards of a run, or data sets of other parts: categories are joined by
+    /// name), without merging them first.
+    #[arg(long, required = true)]
+    dataset: Vec<PathBuf>,
     /// The weights file (.safetensors), rewritten at every checkpoint; beside it STEM.loss.csv
     /// and STEM.loss.png.
     #[arg(long)]
@@ -35,7 +37,7 @@ pub struct TrainArgs {
     /// Seed: initial weights, sample order, sampling, augmentation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Train on the data set's first N images only.
+    /// Train on the first N images only (over all the data sets, in order).
     #[arg(long)]
     limit: Option<usize>,
     /// Continue from the checkpoint in --out (the step it reached, its settings).
@@ -126,7 +128,7 @@ fn run(a: TrainArgs) -> Result<()> {
     }
     let arch = Arch::parse(&a.arch)?;
     let t0 = std::time::Instant::now();
-    let set = tr::load_dataset(&a.dataset, arch, a.limit)?;
+    let set = tr::load_datasets(&a.dataset, arch, a.limit)?;
     let (log_csv, log_png) = log_paths(&a.out);
     let mut cfg = tr::TrainConfig {
         steps: a.steps,
@@ -162,7 +164,12 @@ fn run(a: TrainArgs) -> Result<()> {
     let total = cfg.steps;
     let mut recent: Vec<f32> = Vec::new();
     let mut write_err: Option<std::io::Error> = None;
-    let state = |step: usize| json!({"step": step, "steps": cfg.steps, "seed": cfg.seed, "lr": cfg.lr, "dataset": a.dataset.display().to_string()});
+    let datasets: Vec<String> = a.dataset.iter().map(|d| d.display().to_string()).collect();
+    let dataset = match datasets.as_slice() {
+        [one] => json!(one),
+        many => json!(many),
+    };
+    let state = |step: usize| json!({"step": step, "steps": cfg.steps, "seed": cfg.seed, "lr": cfg.lr, "dataset": dataset});
     let out = a.out.clone();
     let logs = tr::train(
         &mut net,

@@ -145,6 +145,69 @@ pub fn load_dataset(dir: &Path, arch: Arch, limit: Option<usize>) -> Result<Trai
     })
 }
 
+/// Reads several data sets as one, in the order given (so shards of a `binpick synth` run
+/// give the samples of the merged data set, in its order), without merging them on disk.
+/// Categories are joined by name: the first data set's, then each name not seen yet (keeping
+/// its id where it is free, else the next free one), sorted by id. With `limit`, only the
+/// first images over all of them.
+pub fn load_datasets(
+    dirs: &[impl AsRef<Path>],
+    arch: Arch,
+    limit: Option<usize>,
+) -> Result<TrainSet> {
+    let Some(first) = dirs.first() else {
+        return Err(bad("train", "no data set given".into()));
+    };
+    let mut all = load_dataset(first.as_ref(), arch, limit)?;
+    for dir in &dirs[1..] {
+        let left = limit.map(|l| l.saturating_sub(all.samples.len()));
+        if left == Some(0) {
+            break;
+        }
+        let set = load_dataset(dir.as_ref(), arch, left)?;
+        let mut map = Vec::with_capacity(set.categories.len());
+        for c in &set.categories {
+            let k = match all.categories.iter().position(|a| a.name == c.name) {
+                Some(k) => k,
+                None => {
+                    let taken = |id: u32| all.categories.iter().any(|a| a.id == id);
+                    let id = if taken(c.id) {
+                        all.categories.iter().map(|a| a.id).max().unwrap_or(0) + 1
+                    } else {
+                        c.id
+                    };
+                    all.categories.push(Category {
+                        id,
+                        name: c.name.clone(),
+                    });
+                    all.categories.len() - 1
+                }
+            };
+            map.push(k);
+        }
+        all.samples.extend(set.samples.into_iter().map(|mut s| {
+            for c in &mut s.categories {
+                *c = map[*c];
+            }
+            s
+        }));
+    }
+    // Sorted by id, as one data set's categories are.
+    let mut order: Vec<usize> = (0..all.categories.len()).collect();
+    order.sort_by_key(|&k| all.categories[k].id);
+    let mut new_index = vec![0; order.len()];
+    for (n, &k) in order.iter().enumerate() {
+        new_index[k] = n;
+    }
+    all.categories = order.iter().map(|&k| all.categories[k].clone()).collect();
+    for s in &mut all.samples {
+        for c in &mut s.categories {
+            *c = new_index[*c];
+        }
+    }
+    Ok(all)
+}
+
 /// Training settings.
 #[derive(Debug, Clone)]
 pub struct TrainConfig {
