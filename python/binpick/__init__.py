@@ -2,7 +2,9 @@
 
 Clouds (``read_cloud``, ``voxel_grid``, ``statistical_outlier``, ``estimate_normals``,
 ``fpfh``), registration (``register``, ``Model``), the whole pick (``Pipeline``, ``Frame``),
-rendered data sets (``synth``), polarization (``polar``) and COCO metrics (``coco_eval``).
+rendered data sets (``synth``, shards joined by ``merge_datasets``), evaluation
+(``evaluate``, ``merge_reports``), polarization (``polar``) and COCO metrics (``coco_eval``);
+:mod:`binpick.ray` runs rendering and evaluation as shards on a Ray cluster.
 Every call releases the GIL while it computes; arrays come back as read-only views of the
 library's memory. Errors are the classes of :mod:`binpick.errors`.
 
@@ -23,7 +25,10 @@ from ._binpick import (
     built_with_torch,
     coco_eval,
     estimate_normals,
+    evaluate,
     fpfh,
+    merge_datasets,
+    merge_reports,
     passthrough,
     polar,
     radius_outlier,
@@ -75,8 +80,11 @@ __all__ = [
     "coco_eval",
     "errors",
     "estimate_normals",
+    "evaluate",
     "fpfh",
     "from_open3d",
+    "merge_datasets",
+    "merge_reports",
     "passthrough",
     "polar",
     "radius_outlier",

@@ -189,6 +189,10 @@ class Pipeline:
     ) -> "Pipeline": ...
     def pick(self, frame: Union[PathLike, Frame]) -> Dict[str, Any]:
         """The keys of `binpick pick --json`."""
+    def evaluate(
+        self, dataset: PathLike, frames: Optional[Tuple[int, int]] = None
+    ) -> Dict[str, Any]:
+        """`binpick eval` over a data set (or frames start..stop-1): the report as a dict."""
     @property
     def models(self) -> List[str]: ...
 
@@ -205,8 +209,27 @@ def synth(
     spoofs: Optional[int] = None,
     backdrop: str = "standard",
     no_noise: bool = False,
+    first_frame: int = 0,
 ) -> Dict[str, Any]:
-    """Renders a data set: the same files as `binpick synth`; returns its --json summary."""
+    """Renders a data set (or, with `first_frame`, the shard of frames first_frame..
+    first_frame+count-1): the same files as `binpick synth`; returns its --json summary."""
+
+def merge_datasets(
+    shards: Sequence[PathLike], out: PathLike, move: bool = False
+) -> Dict[str, int]:
+    """Joins shards into the bytes of one run, as `binpick dataset merge`."""
+
+def evaluate(
+    cell: PathLike, dataset: PathLike, frames: Optional[Tuple[int, int]] = None
+) -> Dict[str, Any]:
+    """`binpick eval` of a cell over a data set (or frames start..stop-1): the report."""
+
+def merge_reports(
+    dataset: PathLike,
+    reports: Sequence[Union[PathLike, Dict[str, Any]]],
+    names: Optional[Sequence[str]] = None,
+) -> Dict[str, Any]:
+    """Joins reports of frame ranges into one run's report, as `binpick eval merge`."""
 
 def polar(
     raw: Optional[ArrayLike] = None,

@@ -100,7 +100,7 @@ impl Manifest {
     pub fn read(root: &Path) -> Result<Manifest> {
         let p = DatasetFiles::new(root).manifest();
         let text = std::fs::read_to_string(&p).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::NotFound {
+            if e.kind() == std::io::ErrorKind::NotFound && root.is_dir() {
                 shard_err(
                     root,
                     "has no synth.json: not written by `binpick synth` (0.1 or later), so its \
