@@ -157,9 +157,11 @@ def _node_id() -> str:
     return _ray().get_runtime_context().get_node_id()
 
 
-def _synth_shard(first: int, count: int, meshes: List[Tuple[str, bytes]], opts: dict) -> dict:
-    """On a worker: renders frames first..first+count-1 into a scratch folder and returns
-    them as a tar archive (and the time it took)."""
+def _synth_shard(
+    first: int, count: int, meshes: List[Tuple[str, bytes]], opts: dict, shared: Optional[str]
+) -> dict:
+    """On a worker: renders frames first..first+count-1 into `shared` (a folder all nodes
+    see) or into a scratch folder whose files come back as a tar archive; and the times."""
     import binpick
 
     _threads(opts.pop("_num_cpus", 1))
@@ -171,15 +173,20 @@ def _synth_shard(first: int, count: int, meshes: List[Tuple[str, bytes]], opts: 
             p.parent.mkdir(exist_ok=True)
             p.write_bytes(data)
             paths.append(str(p))
-        out = Path(tmp, "shard")
+        out = Path(shared) if shared else Path(tmp, "shard")
+        if out.exists():  # a retried task starts again from nothing
+            shutil.rmtree(out)
         summary = binpick.synth(out, meshes=paths, count=count, first_frame=first, **opts)
         render_s = time.perf_counter() - t0
-        buf = io.BytesIO()
-        with tarfile.open(fileobj=buf, mode="w") as tar:
-            tar.add(out, arcname=".")
+        data = None
+        if not shared:
+            buf = io.BytesIO()
+            with tarfile.open(fileobj=buf, mode="w") as tar:
+                tar.add(out, arcname=".")
+            data = buf.getvalue()
     summary.pop("out", None)
     return {
-        "tar": buf.getvalue(),
+        "tar": data,
         "summary": summary,
         "render_s": render_s,
         "task_s": time.perf_counter() - t0,
@@ -207,6 +214,7 @@ def synth(
     memory: Optional[int] = None,
     retries: int = 1,
     address: Optional[str] = None,
+    shared_scratch: bool = False,
 ) -> Dict[str, Any]:
     """Renders ``count`` frames as ``shards`` Ray tasks (default: one per CPU of the cluster,
     at most one per frame) and merges them into ``out``: byte for byte what ``binpick synth
@@ -216,6 +224,12 @@ def synth(
     mesh files are read here and sent to the workers, so they need not exist on the nodes.
     ``num_cpus`` and ``memory`` (bytes) are what each task asks Ray for; ``address`` is passed
     to ``ray.init`` when Ray is not initialized yet. ``out`` must not exist or be empty.
+
+    Shards travel back through Ray's object store (about 7 MB a 640 x 480 frame) and are
+    written out here. With ``shared_scratch=True`` the workers write their shards straight
+    into a scratch folder beside ``out`` instead, which must then be on a volume every node
+    mounts at the same path (NFS, a KubeRay PVC): nothing but summaries crosses the network
+    to this process, which only merges (renames).
 
     Returns the merge's summary (``shards``, ``frames``, ``annotations``) with ``out``,
     ``elapsed_s`` (the whole call), ``render_s`` and ``task_s`` (per shard, on its worker),
@@ -267,17 +281,23 @@ def synth(
 
     def unpack(k: int, r: dict) -> None:
         t = time.perf_counter()
-        with tarfile.open(fileobj=io.BytesIO(r.pop("tar")), mode="r") as tar:
+        data = r.pop("tar")
+        info[k] = r
+        if data is None:  # written by the worker into the shared scratch folder
+            return
+        with tarfile.open(fileobj=io.BytesIO(data), mode="r") as tar:
             if hasattr(tarfile, "data_filter"):  # Python 3.12, and 3.9-3.11 since 2023
                 tar.extractall(dirs[k], filter="data")
             else:  # pragma: no cover
                 tar.extractall(dirs[k])
-        info[k] = r
         unpack_s[0] += time.perf_counter() - t
 
     try:
         meshes_ref = ray.put(mesh_files)
-        jobs = [((a, b), (a, b - a, meshes_ref, dict(opts))) for a, b in ranges]
+        jobs = [
+            ((a, b), (a, b - a, meshes_ref, dict(opts), str(d.resolve()) if shared_scratch else None))
+            for (a, b), d in zip(ranges, dirs)
+        ]
         _run(
             _synth_shard,
             jobs,

@@ -52,8 +52,8 @@ fn synth<'py>(
     let json = py.detach(|| -> PyResult<String> {
         let preset = opts.preset().map_err(to_py)?;
         let cfg = opts.config().map_err(to_py)?;
-        let sum = dataset::write_frames(&out, &cfg, first_frame, count, &mut |_, _| {})
-            .map_err(to_py)?;
+        let sum =
+            dataset::write_frames(&out, &cfg, first_frame, count, &mut |_, _| {}).map_err(to_py)?;
         let mut v = serde_json::to_value(&sum).map_err(|e| invalid(e.to_string()))?;
         v["out"] = serde_json::json!(out.display().to_string());
         v["first_frame"] = serde_json::json!(first_frame);
@@ -236,8 +236,12 @@ fn merge_reports<'py>(
     let mut texts = Vec::with_capacity(reports.len());
     for (k, r) in reports.iter().enumerate() {
         let (name, text) = if let Ok(p) = r.extract::<PathBuf>() {
-            let text = std::fs::read_to_string(&p)
-                .map_err(|e| to_py(binpick::synth::SynthError::Io { path: p.clone(), source: e }))?;
+            let text = std::fs::read_to_string(&p).map_err(|e| {
+                to_py(binpick::synth::SynthError::Io {
+                    path: p.clone(),
+                    source: e,
+                })
+            })?;
             (p.display().to_string(), text)
         } else {
             let t: String = json.call_method1("dumps", (r,))?.extract()?;
@@ -250,7 +254,9 @@ fn merge_reports<'py>(
         let mut parts = Vec::with_capacity(texts.len());
         for (name, text) in texts {
             let r: binpick::eval::Report = serde_json::from_str(&text).map_err(|e| {
-                invalid(format!("report {name}: not a binpick evaluation report: {e}"))
+                invalid(format!(
+                    "report {name}: not a binpick evaluation report: {e}"
+                ))
             })?;
             parts.push((name, r));
         }

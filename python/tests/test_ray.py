@@ -70,8 +70,11 @@ def test_four_shards_on_two_nodes_give_one_runs_bytes(cluster, tmp_path):
     assert len(s["render_s"]) == 4 and all(t > 0 for t in s["render_s"])
     assert len(set(s["nodes"])) == 2, "both nodes rendered"
     assert _tree(tmp_path / "ray") == _tree(tmp_path / "one")
-    # No scratch folders left beside the output.
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["one", "ray"]
+    # Shards written by the workers into a shared scratch folder: the same bytes.
+    bray.synth(out=tmp_path / "shared", count=8, shards=3, shared_scratch=True, **OPTS)
+    assert _tree(tmp_path / "shared") == _tree(tmp_path / "one")
+    # No scratch folders left beside the outputs.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one", "ray", "shared"]
     with pytest.raises(binpick.InvalidInput, match="exists and is not empty"):
         bray.synth(out=tmp_path / "ray", count=2, shards=2, **OPTS)
 

@@ -20,7 +20,10 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-fn summary(s: &TrainSet) -> Vec<(Vec<f32>, Vec<Vec<bool>>, Vec<String>)> {
+/// A sample's pixels, mask bits and category names.
+type SampleSummary = (Vec<f32>, Vec<Vec<bool>>, Vec<String>);
+
+fn summary(s: &TrainSet) -> Vec<SampleSummary> {
     s.samples
         .iter()
         .map(|x| {

@@ -95,30 +95,13 @@ fn synth_shards_merge_into_one_runs_bytes_and_eval_ranges_into_one_runs_totals()
     let cell = format!("{one}/cell.toml");
     let (r0, r1, rm) = (tmp("ev-r0"), tmp("ev-r1"), tmp("ev-rm"));
     let all = json(&["eval", "--cell", &cell, "--dataset", &one, "--json"]);
-    json(&[
-        "eval",
-        "--cell",
-        &cell,
-        "--dataset",
-        &one,
-        "--frames",
-        "0..3",
-        "--report",
-        &r0,
-        "--json",
-    ]);
-    json(&[
-        "eval",
-        "--cell",
-        &cell,
-        "--dataset",
-        &one,
-        "--first-frame",
-        "3",
-        "--report",
-        &r1,
-        "--json",
-    ]);
+    // One range by --frames, the other by --first-frame (to the end).
+    for (range, report) in [(["--frames", "0..3"], &r0), (["--first-frame", "3"], &r1)] {
+        let mut args = vec!["eval", "--cell", &cell, "--dataset", &one, "--json"];
+        args.extend(range);
+        args.extend(["--report", report.as_str()]);
+        json(&args);
+    }
     let mv = json(&[
         "eval",
         "merge",

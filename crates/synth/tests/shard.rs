@@ -142,6 +142,15 @@ fn gaps_overlaps_other_settings_missing_frames_and_non_shards_are_errors_naming_
     let (s, m) = message(merge(&[a.clone(), meshes.clone()], &out, Transfer::Copy));
     assert_eq!(s, meshes);
     assert!(m.contains("models/box.stl"), "{m}");
+    // The same frames and settings, but a cell edited by hand.
+    let cell = tmp("cell");
+    shard(&cell, &c, 2, 2, 2);
+    let toml = cell.join("cell.toml");
+    let text = std::fs::read_to_string(&toml).expect("cell") + "\n# edited\n";
+    std::fs::write(&toml, text).expect("write");
+    let (s, m) = message(merge(&[a.clone(), cell.clone()], &out, Transfer::Copy));
+    assert_eq!(s, cell);
+    assert!(m.contains("cell.toml differs"), "{m}");
     // A frame lost (a shard that did not finish), and a folder that is no shard.
     std::fs::remove_dir_all(b.join("frames/000003")).expect("rm");
     let (s, m) = message(merge(&[a.clone(), b.clone()], &out, Transfer::Copy));
@@ -162,7 +171,7 @@ fn gaps_overlaps_other_settings_missing_frames_and_non_shards_are_errors_naming_
         merge(std::slice::from_ref(&b), &full, Transfer::Copy),
         Err(SynthError::BadParam { what: "out", .. })
     ));
-    for d in [a, b, gap, over, other, meshes, full] {
+    for d in [a, b, gap, over, other, meshes, cell, full] {
         let _ = std::fs::remove_dir_all(d);
     }
 }
