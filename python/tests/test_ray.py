@@ -8,6 +8,7 @@ these tests are skipped when it is not installed."""
 import hashlib
 import os
 import signal
+import sys
 
 import pytest
 
@@ -89,6 +90,11 @@ def test_sharded_eval_gives_one_runs_totals(cluster, tmp_path):
     assert [f["index"] for f in part["per_frame"]] == [1, 2]
     with pytest.raises(binpick.InvalidInput, match="frames 2..9"):
         bray.eval(cell=d / "cell.toml", dataset=d, frames=(2, 9))
+
+
+# The tasks below are defined in this test module, which the workers cannot import (their
+# working directory is not this folder): send them by value.
+ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 
 def _flaky(marker, k):
