@@ -99,12 +99,21 @@ impl EvalArgs {
                 let n = match c {
                     Some(0) => bail!("--count 0 holds no frame"),
                     Some(n) => n,
-                    None => binpick::seg2d::coco::CocoDataset::load(
-                        binpick::synth::layout::DatasetFiles::new(dataset).coco(),
-                    )?
-                    .images
-                    .len()
-                    .saturating_sub(f),
+                    None => {
+                        let total = binpick::seg2d::coco::CocoDataset::load(
+                            binpick::synth::layout::DatasetFiles::new(dataset).coco(),
+                        )?
+                        .images
+                        .len();
+                        if f >= total {
+                            bail!(
+                                "--first-frame {f}: {} lists {total} frames (0-{})",
+                                dataset.display(),
+                                total.saturating_sub(1)
+                            );
+                        }
+                        total - f
+                    }
                 };
                 Some(f..f + n)
             }
