@@ -138,6 +138,16 @@ fn synth_shards_merge_into_one_runs_bytes_and_eval_ranges_into_one_runs_totals()
         "3..2",
     ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("holds no frame"));
+    let o = run(&[
+        "eval",
+        "--cell",
+        &cell,
+        "--dataset",
+        &one,
+        "--first-frame",
+        "9",
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("lists 4 frames (0-3)"));
     for d in [one, a, b, merged, other, r0, r1, rm] {
         let _ = std::fs::remove_dir_all(d);
     }
