@@ -153,9 +153,7 @@ pub fn evaluate(
         msg,
     };
     let (first, coco) = ground_truth(dataset, frames)?;
-    let mut results: Vec<CocoAnnotation> = Vec::new();
     let mut per_frame = Vec::new();
-    let mut matched = Matched::default();
     for (n, img) in coco.images.iter().enumerate() {
         let dir: PathBuf = dataset.join(
             Path::new(&img.file_name)
@@ -178,8 +176,6 @@ pub fn evaluate(
         };
         let m = metrics::match_at(&one, &frame_results, 0.5, 0.0)?;
         let iou_sum = m.mean_iou * m.tp as f64;
-        matched.add(m.tp, m.fp, m.fn_, iou_sum);
-        results.extend(frame_results.iter().cloned());
         let mut fe = FrameEval {
             frame: dir.display().to_string(),
             index: first + n,
@@ -208,7 +204,7 @@ pub fn evaluate(
         progress(n + 1, coco.images.len());
     }
     let diameter = pipe.models.first().map_or(0.1, |m| m.diameter);
-    summarize(&coco, &results, &matched, per_frame, diameter)
+    summarize(&coco, per_frame, diameter)
 }
 
 /// The data set's ground truth, the images at positions `frames` (all without), and the first
@@ -347,13 +343,7 @@ pub fn merge_reports(dataset: &Path, parts: &[(String, Report)]) -> Result<Repor
         .iter()
         .flat_map(|s| s.3.per_frame.iter().cloned())
         .collect();
-    let mut matched = Matched::default();
-    let mut results = Vec::new();
-    for fe in &per_frame {
-        matched.add(fe.tp, fe.fp, fe.fn_, fe.iou_sum);
-        results.extend(fe.detections.iter().cloned());
-    }
-    summarize(&coco, &results, &matched, per_frame, first.diameter)
+    summarize(&coco, per_frame, first.diameter)
 }
 
 /// A pick's detections as COCO results (category 1, RLE masks, the segmenter's scores).
@@ -472,16 +462,17 @@ fn score_pick(
     Ok(())
 }
 
-/// The report: COCO mask AP over the frames, paper 2's match figures, pose and pick rates, and
-/// each stage's mean, median and 95th percentile.
-fn summarize(
-    coco: &CocoDataset,
-    results: &[CocoAnnotation],
-    m: &Matched,
-    per_frame: Vec<FrameEval>,
-    diameter: f64,
-) -> Result<Report> {
-    let segm = |p: &metrics::Params| metrics::evaluate(coco, results, metrics::IouType::Segm, p);
+/// The report of the frames' rows (in frame order): COCO mask AP over all their detections,
+/// paper 2's match figures summed over them, pose and pick rates, and each stage's mean,
+/// median and 95th percentile. One run and a merge of ranges both end here.
+fn summarize(coco: &CocoDataset, per_frame: Vec<FrameEval>, diameter: f64) -> Result<Report> {
+    let mut m = Matched::default();
+    let mut results = Vec::new();
+    for fe in &per_frame {
+        m.add(fe.tp, fe.fp, fe.fn_, fe.iou_sum);
+        results.extend(fe.detections.iter().cloned());
+    }
+    let segm = |p: &metrics::Params| metrics::evaluate(coco, &results, metrics::IouType::Segm, p);
     let all = segm(&metrics::Params::default())?;
     let lo = segm(&metrics::Params::with_thresholds(&metrics::linspace(
         0.5, 0.7, 5,

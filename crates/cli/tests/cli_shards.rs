@@ -128,26 +128,18 @@ fn synth_shards_merge_into_one_runs_bytes_and_eval_ranges_into_one_runs_totals()
     assert!(std::path::Path::new(&rm).join("report.md").exists());
     let o = run(&["eval", "merge", &r0, &r0, "--dataset", &one]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("is named twice"));
-    let o = run(&[
-        "eval",
-        "--cell",
-        &cell,
-        "--dataset",
-        &one,
-        "--frames",
-        "3..2",
-    ]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("holds no frame"));
-    let o = run(&[
-        "eval",
-        "--cell",
-        &cell,
-        "--dataset",
-        &one,
-        "--first-frame",
-        "9",
-    ]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("lists 4 frames (0-3)"));
+    for (range, says) in [
+        (["--frames", "3..2"], "holds no frame"),
+        (["--first-frame", "9"], "lists 4 frames (0-3)"),
+    ] {
+        let mut args = vec!["eval", "--cell", &cell, "--dataset", &one];
+        args.extend(range);
+        let o = run(&args);
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(says),
+            "{range:?}"
+        );
+    }
     for d in [one, a, b, merged, other, r0, r1, rm] {
         let _ = std::fs::remove_dir_all(d);
     }
