@@ -78,6 +78,33 @@ fn preprocess(c: &mut Criterion) {
             .unwrap()
         })
     });
+    // A real camera image (../shared, beside the repository; skipped where it is absent): one
+    // polarizer channel of the IMX250MZR mosaic, 1224 x 1024, 8-bit, as compare_nlm.sh uses.
+    let cam = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/polar/camera_IMX250MZR.png"
+    );
+    if let Ok(png) = binpick_image::image::read_png(cam) {
+        let m = &png.image;
+        let data = (0..m.height / 2)
+            .flat_map(|y| (0..m.width / 2).map(move |x| (x, y)))
+            .map(|(x, y)| m.data[2 * y * m.width + 2 * x])
+            .collect();
+        let ch = Image::new(m.width / 2, m.height / 2, data).unwrap();
+        g.bench_function("nlm_8bit_camera_1224x1024_h10", |b| {
+            b.iter(|| {
+                nlm(
+                    &ch,
+                    8,
+                    &Nlm {
+                        h: 10.0,
+                        ..Default::default()
+                    },
+                )
+                .unwrap()
+            })
+        });
+    }
     g.finish();
 }
 

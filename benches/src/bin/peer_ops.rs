@@ -7,6 +7,7 @@
 //! peer_ops dense IN OUT.pcd                          IN without its NaN points, xyz only
 //! peer_ops filters FILE LEAF REPS [skip_full_sor,skip_fpfh,voxel_only]  voxel, SOR, normals k30, FPFH r 5 leaf
 //! peer_ops voxel-rss FILE LEAF                       peak RSS of one voxel pass vs the cloud
+//! peer_ops nlm IN.png H REPS [OUT.png]               NLM (template 7, search 21) of an 8- or 16-bit PNG
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -240,6 +241,26 @@ fn main() {
                 "{}",
                 json!({"lib": "binpick", "op": "voxel_peak_rss", "in": c.len(), "out": out.len(), "leaf": leaf, "cloud_bytes": cloud_bytes,
                        "rss_before_bytes": before * 1024, "peak_rss_bytes": peak, "peak_over_cloud": peak as f64 / cloud_bytes as f64})
+            );
+        }
+        Some("nlm") => {
+            use binpick_image::preprocess::{Nlm, nlm};
+            let png = binpick_image::image::read_png(&a[2]).unwrap();
+            let h: f64 = a[3].parse().unwrap();
+            let reps: usize = a[4].parse().unwrap();
+            let p = Nlm {
+                h,
+                template: 7,
+                search: 21,
+            };
+            let (ts, out) = time(reps, || nlm(&png.image, png.bit_depth, &p).unwrap());
+            if let Some(o) = a.get(5) {
+                binpick_image::image::write_gray_png(o, &out, png.bit_depth).unwrap();
+            }
+            emit(
+                &format!("nlm{}", png.bit_depth),
+                &ts,
+                json!({"file": a[2], "width": out.width, "height": out.height, "h": h, "template": 7, "search": 21}),
             );
         }
         _ => {

@@ -12,8 +12,14 @@
 //! - NLM: each pixel becomes the weighted mean of the pixels in a `search x search` window, each
 //!   weighted `exp(-d² / h²)` where `d²` is the mean squared difference between the two
 //!   `template x template` patches; weights below 0.001 are dropped and the border is reflected.
-//!   OpenCV computes the weights in fixed point; ours are exact, so results can differ by a grey
-//!   level here and there.
+//!   OpenCV computes the weights in fixed point; ours are f32 (2^x by a polynomial, relative
+//!   error 3e-6), so results can differ by a grey level here and there.
+//!
+//!   Speed: the patch distances of each offset come from running column sums over tiles of
+//!   16 x 256 pixels (Darbon et al. 2008's idea, as OpenCV does it), so a pixel costs O(1) per
+//!   offset instead of O(template²); the weighting runs 8 pixels at a time with AVX2 and FMA
+//!   where the CPU has them (a portable path gives the same bits elsewhere), tiles in parallel.
+//!   At 8 bits every sum is an integer under 2^24, so f32 holds it exactly.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -234,104 +240,487 @@ pub fn nlm(img: &Image, depth: u8, p: &Nlm) -> Result<Image> {
         });
     }
     let (w, h) = (img.width, img.height);
-    let (tr, sr) = ((p.template / 2) as i64, (p.search / 2) as i64);
+    let (tr, sr) = (p.template / 2, p.search / 2);
     let pad = tr + sr;
-    // The image reflected by `pad` on every side, in f64.
-    let (ew, eh) = (w + 2 * pad as usize, h + 2 * pad as usize);
-    let ext: Vec<f64> = (0..eh)
+    // The image reflected by `pad` on every side.
+    let (ew, eh) = (w + 2 * pad, h + 2 * pad);
+    let ext: Vec<f32> = (0..eh)
         .flat_map(|y| (0..ew).map(move |x| (x, y)))
         .map(|(x, y)| {
-            img.data[reflect101(y as i64 - pad, h) * w + reflect101(x as i64 - pad, w)] as f64
+            img.data
+                [reflect101(y as i64 - pad as i64, h) * w + reflect101(x as i64 - pad as i64, w)]
         })
         .collect();
-    let area = (p.template * p.template) as f64;
-    let inv_h2 = 1.0 / (p.h * p.h);
-    let cutoff = 1000f64.ln() * p.h * p.h * area * (1.0 + 1e-12);
-    const LUT_N: usize = 8192;
-    let lut_scale = LUT_N as f64 / 1000f64.ln();
-    let lut: Vec<f64> = (0..=LUT_N + 1)
-        .map(|i| (-(i as f64) / lut_scale).exp())
-        .collect();
+    let k = Kernel {
+        ext: &ext,
+        ew,
+        t: p.template,
+        sr,
+        // exp(-d² / h²) with d² the patch's mean squared difference: -log2(e) / (h² area) per
+        // unit of the patch's summed squared difference.
+        scale: (-std::f64::consts::LOG2_E / (p.h * p.h * (p.template * p.template) as f64)) as f32,
+        // OpenCV drops weights under 0.001, i.e. sums over ln(1000) h² area.
+        cutoff: (1000f64.ln() * p.h * p.h * (p.template * p.template) as f64) as f32,
+    };
     let max = (bins - 1) as f32;
-    // Rows in blocks: for each offset, the squared differences of the block's rows (and the
-    // template's margin) are box-summed down the columns with a running sum, then across.
-    const BLOCK: usize = 32;
-    let t = p.template;
-    let cw = w + 2 * tr as usize; // columns of patch centres' neighbourhoods
     let mut out = vec![0.0f32; w * h];
-    out.par_chunks_mut(BLOCK * w)
+    out.par_chunks_mut(TILE_ROWS * w)
         .enumerate()
         .for_each(|(bi, rows)| {
-            let y0 = bi * BLOCK;
+            let y0 = bi * TILE_ROWS;
             let nb = rows.len() / w;
-            let mut num = vec![0.0f64; nb * w];
-            let mut den = vec![0.0f64; nb * w];
-            let mut diff = vec![0.0f64; (nb + 2 * tr as usize) * cw];
-            let mut col = vec![0.0f64; cw];
-            for dy in -sr..=sr {
-                for dx in -sr..=sr {
-                    // diff[r][c]: squared difference at extended row y0 + r + sr, column c + sr
-                    // (r spans the block plus the template margin above and below).
-                    for (r, drow) in diff.chunks_mut(cw).enumerate() {
-                        let ey = y0 + r + sr as usize;
-                        let a = &ext[ey * ew + sr as usize..];
-                        let bq = &ext[((ey as i64 + dy) as usize) * ew + (sr + dx) as usize..];
-                        for (c, d) in drow.iter_mut().enumerate() {
-                            let e = a[c] - bq[c];
-                            *d = e * e;
-                        }
-                    }
-                    // Column sums over the first template rows, then slide down the block.
-                    col.iter_mut().for_each(|v| *v = 0.0);
-                    for drow in diff.chunks(cw).take(t) {
-                        for (v, d) in col.iter_mut().zip(drow) {
-                            *v += d;
-                        }
-                    }
-                    for ry in 0..nb {
-                        if ry > 0 {
-                            let (add, sub) = (
-                                &diff[(ry + t - 1) * cw..(ry + t) * cw],
-                                &diff[(ry - 1) * cw..ry * cw],
-                            );
-                            for ((v, a), s) in col.iter_mut().zip(add).zip(sub) {
-                                *v += a - s;
-                            }
-                        }
-                        let mut win: f64 = col[..t].iter().sum();
-                        let y = y0 + ry;
-                        let qrow = ((y as i64 + pad + dy) as usize) * ew;
-                        for x in 0..w {
-                            if x > 0 {
-                                win += col[x + t - 1] - col[x - 1];
-                            }
-                            // exp(-d²/h²) < 0.001 exactly when d² > ln(1000) h²: skip those without exp.
-                            if win > cutoff {
-                                continue;
-                            }
-                            // exp by table: linear interpolation over 8192 steps of [0, ln 1000]
-                            // (relative error below 1e-7).
-                            let u = (win / area).max(0.0) * inv_h2 * lut_scale;
-                            let i = (u as usize).min(LUT_N - 1);
-                            let f = u - i as f64;
-                            let wgt = lut[i] + (lut[i + 1] - lut[i]) * f;
-                            if wgt >= 0.001 {
-                                let q = ext[qrow + (x as i64 + pad + dx) as usize];
-                                num[ry * w + x] += wgt * q;
-                                den[ry * w + x] += wgt;
-                            }
-                        }
+            let mut x0 = 0;
+            while x0 < w {
+                let tw = TILE_COLS.min(w - x0);
+                let (num, den) = k.tile(y0, nb, x0, tw);
+                for ry in 0..nb {
+                    for x in 0..tw {
+                        let i = ry * tw + x;
+                        // The centre weighs itself (about 1), so den > 0.
+                        rows[ry * w + x0 + x] = round_sat(num[i] / den[i], max);
                     }
                 }
-            }
-            for (k, o) in rows.iter_mut().enumerate() {
-                *o = round_sat((num[k] / den[k]) as f32, max);
+                x0 += tw;
             }
         });
     Image::new(w, h, out)
 }
 
+/// Rows and columns of one NLM tile: its sums (and the template rows above and below) stay in
+/// the core's caches while all `search²` offsets pass over it.
+const TILE_ROWS: usize = 48;
+const TILE_COLS: usize = 192;
+
+/// What every NLM tile reads.
+struct Kernel<'a> {
+    /// The image reflected by `template / 2 + search / 2` on every side, `ew` wide.
+    ext: &'a [f32],
+    ew: usize,
+    /// Template side and search radius.
+    t: usize,
+    sr: usize,
+    /// Multiplier from a summed squared difference to log2 of its weight.
+    scale: f32,
+    /// Summed squared differences above this weigh under 0.001 and are dropped.
+    cutoff: f32,
+}
+
+impl Kernel<'_> {
+    /// Weighted sums (numerator, denominator) of the tile at rows `y0..y0 + nb`, columns
+    /// `x0..x0 + tw`, row-major `nb x tw`. Uses AVX2 and FMA where the CPU has them; the
+    /// portable path does the same operations in the same order, so both give the same bits.
+    fn tile(&self, y0: usize, nb: usize, x0: usize, tw: usize) -> (Vec<f32>, Vec<f32>) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            #[allow(unsafe_code)]
+            // SAFETY: the CPU has just been checked to support AVX2 and FMA, all that
+            // `tile_avx2` enables.
+            return unsafe { self.tile_avx2(y0, nb, x0, tw) };
+        }
+        self.tile_impl::<false>(y0, nb, x0, tw)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn tile_avx2(&self, y0: usize, nb: usize, x0: usize, tw: usize) -> (Vec<f32>, Vec<f32>) {
+        self.tile_impl::<true>(y0, nb, x0, tw)
+    }
+
+    /// For each offset: column sums of the squared differences over the template's rows,
+    /// kept by a running sum down the tile (the entering row added, the leaving one
+    /// subtracted: exact in f32 at 8 bits, where every sum is an integer under 2^24, and
+    /// restarted every tile and offset, so that nothing drifts at 16 bits), then summed across
+    /// the template, weighted and accumulated ([`accumulate`]).
+    #[inline(always)]
+    fn tile_impl<const AVX: bool>(
+        &self,
+        y0: usize,
+        nb: usize,
+        x0: usize,
+        tw: usize,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (t, sr, ew) = (self.t, self.sr, self.ew);
+        let tr = t / 2;
+        let cw = tw + 2 * tr;
+        let mut num = vec![0.0f32; nb * tw];
+        let mut den = vec![0.0f32; nb * tw];
+        let mut col = vec![0.0f32; cw];
+        let row = |r: usize, d: usize| {
+            let e = (y0 + r) * ew + x0 + d;
+            &self.ext[e..e + cw]
+        };
+        for dy in 0..2 * sr + 1 {
+            for dx in 0..2 * sr + 1 {
+                col.iter_mut().for_each(|v| *v = 0.0);
+                // Patch row r is image row y0 + r - tr: extended row y0 + r + sr, and
+                // y0 + r + dy for the offset patch.
+                for r in 0..nb + 2 * tr {
+                    let (a, b) = (row(r + sr, sr), row(r + dy, dx));
+                    if r >= t {
+                        let (a0, b0) = (row(r - t + sr, sr), row(r - t + dy, dx));
+                        for ((((v, a), b), a0), b0) in col.iter_mut().zip(a).zip(b).zip(a0).zip(b0)
+                        {
+                            let (e, e0) = (a - b, a0 - b0);
+                            *v += e.mul_add(e, -(e0 * e0));
+                        }
+                    } else {
+                        for ((v, a), b) in col.iter_mut().zip(a).zip(b) {
+                            let e = a - b;
+                            *v = e.mul_add(e, *v);
+                        }
+                    }
+                    if r + 1 < t {
+                        continue;
+                    }
+                    let ry = r + 1 - t;
+                    let eq = (y0 + ry + dy + tr) * ew + x0 + dx + tr;
+                    let acc = Acc {
+                        col: &col,
+                        q: &self.ext[eq..eq + tw],
+                        num: &mut num[ry * tw..(ry + 1) * tw],
+                        den: &mut den[ry * tw..(ry + 1) * tw],
+                    };
+                    #[cfg(target_arch = "x86_64")]
+                    if AVX {
+                        #[allow(unsafe_code)]
+                        // SAFETY: AVX is true only in `tile_avx2`, which runs only on CPUs
+                        // with AVX2 and FMA.
+                        unsafe {
+                            acc.run_avx2(t, self.cutoff, self.scale)
+                        };
+                        continue;
+                    }
+                    acc.run(t, self.cutoff, self.scale);
+                }
+            }
+        }
+        (num, den)
+    }
+}
+
+/// One row of one offset: pixel x's patch distance is the sum of the `t` column sums
+/// `col[x..x + t]`; its weight times the offset pixel `q[x]` joins `num[x]`, the weight `den[x]`.
+struct Acc<'a> {
+    col: &'a [f32],
+    q: &'a [f32],
+    num: &'a mut [f32],
+    den: &'a mut [f32],
+}
+
+/// The weight of a summed squared difference `s`: 0 over the cutoff, else 2^(s scale).
+#[inline(always)]
+fn weigh(s: f32, cutoff: f32, scale: f32) -> f32 {
+    let g = exp2(s * scale);
+    if s > cutoff { 0.0 } else { g }
+}
+
+impl Acc<'_> {
+    /// Pixels `from..`, one at a time.
+    #[inline(always)]
+    fn run_from(self, from: usize, t: usize, cutoff: f32, scale: f32) {
+        let n = self.num.len();
+        for x in from..n {
+            let mut s = self.col[x];
+            for c in &self.col[x + 1..x + t] {
+                s += c;
+            }
+            let g = weigh(s, cutoff, scale);
+            self.num[x] = g.mul_add(self.q[x], self.num[x]);
+            self.den[x] += g;
+        }
+    }
+
+    #[inline(always)]
+    fn run(self, t: usize, cutoff: f32, scale: f32) {
+        self.run_from(0, t, cutoff, scale)
+    }
+
+    /// [`Acc::run`], 8 pixels at a time, with the same operations in the same order.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(unsafe_code)]
+    fn run_avx2(self, t: usize, cutoff: f32, scale: f32) {
+        use std::arch::x86_64::*;
+        const MAGIC: f32 = 12_582_912.0;
+        let n = self.num.len();
+        // Every read below stays inside these bounds, checked once.
+        if self.q.len() < n || self.den.len() < n || self.col.len() + 1 < n + t {
+            return self.run(t, cutoff, scale);
+        }
+        let (vcut, vscale, vmin) = (
+            _mm256_set1_ps(cutoff),
+            _mm256_set1_ps(scale),
+            _mm256_set1_ps(-100.0),
+        );
+        let (vmagic, vmagic_bits, v127) = (
+            _mm256_set1_ps(MAGIC),
+            _mm256_set1_epi32(MAGIC.to_bits() as i32),
+            _mm256_set1_epi32(127),
+        );
+        let c = EXP2_POLY.map(|v| _mm256_set1_ps(v));
+        let mut x = 0;
+        while x + 8 <= n {
+            // SAFETY: x + 8 <= n bounds num, den and q; x + j + 8 <= n + t - 1 <= col.len()
+            // bounds col (both checked above).
+            unsafe {
+                let cp = self.col.as_ptr().add(x);
+                let mut s = _mm256_loadu_ps(cp);
+                for j in 1..t {
+                    s = _mm256_add_ps(s, _mm256_loadu_ps(cp.add(j)));
+                }
+                let keep = _mm256_cmp_ps(s, vcut, _CMP_LE_OQ);
+                if _mm256_movemask_ps(keep) == 0 {
+                    // All 8 weights are dropped.
+                    x += 8;
+                    continue;
+                }
+                // exp2, as the scalar `exp2`.
+                let xv = _mm256_max_ps(_mm256_mul_ps(s, vscale), vmin);
+                let r = _mm256_add_ps(xv, vmagic);
+                let f = _mm256_sub_ps(xv, _mm256_sub_ps(r, vmagic));
+                let ni = _mm256_sub_epi32(_mm256_castps_si256(r), vmagic_bits);
+                let mut p = _mm256_fmadd_ps(f, c[4], c[3]);
+                p = _mm256_fmadd_ps(p, f, c[2]);
+                p = _mm256_fmadd_ps(p, f, c[1]);
+                p = _mm256_fmadd_ps(p, f, c[0]);
+                let two_n = _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_add_epi32(ni, v127), 23));
+                let g = _mm256_and_ps(_mm256_mul_ps(p, two_n), keep);
+                let np = self.num.as_mut_ptr().add(x);
+                let dp = self.den.as_mut_ptr().add(x);
+                let qv = _mm256_loadu_ps(self.q.as_ptr().add(x));
+                _mm256_storeu_ps(np, _mm256_fmadd_ps(g, qv, _mm256_loadu_ps(np)));
+                _mm256_storeu_ps(dp, _mm256_add_ps(_mm256_loadu_ps(dp), g));
+            }
+            x += 8;
+        }
+        self.run_from(x, t, cutoff, scale)
+    }
+}
+
+/// 2^f for |f| <= 1/2: a degree-4 polynomial fitted for the least largest relative error
+/// (2.7e-6 in f32, far below what decides a grey level).
+const EXP2_POLY: [f32; 5] = [
+    0.999_999_3,
+    0.693_121_8,
+    0.240_247_46,
+    0.055_917_867,
+    0.009_570_084,
+];
+
+/// 2^x for x in [-11, 0] (the weights' range), from plain arithmetic (the AVX2 path repeats it
+/// lane for lane): x = n + f with n integer and |f| <= 1/2, 2^f by [`EXP2_POLY`], 2^n by the
+/// exponent bits.
+#[inline(always)]
+fn exp2(x: f32) -> f32 {
+    // Adding 1.5 x 2^23 rounds to an integer in the low mantissa bits.
+    const MAGIC: f32 = 12_582_912.0;
+    let x = x.max(-100.0);
+    let r = x + MAGIC;
+    let f = x - (r - MAGIC);
+    let ni = (r.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
+    let c = EXP2_POLY;
+    let p = f
+        .mul_add(c[4], c[3])
+        .mul_add(f, c[2])
+        .mul_add(f, c[1])
+        .mul_add(f, c[0]);
+    p * f32::from_bits(((ni + 127) << 23) as u32)
+}
+
 /// Paper 2's preprocessing: [`nlm`], then [`clahe`].
 pub fn denoise_and_equalize(img: &Image, depth: u8, n: &Nlm, c: &Clahe) -> Result<Image> {
     clahe(&nlm(img, depth, n)?, depth, c)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A deterministic test image: a gradient, an edge and xorshift noise of `amp` levels.
+    fn noisy(w: usize, h: usize, max: f32, amp: u64) -> Image {
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        let data = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                let base =
+                    if x > 0.6 * w as f32 { 0.7 } else { 0.2 } * max + y / h as f32 * 0.1 * max;
+                (base + (s % (2 * amp + 1)) as f32 - amp as f32)
+                    .clamp(0.0, max)
+                    .round()
+            })
+            .collect();
+        Image::new(w, h, data).unwrap()
+    }
+
+    /// NLM by its definition, in f64, pixel by pixel: exp of each patch's mean squared
+    /// difference, weights under 0.001 dropped, reflect-101 borders.
+    fn brute_force(img: &Image, p: &Nlm, max: f32) -> Vec<f32> {
+        let (w, h) = (img.width, img.height);
+        let (tr, sr) = (p.template as i64 / 2, p.search as i64 / 2);
+        let at = |x: i64, y: i64| img.data[reflect101(y, h) * w + reflect101(x, w)] as f64;
+        let mut out = Vec::with_capacity(w * h);
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                let (mut num, mut den) = (0.0, 0.0);
+                for dy in -sr..=sr {
+                    for dx in -sr..=sr {
+                        let mut d2 = 0.0;
+                        for ty in -tr..=tr {
+                            for tx in -tr..=tr {
+                                let e = at(x + tx, y + ty) - at(x + dx + tx, y + dy + ty);
+                                d2 += e * e;
+                            }
+                        }
+                        let wgt = (-d2 / (p.template * p.template) as f64 / (p.h * p.h)).exp();
+                        if wgt >= 0.001 {
+                            num += wgt * at(x + dx, y + dy);
+                            den += wgt;
+                        }
+                    }
+                }
+                out.push(round_sat((num / den) as f32, max));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn nlm_equals_its_definition_at_8_and_16_bits_across_tiles() {
+        // Wider than a column tile and taller than a row tile, with a width that is no
+        // multiple of 8, so that every tile edge and the scalar tail are crossed.
+        for (depth, max, amp, nlm_p) in [
+            (
+                8u8,
+                255.0,
+                20,
+                Nlm {
+                    h: 10.0,
+                    template: 7,
+                    search: 21,
+                },
+            ),
+            (
+                8,
+                255.0,
+                6,
+                Nlm {
+                    h: 3.0,
+                    template: 5,
+                    search: 11,
+                },
+            ),
+            (
+                16,
+                65535.0,
+                5000,
+                Nlm {
+                    h: 2500.0,
+                    template: 7,
+                    search: 21,
+                },
+            ),
+            (
+                16,
+                65535.0,
+                3000,
+                Nlm {
+                    h: 2000.0,
+                    template: 11,
+                    search: 5,
+                },
+            ),
+        ] {
+            let img = noisy(TILE_COLS + 37, TILE_ROWS + 9, max, amp);
+            let ours = nlm(&img, depth, &nlm_p).unwrap();
+            let truth = brute_force(&img, &nlm_p, max);
+            let off = ours.data.iter().zip(&truth).filter(|(a, b)| a != b).count();
+            let worst = ours
+                .data
+                .iter()
+                .zip(&truth)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            eprintln!(
+                "{depth} bits {nlm_p:?}: {off} of {} pixels differ, by at most {worst}",
+                truth.len()
+            );
+            // f32 sums against f64 ones: a value near a rounding tie may fall the other way,
+            // never further. At 16 bits a sum of 441 weighted values near 45 000 carries
+            // about 0.05 levels of f32 error, so about 1 % of pixels round the other way.
+            let share = if depth == 8 { 0.001 } else { 0.02 };
+            assert!(worst <= 1.0, "{depth} bits {nlm_p:?}: off by {worst}");
+            assert!(
+                off as f64 <= share * truth.len() as f64,
+                "{depth} bits {nlm_p:?}: {off} pixels differ"
+            );
+        }
+    }
+
+    #[test]
+    fn nlm_avx2_and_portable_paths_give_the_same_bits() {
+        let img = noisy(70, 23, 255.0, 15);
+        let p = Nlm {
+            h: 8.0,
+            template: 7,
+            search: 9,
+        };
+        let pad = p.template / 2 + p.search / 2;
+        let (w, h) = (img.width, img.height);
+        let ew = w + 2 * pad;
+        let ext: Vec<f32> = (0..(h + 2 * pad) * ew)
+            .map(|i| {
+                let (x, y) = ((i % ew) as i64 - pad as i64, (i / ew) as i64 - pad as i64);
+                img.data[reflect101(y, h) * w + reflect101(x, w)]
+            })
+            .collect();
+        let k = Kernel {
+            ext: &ext,
+            ew,
+            t: p.template,
+            sr: p.search / 2,
+            scale: -0.01,
+            cutoff: 500.0,
+        };
+        let portable = k.tile_impl::<false>(0, h, 0, w);
+        // Every pixel weighs itself (about 1).
+        assert!(portable.1.iter().all(|&d| d > 0.99));
+        assert_eq!(k.tile(0, h, 0, w), portable);
+    }
+
+    #[test]
+    fn nlm_is_the_same_on_one_thread_and_two() {
+        let img = noisy(150, 70, 255.0, 20);
+        let run = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+                .install(|| {
+                    nlm(
+                        &img,
+                        8,
+                        &Nlm {
+                            h: 10.0,
+                            ..Default::default()
+                        },
+                    )
+                    .unwrap()
+                })
+        };
+        assert_eq!(run(1).data, run(2).data);
+    }
+
+    #[test]
+    fn exp2_is_within_3e_6_of_the_true_power() {
+        for i in 0..=20_000 {
+            let x = -(i as f64) * 11.0 / 20_000.0;
+            let ours = exp2(x as f32) as f64;
+            assert!((ours / x.exp2() - 1.0).abs() < 3e-6, "2^{x}: {ours}");
+        }
+    }
 }
