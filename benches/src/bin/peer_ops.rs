@@ -5,8 +5,10 @@
 //! ```text
 //! peer_ops gen-scene OUT.pcd WIDTH HEIGHT [SEED]     dense synthetic bin scene (NaN dropped)
 //! peer_ops dense IN OUT.pcd                          IN without its NaN points, xyz only
-//! peer_ops filters FILE LEAF REPS [skip_full_sor,skip_fpfh,voxel_only]  voxel, SOR, normals k30, FPFH r 5 leaf
+//! peer_ops filters FILE LEAF REPS [skip_full_sor,skip_fpfh,voxel_only] [VOXEL_OUT.pcd]  voxel, SOR, normals k30, FPFH r 5 leaf
 //! peer_ops voxel-rss FILE LEAF                       peak RSS of one voxel pass vs the cloud
+//! peer_ops gen-lidar OUT.pcd [SEED]                 sparse LiDAR-like scan: 64 rings x 1800, 2-60 m
+//! peer_ops with-outlier IN OUT.pcd X Y Z             IN (NaN dropped) plus one far point
 //! peer_ops nlm IN.png H REPS [OUT.png]               NLM (template 7, search 21) of an 8- or 16-bit PNG
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -179,6 +181,9 @@ fn main() {
                 json!({"in": c.len(), "out": ds.len(), "leaf": leaf}),
             );
             if a.get(5).is_some_and(|o| o.contains("voxel_only")) {
+                if let Some(o) = a.get(6) {
+                    io::write_pcd(o, &ds, PcdEncoding::Binary, None).unwrap();
+                }
                 return;
             }
             let sor = StatisticalOutlier {
@@ -242,6 +247,77 @@ fn main() {
                 json!({"lib": "binpick", "op": "voxel_peak_rss", "in": c.len(), "out": out.len(), "leaf": leaf, "cloud_bytes": cloud_bytes,
                        "rss_before_bytes": before * 1024, "peak_rss_bytes": peak, "peak_over_cloud": peak as f64 / cloud_bytes as f64})
             );
+        }
+        Some("gen-lidar") => {
+            // A spinning LiDAR 1.8 m above flat ground among boxes: 64 rings from -25 to +3
+            // degrees, 1800 azimuths, returns from 2 to 60 m (rays that hit nothing dropped).
+            let seed: u64 = a.get(3).map_or(7, |s| s.parse().unwrap());
+            let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+            let mut rnd = move || {
+                st ^= st << 13;
+                st ^= st >> 7;
+                st ^= st << 17;
+                (st >> 11) as f64 / (1u64 << 53) as f64
+            };
+            // Axis-aligned boxes: (centre x, y, half sizes x, y, height).
+            let boxes: Vec<[f64; 5]> = (0..60)
+                .map(|_| {
+                    let (r, t) = (5.0 + 50.0 * rnd(), std::f64::consts::TAU * rnd());
+                    [
+                        r * t.cos(),
+                        r * t.sin(),
+                        0.5 + 2.0 * rnd(),
+                        0.5 + 2.0 * rnd(),
+                        0.5 + 3.0 * rnd(),
+                    ]
+                })
+                .collect();
+            let mut pts = Vec::new();
+            for ring in 0..64 {
+                let el = (-25.0 + 28.0 * ring as f64 / 63.0f64).to_radians();
+                for az in 0..1800 {
+                    let th = std::f64::consts::TAU * az as f64 / 1800.0;
+                    let d = [el.cos() * th.cos(), el.cos() * th.sin(), el.sin()];
+                    let o = [0.0, 0.0, 1.8];
+                    let mut best = if d[2] < 0.0 {
+                        -o[2] / d[2]
+                    } else {
+                        f64::INFINITY
+                    };
+                    for b in &boxes {
+                        // Slab test against the box [cx +- hx] x [cy +- hy] x [0, h].
+                        let lo = [b[0] - b[2], b[1] - b[3], 0.0];
+                        let hi = [b[0] + b[2], b[1] + b[3], b[4]];
+                        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+                        for k in 0..3 {
+                            let (ta, tb) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+                            t0 = t0.max(ta.min(tb));
+                            t1 = t1.min(ta.max(tb));
+                        }
+                        if t0 <= t1 && t0 > 0.0 {
+                            best = best.min(t0);
+                        }
+                    }
+                    if (2.0..60.0).contains(&best) {
+                        let r = best + 0.01 * (rnd() - 0.5);
+                        pts.push(binpick_cloud::Point::new(
+                            (o[0] + r * d[0]) as f32,
+                            (o[1] + r * d[1]) as f32,
+                            (o[2] + r * d[2]) as f32,
+                        ));
+                    }
+                }
+            }
+            let c = PointCloud::from_points(pts);
+            io::write_pcd(&a[2], &c, PcdEncoding::Binary, None).unwrap();
+            eprintln!("wrote {} points to {}", c.len(), a[2]);
+        }
+        Some("with-outlier") => {
+            let mut c = xyz_only(&io::read_cloud(&a[2]).unwrap().cloud);
+            let p: Vec<f32> = a[4..7].iter().map(|v| v.parse().unwrap()).collect();
+            c.points.push(binpick_cloud::Point::new(p[0], p[1], p[2]));
+            io::write_pcd(&a[3], &c, PcdEncoding::Binary, None).unwrap();
+            eprintln!("wrote {} points to {}", c.len(), a[3]);
         }
         Some("nlm") => {
             use binpick_image::preprocess::{Nlm, nlm};
