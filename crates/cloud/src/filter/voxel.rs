@@ -131,8 +131,8 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
         .checked_mul(span[1])
         .and_then(|v| v.checked_mul(span[2]));
     // `order` lists input positions grouped by voxel in PCL's order (z, then y, then x index),
-    // input order within a voxel; `bounds` are the groups' [start, end).
-    let (order, bounds): (Vec<u64>, Vec<(usize, usize)>) =
+    // input order within a voxel; group g is `order[cuts[g]..cuts[g + 1]]`.
+    let (order, cuts): (Vec<u64>, Vec<u32>) =
         match cells.map(|c| crate::radix::bits_for(c) + idx_bits) {
             Some(b) if b <= 64 => {
                 let (sx, sy) = (span[0] as u64, span[1] as u64);
@@ -148,7 +148,7 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                     idx_bits,
                     b,
                 );
-                let bounds = runs_of_par(keys.len(), |a, b| {
+                let cuts = runs_of_par(keys.len(), |a, b| {
                     keys[a] >> idx_bits == keys[b] >> idx_bits
                 });
                 let mask = (1u64 << idx_bits) - 1;
@@ -156,7 +156,7 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 keys.par_iter_mut()
                     .with_min_len(CHUNK)
                     .for_each(|k| *k &= mask);
-                (keys, bounds)
+                (keys, cuts)
             }
             _ => {
                 let key = |i: u32| {
@@ -165,14 +165,19 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 };
                 let mut o: Vec<u32> = (0..n as u32).collect();
                 o.par_sort_unstable_by_key(|&i| (key(i), i));
-                let bounds = runs_of(o.len(), |a, b| key(o[a]) == key(o[b]));
-                (o.into_iter().map(u64::from).collect(), bounds)
+                let cuts = runs_of(o.len(), |a, b| key(o[a]) == key(o[b]));
+                (o.into_iter().map(u64::from).collect(), cuts)
             }
         };
-    let runs: Vec<(usize, usize)> = bounds
-        .into_iter()
-        .filter(|(a, b)| b - a >= params.min_points)
+    // Groups as u32 pairs, and the cut list before them, keep this pass's fresh buffers small:
+    // on sparse clouds (about a point a voxel) their page faults cost as much as the sort.
+    let runs: Vec<(usize, usize)> = cuts
+        .par_windows(2)
+        .with_min_len(CHUNK)
+        .filter(|w| (w[1] - w[0]) as usize >= params.min_points)
+        .map(|w| (w[0] as usize, w[1] as usize))
         .collect();
+    drop(cuts);
     let out_points: Vec<Point> = runs
         .par_iter()
         .with_min_len(256)
@@ -231,27 +236,24 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
 }
 
 /// [`runs_of`] with the boundaries found in parallel (same result).
-fn runs_of_par(n: usize, same: impl Fn(usize, usize) -> bool + Sync) -> Vec<(usize, usize)> {
-    let mut cuts: Vec<usize> = (1..n)
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .filter(|&j| !same(j - 1, j))
-        .collect();
-    cuts.insert(0, 0);
-    cuts.push(n);
-    cuts.windows(2).map(|w| (w[0], w[1])).collect()
+fn runs_of_par(n: usize, same: impl Fn(usize, usize) -> bool + Sync) -> Vec<u32> {
+    let mut cuts = vec![0u32];
+    cuts.par_extend(
+        (1..n)
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .filter(|&j| !same(j - 1, j))
+            .map(|j| j as u32),
+    );
+    cuts.push(n as u32);
+    cuts
 }
 
-/// `[start, end)` of the runs of equal neighbours in `0..n`, where `same(a, b)` compares
-/// positions `a` and `b`.
-fn runs_of(n: usize, same: impl Fn(usize, usize) -> bool) -> Vec<(usize, usize)> {
-    let mut out = Vec::new();
-    let mut start = 0;
-    for j in 1..=n {
-        if j == n || !same(j - 1, j) {
-            out.push((start, j));
-            start = j;
-        }
-    }
-    out
+/// The cuts between runs of equal neighbours in `0..n` (`n < 2^32`), 0 and `n` included:
+/// run r is `cuts[r]..cuts[r + 1]`; `same(a, b)` compares positions `a` and `b`.
+fn runs_of(n: usize, same: impl Fn(usize, usize) -> bool) -> Vec<u32> {
+    let mut cuts = vec![0u32];
+    cuts.extend((1..n).filter(|&j| !same(j - 1, j)).map(|j| j as u32));
+    cuts.push(n as u32);
+    cuts
 }
