@@ -16,7 +16,7 @@
 //!   error 3e-6), so results can differ by a grey level here and there.
 //!
 //!   Speed: the patch distances of each offset come from running column sums over tiles of
-//!   16 x 256 pixels (Darbon et al. 2008's idea, as OpenCV does it), so a pixel costs O(1) per
+//!   48 x 192 pixels (Darbon et al. 2008's idea, as OpenCV does it), so a pixel costs O(1) per
 //!   offset instead of O(template²); the weighting runs 8 pixels at a time with AVX2 and FMA
 //!   where the CPU has them (a portable path gives the same bits elsewhere), tiles in parallel.
 //!   At 8 bits every sum is an integer under 2^24, so f32 holds it exactly.
