@@ -111,6 +111,18 @@ fn reflect101(i: i64, n: usize) -> usize {
     (if m < n { m } else { period - m }) as usize
 }
 
+/// `img` reflected (reflect-101) by `pad` on every side, row-major, `width + 2 pad` wide.
+fn reflect_padded(img: &Image, pad: usize) -> Vec<f32> {
+    let (w, h) = (img.width, img.height);
+    let ew = w + 2 * pad;
+    (0..(h + 2 * pad) * ew)
+        .map(|i| {
+            let (x, y) = ((i % ew) as i64 - pad as i64, (i / ew) as i64 - pad as i64);
+            img.data[reflect101(y, h) * w + reflect101(x, w)]
+        })
+        .collect()
+}
+
 /// OpenCV's rounding for saturate_cast from float: to nearest, ties to even.
 fn round_sat(v: f32, max: f32) -> f32 {
     v.round_ties_even().clamp(0.0, max)
@@ -242,15 +254,7 @@ pub fn nlm(img: &Image, depth: u8, p: &Nlm) -> Result<Image> {
     let (w, h) = (img.width, img.height);
     let (tr, sr) = (p.template / 2, p.search / 2);
     let pad = tr + sr;
-    // The image reflected by `pad` on every side.
-    let (ew, eh) = (w + 2 * pad, h + 2 * pad);
-    let ext: Vec<f32> = (0..eh)
-        .flat_map(|y| (0..ew).map(move |x| (x, y)))
-        .map(|(x, y)| {
-            img.data
-                [reflect101(y as i64 - pad as i64, h) * w + reflect101(x as i64 - pad as i64, w)]
-        })
-        .collect();
+    let (ext, ew) = (reflect_padded(img, pad), w + 2 * pad);
     let k = Kernel {
         ext: &ext,
         ew,
@@ -331,7 +335,7 @@ impl Kernel<'_> {
     /// kept by a running sum down the tile (the entering row added, the leaving one
     /// subtracted: exact in f32 at 8 bits, where every sum is an integer under 2^24, and
     /// restarted every tile and offset, so that nothing drifts at 16 bits), then summed across
-    /// the template, weighted and accumulated ([`accumulate`]).
+    /// the template, weighted and accumulated ([`Acc`]).
     #[inline(always)]
     fn tile_impl<const AVX: bool>(
         &self,
@@ -442,7 +446,6 @@ impl Acc<'_> {
     #[allow(unsafe_code)]
     fn run_avx2(self, t: usize, cutoff: f32, scale: f32) {
         use std::arch::x86_64::*;
-        const MAGIC: f32 = 12_582_912.0;
         let n = self.num.len();
         // Every read below stays inside these bounds, checked once.
         if self.q.len() < n || self.den.len() < n || self.col.len() + 1 < n + t {
@@ -451,11 +454,11 @@ impl Acc<'_> {
         let (vcut, vscale, vmin) = (
             _mm256_set1_ps(cutoff),
             _mm256_set1_ps(scale),
-            _mm256_set1_ps(-100.0),
+            _mm256_set1_ps(EXP2_MIN),
         );
         let (vmagic, vmagic_bits, v127) = (
-            _mm256_set1_ps(MAGIC),
-            _mm256_set1_epi32(MAGIC.to_bits() as i32),
+            _mm256_set1_ps(EXP2_ROUND),
+            _mm256_set1_epi32(EXP2_ROUND.to_bits() as i32),
             _mm256_set1_epi32(127),
         );
         let c = EXP2_POLY.map(|v| _mm256_set1_ps(v));
@@ -508,17 +511,21 @@ const EXP2_POLY: [f32; 5] = [
     0.009_570_084,
 ];
 
+/// Adding 1.5 x 2^23 to a small float rounds it to an integer held in the low mantissa bits.
+const EXP2_ROUND: f32 = 12_582_912.0;
+/// [`exp2`]'s inputs are clamped here, so that 2^n stays a normal float's exponent (dropped
+/// weights go far below it).
+const EXP2_MIN: f32 = -100.0;
+
 /// 2^x for x in [-11, 0] (the weights' range), from plain arithmetic (the AVX2 path repeats it
 /// lane for lane): x = n + f with n integer and |f| <= 1/2, 2^f by [`EXP2_POLY`], 2^n by the
 /// exponent bits.
 #[inline(always)]
 fn exp2(x: f32) -> f32 {
-    // Adding 1.5 x 2^23 rounds to an integer in the low mantissa bits.
-    const MAGIC: f32 = 12_582_912.0;
-    let x = x.max(-100.0);
-    let r = x + MAGIC;
-    let f = x - (r - MAGIC);
-    let ni = (r.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
+    let x = x.max(EXP2_MIN);
+    let r = x + EXP2_ROUND;
+    let f = x - (r - EXP2_ROUND);
+    let ni = (r.to_bits() as i32).wrapping_sub(EXP2_ROUND.to_bits() as i32);
     let c = EXP2_POLY;
     let p = f
         .mul_add(c[4], c[3])

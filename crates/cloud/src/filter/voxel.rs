@@ -169,8 +169,9 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 (o.into_iter().map(u64::from).collect(), cuts)
             }
         };
-    // Groups as u32 pairs, and the cut list before them, keep this pass's fresh buffers small:
-    // on sparse clouds (about a point a voxel) their page faults cost as much as the sort.
+    // The groups come from a u32 cut list (not a second array of usize pairs), which keeps this
+    // pass's fresh buffers small: on sparse clouds (about a point a voxel) their page faults
+    // cost as much as the sort.
     let runs: Vec<(usize, usize)> = cuts
         .par_windows(2)
         .with_min_len(CHUNK)

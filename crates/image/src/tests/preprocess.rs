@@ -135,12 +135,7 @@ fn nlm_avx2_and_portable_paths_give_the_same_bits() {
     let pad = p.template / 2 + p.search / 2;
     let (w, h) = (img.width, img.height);
     let ew = w + 2 * pad;
-    let ext: Vec<f32> = (0..(h + 2 * pad) * ew)
-        .map(|i| {
-            let (x, y) = ((i % ew) as i64 - pad as i64, (i / ew) as i64 - pad as i64);
-            img.data[reflect101(y, h) * w + reflect101(x, w)]
-        })
-        .collect();
+    let ext = reflect_padded(&img, pad);
     let k = Kernel {
         ext: &ext,
         ew,
