@@ -9,10 +9,11 @@
 use std::path::{Path, PathBuf};
 
 use binpick::image::image::read_png;
+use binpick::image::polar::products;
 use binpick::pipeline::{Frame, Pipeline, load_polar};
 use binpick::seg2d::coco::{self, CocoDataset};
 use binpick::seg2d::metrics::{self, IouType, Params};
-use binpick::seg2d::net::{Arch, NetSegmenter, tch, weights};
+use binpick::seg2d::net::{Arch, Input, NetSegmenter, tch, weights};
 use binpick::seg2d::segment::{self, Segmenter};
 
 fn models() -> PathBuf {
@@ -140,4 +141,92 @@ fn a_polarized_network_refuses_a_frame_without_polarization() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("polarization"), "{e}");
+}
+
+/// Issue 19's inference speed-up changes how the network computes, not what: channels-last
+/// kernels and stems that read a grey image once (the kernel summed over its three input
+/// channels) give the detections of the plain layout (NCHW kernels, the grey image repeated
+/// in three channels), to float rounding, for every architecture.
+#[test]
+fn channels_last_and_folded_stems_detect_what_the_plain_layout_detects() {
+    tch::set_num_threads(1);
+    for (name, frames) in [
+        ("parts-intensity", "frames/parts"),
+        ("transparent-concat", "frames/env"),
+        ("transparent-polarized", "frames/env"),
+    ] {
+        let path = models().join(format!("{name}.safetensors"));
+        let (fast, _) = weights::load(&path).unwrap();
+        let (plain, _) = weights::load(&path).unwrap();
+        tch::no_grad(|| {
+            for (k, mut v) in plain.var_store().variables() {
+                if v.dim() == 4 {
+                    // (1 x 1 kernels are both layouts at once.)
+                    let s = v.size();
+                    assert!(
+                        s[2] == 1 || !v.is_contiguous(),
+                        "{name}: {k} is not channels-last"
+                    );
+                    let nchw = v.contiguous();
+                    v.set_data(&nchw);
+                }
+            }
+        });
+        let ip = models().join(frames).join("frames/000000/intensity.png");
+        let intensity = read_png(&ip).unwrap().image;
+        let polar = load_polar(ip.parent().unwrap()).unwrap();
+        let prods = polar.as_ref().map(|c| products(c).unwrap());
+        let input = fast.input(&intensity, prods.as_ref()).unwrap();
+        let repeated = Input {
+            backbones: input
+                .backbones
+                .iter()
+                .map(|x| match x.size()[1] {
+                    1 => x.repeat([1, 3, 1, 1]),
+                    _ => x.contiguous(),
+                })
+                .collect(),
+            width: input.width,
+            height: input.height,
+        };
+        let (a, _) = fast.detect(&input).unwrap();
+        let (b, _) = plain.detect(&repeated).unwrap();
+        assert!(a.len() >= 2, "{name}: {} detections", a.len());
+        assert_eq!(a.len(), b.len(), "{name}");
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.category, y.category, "{name}");
+            assert!(
+                (x.score - y.score).abs() < 1e-4,
+                "{name}: {} vs {}",
+                x.score,
+                y.score
+            );
+            for k in 0..4 {
+                assert!(
+                    (x.bbox[k] - y.bbox[k]).abs() < 0.01,
+                    "{name}: {:?} vs {:?}",
+                    x.bbox,
+                    y.bbox
+                );
+            }
+            let inter = x
+                .mask
+                .bits
+                .iter()
+                .zip(&y.mask.bits)
+                .filter(|(p, q)| **p && **q)
+                .count();
+            let union = x
+                .mask
+                .bits
+                .iter()
+                .zip(&y.mask.bits)
+                .filter(|(p, q)| **p || **q)
+                .count();
+            assert!(
+                inter as f64 >= 0.99 * union as f64,
+                "{name}: mask IoU {inter}/{union}"
+            );
+        }
+    }
 }

@@ -437,7 +437,8 @@ fn bad_images_get_clear_errors() {
     assert!(e.contains("32 x 32"), "{e}");
     // Padding to a multiple of 32; the channel count follows the architecture.
     let i = make_input(Arch::Intensity, &img, None).unwrap();
-    assert_eq!(i.tensor.size(), vec![1, 3, 64, 64]);
+    assert_eq!(i.backbones.len(), 1);
+    assert_eq!(i.backbones[0].size(), vec![1, 1, 64, 64]);
     // Absurd configurations are refused.
     let mut c = tiny(Arch::Intensity);
     c.widths = vec![8, 12, 16, 16];

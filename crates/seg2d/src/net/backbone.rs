@@ -10,6 +10,7 @@ use super::NetConfig;
 pub(super) struct ConvGn {
     pub(super) conv: nn::Conv2D,
     pub(super) gn: nn::GroupNorm,
+    stride: i64,
 }
 
 pub(super) fn conv_gn(p: nn::Path<'_>, cin: i64, cout: i64, k: i64, stride: i64) -> ConvGn {
@@ -22,12 +23,33 @@ pub(super) fn conv_gn(p: nn::Path<'_>, cin: i64, cout: i64, k: i64, stride: i64)
     ConvGn {
         conv: nn::conv2d(&p / "conv", cin, cout, k, cfg),
         gn: nn::group_norm(&p / "gn", 8.min(cout), cout, Default::default()),
+        stride,
     }
 }
 
 impl ConvGn {
     pub(super) fn forward(&self, x: &Tensor) -> Tensor {
         x.apply(&self.conv).apply(&self.gn)
+    }
+    /// [`ConvGn::forward`] of an input whose channels are all the same image, given once: the
+    /// kernel summed over its input channels computes the same convolution on a third of the
+    /// data (equal up to float rounding).
+    fn forward_repeated(&self, x: &Tensor) -> Tensor {
+        let w = &self.conv.ws;
+        if x.size()[1] == w.size()[1] {
+            return self.forward(x);
+        }
+        let folded = w.sum_dim_intlist([1i64].as_slice(), true, w.kind());
+        let (s, k) = (self.stride, w.size()[3]);
+        x.conv2d(
+            &folded,
+            self.conv.bs.as_ref(),
+            [s, s],
+            [k / 2, k / 2],
+            [1, 1],
+            1,
+        )
+        .apply(&self.gn)
     }
 }
 
@@ -85,9 +107,12 @@ impl Backbone {
         }
         Backbone { stem, stages }
     }
-    /// C2..C5.
+    /// C2..C5 of `x`: `[1, 3, H, W]`, or `[1, 1, H, W]` for a grey image the stem would see
+    /// three times.
     pub(super) fn forward(&self, x: &Tensor) -> Vec<Tensor> {
-        let mut t = self.stem[1].forward(&self.stem[0].forward(x).relu()).relu();
+        let mut t = self.stem[1]
+            .forward(&self.stem[0].forward_repeated(x).relu())
+            .relu();
         let mut out = Vec::with_capacity(4);
         for stage in &self.stages {
             for b in stage {

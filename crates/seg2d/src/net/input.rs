@@ -1,5 +1,5 @@
 //! The network's input: the standardized channels of each architecture (intensity; I, DoLP and
-//! AoLP), padded to a multiple of 32.
+//! AoLP), padded to a multiple of 32, channels-last, each distinct channel once.
 
 use std::borrow::Cow;
 
@@ -15,8 +15,10 @@ use binpick_image::polar::Products;
 /// The network's input: the standardized channels, padded.
 #[derive(Debug)]
 pub struct Input {
-    /// `[1, 3 * backbones, H', W']` with `H', W'` multiples of 32.
-    pub tensor: Tensor,
+    /// One tensor per backbone, `[1, k, H', W']` in channels-last layout, `H', W'` multiples of
+    /// 32: the backbone's distinct channels, each standardized once (`k` = 1 for intensity and
+    /// DoLP, 3 for concat's I, DoLP, AoLP/π and for the polarized AoLP's three).
+    pub backbones: Vec<Tensor>,
     /// The image's columns (before padding).
     pub width: usize,
     /// The image's rows.
@@ -28,15 +30,16 @@ pub struct Input {
 fn moments(v: &[f32]) -> (f64, f64) {
     const CHUNK: usize = 1 << 14;
     let n = v.len().max(1) as f64;
-    let sum = |f: &(dyn Fn(f32) -> f64 + Sync)| -> f64 {
+    // Generic, not `dyn`: a call per pixel cost 8 ms a channel at 1024 x 1024.
+    fn sum(v: &[f32], f: impl Fn(f32) -> f64 + Sync) -> f64 {
         v.par_chunks(CHUNK)
             .map(|c| c.iter().map(|&x| f(x)).sum::<f64>())
             .collect::<Vec<f64>>()
             .iter()
             .sum()
-    };
-    let mean = sum(&|x| x as f64) / n;
-    let var = sum(&|x| (x as f64 - mean).powi(2)) / n;
+    }
+    let mean = sum(v, |x| x as f64) / n;
+    let var = sum(v, |x| (x as f64 - mean).powi(2)) / n;
     (mean, var.sqrt().max(1e-3))
 }
 
@@ -88,9 +91,9 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
             .map(|x| if x.is_finite() { *x } else { 0.0 })
             .collect()
     };
-    // Each distinct channel once, with how many input channels repeat it (standardized once).
-    let chans: Vec<(Cow<'_, [f32]>, usize)> = match arch {
-        Arch::Intensity => vec![(i, 3)],
+    // Each backbone's distinct channels (the stems fold repeated ones: see `Backbone`).
+    let parts: Vec<Vec<Cow<'_, [f32]>>> = match arch {
+        Arch::Intensity => vec![vec![i]],
         Arch::Concat => {
             let p = pol("concat")?;
             let a = p
@@ -105,7 +108,7 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
                     }
                 })
                 .collect();
-            vec![(i, 1), (clean(&p.dolp.data), 1), (a, 1)]
+            vec![vec![i, clean(&p.dolp.data), a]]
         }
         Arch::Polarized => {
             let p = pol("polarized")?;
@@ -116,37 +119,42 @@ pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Re
                 .map(|a| (0.5 * (1.0 + (2.0 * a).cos()), 0.5 * (1.0 + (2.0 * a).sin())))
                 .unzip();
             vec![
-                (i, 3),
-                (clean(&p.dolp.data), 3),
-                (a.iter().map(|a| a / std::f32::consts::PI).collect(), 1),
-                (cos.into(), 1),
-                (sin.into(), 1),
+                vec![i],
+                vec![clean(&p.dolp.data)],
+                vec![
+                    a.iter().map(|a| a / std::f32::consts::PI).collect(),
+                    cos.into(),
+                    sin.into(),
+                ],
             ]
         }
     };
-    let n: usize = chans.iter().map(|c| c.1).sum();
     let (pw, ph) = (w.div_ceil(PAD) * PAD, h.div_ceil(PAD) * PAD);
-    let mut data = vec![0.0f32; n * pw * ph];
-    let plane = pw * ph;
-    let mut c = 0;
-    for (ch, repeat) in chans {
-        let (mean, sd) = moments(&ch);
-        data[c * plane..(c + 1) * plane]
-            .par_chunks_mut(pw)
-            .zip(ch.par_chunks(w))
-            .for_each(|(row, src)| {
-                for (o, &x) in row.iter_mut().zip(src) {
-                    *o = ((x as f64 - mean) / sd) as f32;
-                }
-            });
-        for r in 1..repeat {
-            data.copy_within(c * plane..(c + 1) * plane, (c + r) * plane);
-        }
-        c += repeat;
-    }
-    let tensor = Tensor::from_slice(&data).view([1, n as i64, ph as i64, pw as i64]);
+    let backbones = parts
+        .iter()
+        .map(|chans| {
+            let k = chans.len();
+            let stats: Vec<(f64, f64)> = chans.iter().map(|c| moments(c)).collect();
+            // Pixel-major (`H' x W' x k`): the channels-last layout the convolutions run in.
+            let mut data = vec![0.0f32; k * pw * ph];
+            data.par_chunks_mut(k * pw)
+                .take(h)
+                .enumerate()
+                .for_each(|(y, row)| {
+                    for (c, (ch, &(mean, sd))) in chans.iter().zip(&stats).enumerate() {
+                        let src = &ch[y * w..(y + 1) * w];
+                        for (x, &v) in src.iter().enumerate() {
+                            row[x * k + c] = ((v as f64 - mean) / sd) as f32;
+                        }
+                    }
+                });
+            Tensor::from_slice(&data)
+                .view([1, ph as i64, pw as i64, k as i64])
+                .permute([0, 3, 1, 2])
+        })
+        .collect();
     Ok(Input {
-        tensor,
+        backbones,
         width: w,
         height: h,
     })

@@ -54,7 +54,7 @@ impl MaskRcnn {
     /// anchors, then RoIs), so a seed gives the same losses.
     pub fn losses(&self, input: &Input, target: &Target, rng: &mut Rng) -> Result<Losses> {
         self.check_target(input, target)?;
-        let (feats, _) = self.features(&input.tensor);
+        let (feats, _) = self.features(input);
         let (obj, deltas, anchors, level) = self.rpn_all(&feats);
         let (rpn_obj, rpn_box) = rpn_losses(&obj, &deltas, &anchors, target, rng);
         // Proposals (no gradient through them), plus the true boxes.
@@ -187,8 +187,9 @@ impl MaskRcnn {
             let k = self.config.categories.len() as i64;
             let ch: Vec<i64> = (0..fg.len()).map(|r| r as i64 * k + cls_t[r] - 1).collect();
             let s = MASK_SIDE as i64;
+            // reshape, not view: the head's output is channels-last.
             let pick = logits
-                .view([-1, s, s])
+                .reshape([-1, s, s])
                 .index_select(0, &Tensor::from_slice(&ch));
             let ml = pick.binary_cross_entropy_with_logits::<Tensor>(
                 &mt.view([-1, s, s]),

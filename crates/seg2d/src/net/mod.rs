@@ -56,6 +56,44 @@ pub(crate) fn tch_err(op: &'static str, e: tch::TchError) -> Seg2dError {
     bad(op, e.to_string())
 }
 
+/// Tells glibc's malloc to keep freed memory for reuse, once per process, unless the user
+/// tuned malloc already (`GLIBC_TUNABLES` naming malloc, or a `MALLOC_*_` variable).
+///
+/// libtorch allocates every activation with malloc. By default glibc serves blocks over
+/// 128 KB with mmap (raising that threshold only as such blocks are freed, to 32 MB at most)
+/// and hands a free heap top over 128 KB back to the system, so a frame's activations, a few
+/// hundred MB at 1024 x 1024, were page-faulted in afresh on every frame: about 40 % of the
+/// polarized network's time on this machine (705 against 417 ms a frame). With mmap kept for
+/// blocks over 32 MB and the heap trimmed only beyond 1 GB, the second frame reuses the
+/// first's pages. The cost: a process keeps the peak it reached (the service wants that).
+fn keep_freed_memory() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let tuned = std::env::vars_os().any(|(k, v)| {
+            let k = k.to_string_lossy();
+            (k.starts_with("MALLOC_") && k.ends_with('_'))
+                || (k == "GLIBC_TUNABLES" && v.to_string_lossy().contains("malloc"))
+        });
+        if !tuned {
+            set_malloc_thresholds(32 << 20, 1 << 30);
+        }
+    });
+}
+
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn set_malloc_thresholds(mmap: i32, trim: i32) {
+    // SAFETY: mallopt only sets allocator parameters; both values are within glibc's ranges
+    // (mmap threshold at most 32 MB on 64-bit), and it may be called at any time.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, mmap);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, trim);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn set_malloc_thresholds(_mmap: i32, _trim: i32) {}
+
 /// The network and its weights.
 #[derive(Debug)]
 pub struct MaskRcnn {
@@ -73,6 +111,7 @@ impl MaskRcnn {
     /// A freshly initialized network (`tch::manual_seed` fixes the initial weights).
     pub fn new(config: NetConfig) -> Result<MaskRcnn> {
         config.validate()?;
+        keep_freed_memory();
         let vs = nn::VarStore::new(Device::Cpu);
         let root = vs.root();
         let nb = config.arch.backbones();
@@ -129,6 +168,17 @@ impl MaskRcnn {
             ),
             logits: nn::conv2d(&p / "logits", f, k, 1, Default::default()),
         };
+        // Kernels channels-last: libtorch then runs the convolutions (oneDNN), GroupNorm, ReLU,
+        // upsampling and sums in NHWC, 1.3-1.8x faster than NCHW on 16-64 channels here; the
+        // input is NHWC already. Loading and saving copy values, whatever the layout.
+        tch::no_grad(|| {
+            for (_, mut v) in vs.variables() {
+                if v.dim() == 4 {
+                    let nhwc = ops::channels_last(&v);
+                    v.set_data(&nhwc);
+                }
+            }
+        });
         Ok(MaskRcnn {
             config,
             vs,
@@ -202,16 +252,16 @@ impl MaskRcnn {
     }
 
     /// P2..P5 and, for `polarized`, the attention weights per level (`[1, 3, H, W]`).
-    fn features(&self, x: &Tensor) -> (Vec<Tensor>, Vec<Tensor>) {
+    fn features(&self, input: &Input) -> (Vec<Tensor>, Vec<Tensor>) {
         if self.backbones.len() == 1 {
-            let cs = self.backbones[0].forward(x);
+            let cs = self.backbones[0].forward(&input.backbones[0]);
             return (self.fpn.forward(&cs), Vec::new());
         }
         let per: Vec<Vec<Tensor>> = self
             .backbones
             .iter()
-            .enumerate()
-            .map(|(b, bb)| bb.forward(&x.narrow(1, 3 * b as i64, 3)))
+            .zip(&input.backbones)
+            .map(|(bb, x)| bb.forward(x))
             .collect();
         let mut fused = Vec::with_capacity(4);
         let mut alphas = Vec::with_capacity(4);

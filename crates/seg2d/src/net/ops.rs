@@ -223,6 +223,11 @@ pub fn roi_align(
     }
 }
 
+/// `t` (`[N, C, H, W]`) with the same values in channels-last (NHWC) memory order.
+pub fn channels_last(t: &Tensor) -> Tensor {
+    t.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
+}
+
 /// The brute-force RoIAlign [`roi_align`] must equal: the same samples, bilinear by hand, zero
 /// outside the map. `map` is one `h x w` channel, row-major.
 pub fn roi_align_reference(

@@ -98,7 +98,7 @@ impl MaskRcnn {
     fn detect_inner(&self, input: &Input) -> Result<(Vec<Detection>, Vec<Tensor>)> {
         let (w, h) = (input.width as f32, input.height as f32);
         let c = &self.config;
-        let (feats, alphas) = self.features(&input.tensor);
+        let (feats, alphas) = self.features(input);
         let alphas: Vec<Tensor> = alphas.into_iter().map(|a| a.squeeze_dim(0)).collect();
         let (obj, deltas, anchors, level) = self.rpn_all(&feats);
         let props = Self::proposals(

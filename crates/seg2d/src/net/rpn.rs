@@ -44,7 +44,7 @@ impl Rpn {
         let obj = t.apply(&self.cls).permute([0, 2, 3, 1]).reshape([-1]);
         let d = t
             .apply(&self.bbox)
-            .view([1, self.a, 4, s[2], s[3]])
+            .reshape([1, self.a, 4, s[2], s[3]])
             .permute([0, 3, 4, 1, 2])
             .reshape([-1, 4]);
         (obj, d)
