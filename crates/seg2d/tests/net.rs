@@ -45,7 +45,7 @@ fn fixture(name: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn roi_align_equals_brute_force_bilinear_borders_included() {
+fn roi_align_and_its_nhwc_inference_path_equal_brute_force_bilinear_borders_included() {
     one_thread();
     let (w, h, c) = (13usize, 9usize, 2usize);
     let mut rng = Rng(7);
@@ -71,9 +71,13 @@ fn roi_align_equals_brute_force_bilinear_borders_included() {
             y + 0.5 + rng.unit() as f32 * 9.0,
         ]);
     }
+    let nhwc = ops::NhwcMap::new(&feats).unwrap();
     for (out, ratio) in [(7usize, 2usize), (5, 1), (3, 3)] {
         let got = ops::to_vec(&ops::roi_align(&feats, &boxes, scale, out, ratio)).unwrap();
         for (r, b) in boxes.iter().enumerate() {
+            // The inference path: the same box from the channels-last map, bins x channels.
+            let mut fast = vec![f32::NAN; out * out * c];
+            ops::roi_align_nhwc(&nhwc, b, scale, out, ratio, &mut fast);
             for ch in 0..c {
                 let want = ops::roi_align_reference(
                     &map[ch * w * h..(ch + 1) * w * h],
@@ -89,6 +93,12 @@ fn roi_align_equals_brute_force_bilinear_borders_included() {
                     assert!(
                         (g - want[k]).abs() < 1e-5,
                         "box {b:?} ch {ch} bin {k}: {g} vs {}",
+                        want[k]
+                    );
+                    let f = fast[k * c + ch];
+                    assert!(
+                        (f - want[k]).abs() < 1e-5,
+                        "nhwc: box {b:?} ch {ch} bin {k}: {f} vs {}",
                         want[k]
                     );
                 }

@@ -223,6 +223,99 @@ pub fn roi_align(
     }
 }
 
+/// One image's feature map (`[1, C, H, W]`) read out of libtorch in channels-last order (each
+/// pixel's `C` values together), for [`roi_align_nhwc`].
+#[derive(Debug, Clone)]
+pub struct NhwcMap {
+    data: Vec<f32>,
+    h: usize,
+    w: usize,
+    c: usize,
+}
+
+impl NhwcMap {
+    /// The values of `t`, `[1, C, H, W]` (a copy; free of a permute when `t` is channels-last).
+    pub fn new(t: &Tensor) -> Result<NhwcMap> {
+        let s = t.size();
+        if s.len() != 4 || s[0] != 1 {
+            return Err(Seg2dError::BadInput {
+                op: "roi align",
+                msg: format!("a feature map is [1, C, H, W], not {s:?}"),
+            });
+        }
+        let data = to_vec(&t.permute([0, 2, 3, 1]))?;
+        Ok(NhwcMap {
+            data,
+            h: s[2] as usize,
+            w: s[3] as usize,
+            c: s[1] as usize,
+        })
+    }
+    /// Channels.
+    pub fn channels(&self) -> usize {
+        self.c
+    }
+}
+
+/// [`roi_align`] of one box for inference, on a channels-last map, into `dst`
+/// (`out x out x C`, channels last): the same samples and the same bilinear weights as
+/// `grid_sampler_2d` (zero outside the map), averaged over `ratio x ratio` per bin, without
+/// autograd. libtorch's sampler gathers each sample's channels a plane apart; here they are
+/// adjacent, 5-10x faster for the heads' hundreds of boxes.
+pub fn roi_align_nhwc(
+    map: &NhwcMap,
+    b: &Bbox,
+    spatial_scale: f32,
+    out: usize,
+    ratio: usize,
+    dst: &mut [f32],
+) {
+    let (h, w, c) = (map.h as i64, map.w as i64, map.c);
+    dst.fill(0.0);
+    let (x1, y1) = (b[0] * spatial_scale, b[1] * spatial_scale);
+    let bw = ((b[2] - b[0]) * spatial_scale).max(1e-3) / out as f32;
+    let bh = ((b[3] - b[1]) * spatial_scale).max(1e-3) / out as f32;
+    let norm = 1.0 / (ratio * ratio) as f32;
+    let pixel = |x: i64, y: i64| -> Option<&[f32]> {
+        (x >= 0 && y >= 0 && x < w && y < h).then(|| {
+            let o = (y * w + x) as usize * c;
+            &map.data[o..o + c]
+        })
+    };
+    for oy in 0..out {
+        for ox in 0..out {
+            let acc = &mut dst[(oy * out + ox) * c..(oy * out + ox + 1) * c];
+            for sy in 0..ratio {
+                // Edge coordinates (pixel k spans [k, k + 1)) to pixel-centre ones.
+                let ye = y1 + bh * (oy as f32 + (sy as f32 + 0.5) / ratio as f32);
+                let yc = ye - 0.5;
+                let y0 = yc.floor();
+                let fy = yc - y0;
+                for sx in 0..ratio {
+                    let xe = x1 + bw * (ox as f32 + (sx as f32 + 0.5) / ratio as f32);
+                    let xc = xe - 0.5;
+                    let x0 = xc.floor();
+                    let fx = xc - x0;
+                    let (x0, y0) = (x0 as i64, y0 as i64);
+                    for (px, py, wt) in [
+                        (x0, y0, (1.0 - fx) * (1.0 - fy)),
+                        (x0 + 1, y0, fx * (1.0 - fy)),
+                        (x0, y0 + 1, (1.0 - fx) * fy),
+                        (x0 + 1, y0 + 1, fx * fy),
+                    ] {
+                        if let Some(p) = pixel(px, py) {
+                            let wt = wt * norm;
+                            for (a, v) in acc.iter_mut().zip(p) {
+                                *a += wt * v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// `t` (`[N, C, H, W]`) with the same values in channels-last (NHWC) memory order.
 pub fn channels_last(t: &Tensor) -> Tensor {
     t.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])

@@ -1,6 +1,7 @@
 //! The RoI heads: RoIAlign by level, the box head (two FCs, class scores and deltas), the mask
 //! head (28 x 28 logits per class), and detection (decoding, batched NMS, mask pasting).
 
+use rayon::prelude::*;
 use tch::{Kind, Tensor, nn};
 
 use super::MaskRcnn;
@@ -69,6 +70,24 @@ impl MaskRcnn {
         cat.index_select(0, &Tensor::from_slice(&inv))
     }
 
+    /// [`MaskRcnn::pool`] for inference: each box from its level's channels-last map
+    /// ([`ops::roi_align_nhwc`]), in parallel; `[R, C, out, out]` in channels-last layout.
+    fn pool_nhwc(&self, maps: &[ops::NhwcMap], boxes: &[Bbox], out: usize) -> Tensor {
+        let c = maps[0].channels();
+        let per = out * out * c;
+        let levels: Vec<usize> = boxes.iter().map(|b| self.level_of(b)).collect();
+        let mut data = vec![0.0f32; boxes.len() * per];
+        data.par_chunks_mut(per)
+            .zip(boxes.par_iter().zip(&levels))
+            .for_each(|(dst, (b, &l))| {
+                ops::roi_align_nhwc(&maps[l], b, 1.0 / STRIDES[l], out, 2, dst);
+            });
+        let (r, o, c) = (boxes.len() as i64, out as i64, c as i64);
+        Tensor::from_slice(&data)
+            .view([r, o, o, c])
+            .permute([0, 3, 1, 2])
+    }
+
     pub(super) fn box_forward(&self, pooled: &Tensor) -> (Tensor, Tensor) {
         let h = &self.box_head;
         let t = pooled
@@ -113,7 +132,11 @@ impl MaskRcnn {
         if props.is_empty() {
             return Ok((Vec::new(), alphas));
         }
-        let (cls, breg) = self.box_forward(&self.pool(&feats, &props, 7));
+        let maps = feats
+            .iter()
+            .map(ops::NhwcMap::new)
+            .collect::<Result<Vec<_>>>()?;
+        let (cls, breg) = self.box_forward(&self.pool_nhwc(&maps, &props, 7));
         let prob = ops::to_vec(&cls.softmax(1, Kind::Float))?;
         let breg = ops::to_vec(&breg)?;
         let k = c.categories.len();
@@ -140,7 +163,7 @@ impl MaskRcnn {
             return Ok((Vec::new(), alphas));
         }
         let kb: Vec<Bbox> = keep.iter().map(|&i| boxes[i]).collect();
-        let logits = self.mask_forward(&self.pool(&feats, &kb, 14)).sigmoid();
+        let logits = self.mask_forward(&self.pool_nhwc(&maps, &kb, 14)).sigmoid();
         let probs = ops::to_vec(&logits)?;
         let s = MASK_SIDE * MASK_SIDE;
         let dets = keep
