@@ -1,7 +1,8 @@
 //! Criterion benchmarks of Mask R-CNN inference (feature `torch`): the shipped
 //! `parts-intensity` and `transparent-polarized` models on rendered frames at 320 x 240,
 //! 640 x 480 and 1024 x 1024, from the images to the pasted masks (paper 2 reports 0.49 s per
-//! frame on its GPU; the goal here is 0.5 s at 1024 x 1024 on 2 cores).
+//! frame on its GPU; the goals here, at 1024 x 1024 on 2 cores, are 0.20 s for the intensity
+//! network and 0.40 s for the polarized one).
 //! Run: `cargo bench -p binpick-benches --features torch --bench net`. Threads: libtorch's
 //! default (OMP_NUM_THREADS); set OMP_WAIT_POLICY=PASSIVE on a shared machine.
 #![allow(clippy::unwrap_used, missing_docs)]

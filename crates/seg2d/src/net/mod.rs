@@ -14,6 +14,11 @@
 //!   channels, a softmax over them the per-pixel weights α, and the fused map is Σ α_j C_j).
 //!   The AoLP image's three channels are AoLP/π and (1 + cos 2φ)/2, (1 + sin 2φ)/2, so that the
 //!   angle's wrap at π is no edge; DoLP is grey. Each channel is standardized per image.
+//! - **Inference** runs channels-last (kernels stored NHWC, the input built NHWC), reads each
+//!   distinct input channel once (a stem that sees one grey image three times convolves it once
+//!   with its kernel summed over the three), pools RoIs in Rust from NHWC maps
+//!   ([`ops::roi_align_nhwc`]) and has glibc keep freed memory for the next frame; training
+//!   shares all of it but the RoI pooling, which keeps libtorch's differentiable grid sampler.
 //! - **Weights** are safetensors with the [`NetConfig`] in the metadata ([`weights`]); loading
 //!   builds the network the file describes, and refuses a file that is not a binpick network or
 //!   whose tensors do not fit its architecture.
