@@ -79,54 +79,131 @@ pub(crate) fn sorted_keys(
             }
         });
     }
-    let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(nb);
-    let mut rest: &mut [u64] = &mut buf;
-    for &t in &totals {
-        let (a, b) = std::mem::take(&mut rest).split_at_mut(t);
-        buckets.push(a);
-        rest = b;
-    }
-    buckets.into_par_iter().for_each(|b| lsd(b, lo, shift));
+    split(&mut buf, &totals)
+        .into_par_iter()
+        .for_each(|b| sort_bucket(b, lo, shift));
     buf
 }
 
-const D: u32 = 11;
+/// `v` cut into consecutive slices of the given lengths (which sum to at most its length).
+fn split<'a>(mut v: &'a mut [u64], lens: &[usize]) -> Vec<&'a mut [u64]> {
+    let mut parts = Vec::with_capacity(lens.len());
+    for &l in lens {
+        let (a, b) = std::mem::take(&mut v).split_at_mut(l);
+        parts.push(a);
+        v = b;
+    }
+    parts
+}
 
-/// Stable LSD radix sort of a slice by bits `lo..hi`, 11-bit digits, constant digits skipped.
-fn lsd(v: &mut [u64], lo: u32, hi: u32) {
-    const B: usize = 1 << D;
-    let passes = hi.saturating_sub(lo).div_ceil(D) as usize;
-    if v.len() < 2 || passes == 0 {
+/// Sorts one bucket by bits `lo..hi`, stable: by [`lsd`], after splitting it by its top eight
+/// varying bits (in parallel, recursively) while it is larger than a few L2 caches. A cloud
+/// with one far outlier puts almost every point in a handful of top-digit buckets; without
+/// the split those sorted slowly (out of cache) and on one thread each.
+fn sort_bucket(v: &mut [u64], lo: u32, hi: u32) {
+    const BIG: usize = 1 << 17;
+    if v.len() <= BIG || hi <= lo {
+        lsd(v, lo, hi);
         return;
     }
-    let mut hist = vec![[0usize; B]; passes];
+    let (or, and) = v.iter().fold((0u64, u64::MAX), |(o, a), &x| (o | x, a & x));
+    let below_hi = if hi >= 64 { u64::MAX } else { (1u64 << hi) - 1 };
+    let varying = (or ^ and) & below_hi & !((1u64 << lo) - 1);
+    if varying == 0 {
+        return;
+    }
+    let hi = 64 - varying.leading_zeros();
+    let top = 8.min(hi - lo);
+    let shift = hi - top;
+    let nb = 1usize << top;
+    let digit = |x: u64| ((x >> shift) as usize) & (nb - 1);
+    let mut counts = vec![0usize; nb];
     for &x in v.iter() {
-        for (p, h) in hist.iter_mut().enumerate() {
-            h[((x >> (lo + p as u32 * D)) as usize) & (B - 1)] += 1;
+        counts[digit(x)] += 1;
+    }
+    let mut off = vec![0usize; nb];
+    let mut acc = 0;
+    for (o, &c) in off.iter_mut().zip(&counts) {
+        *o = acc;
+        acc += c;
+    }
+    let mut buf = vec![0u64; v.len()];
+    for &x in v.iter() {
+        let d = digit(x);
+        buf[off[d]] = x;
+        off[d] += 1;
+    }
+    split(&mut buf, &counts)
+        .into_par_iter()
+        .for_each(|p| sort_bucket(p, lo, shift));
+    v.copy_from_slice(&buf);
+}
+
+/// The widest digit, bits (2^11 counters a pass stay in L1).
+const D: u32 = 11;
+
+/// Stable LSD radix sort of a slice by bits `lo..hi`, constant digits skipped. The digit is
+/// as wide as the slice is long, up to [`D`] bits: a few hundred keys (a bucket of a sparse
+/// cloud) sort in 8-bit digits instead of clearing and summing 2^11 counters a pass, which
+/// cost 5x the keys themselves.
+fn lsd(v: &mut [u64], lo: u32, hi: u32) {
+    let mask = |x: u64| -> u64 {
+        let w = hi.saturating_sub(lo);
+        if w >= 64 {
+            x >> lo
+        } else {
+            (x >> lo) & ((1u64 << w) - 1)
+        }
+    };
+    if v.len() < 2 || hi <= lo {
+        return;
+    }
+    if v.len() <= 32 {
+        // Insertion sort: stable, no counters at all.
+        for i in 1..v.len() {
+            let x = v[i];
+            let k = mask(x);
+            let mut j = i;
+            while j > 0 && mask(v[j - 1]) > k {
+                v[j] = v[j - 1];
+                j -= 1;
+            }
+            v[j] = x;
+        }
+        return;
+    }
+    let d = bits_for(v.len() as u128).clamp(4, D);
+    let b = 1usize << d;
+    let passes = (hi - lo).div_ceil(d) as usize;
+    let mut hist = vec![0u32; passes * b];
+    for &x in v.iter() {
+        for p in 0..passes {
+            hist[p * b + (((x >> (lo + p as u32 * d)) as usize) & (b - 1))] += 1;
         }
     }
     let mut buf = vec![0u64; v.len()];
     let mut in_buf = false;
-    for (p, h) in hist.iter().enumerate() {
-        if h.contains(&v.len()) {
+    let mut off = vec![0usize; b];
+    for p in 0..passes {
+        let h = &hist[p * b..(p + 1) * b];
+        if h.contains(&(v.len() as u32)) {
             continue; // every value has the same digit here
         }
-        let mut off = [0usize; B];
         let mut acc = 0;
-        for d in 0..B {
-            off[d] = acc;
-            acc += h[d];
+        for (o, &c) in off.iter_mut().zip(h) {
+            *o = acc;
+            acc += c as usize;
         }
-        let shift = lo + p as u32 * D;
+        let shift = lo + p as u32 * d;
         let (src, dst): (&[u64], &mut [u64]) = if in_buf {
             (&buf, &mut *v)
         } else {
             (&*v, &mut buf)
         };
         for &x in src {
-            let d = ((x >> shift) as usize) & (B - 1);
-            dst[off[d]] = x;
-            off[d] += 1;
+            let k = ((x >> shift) as usize) & (b - 1);
+            dst[off[k]] = x;
+            off[k] += 1;
         }
         in_buf = !in_buf;
     }
@@ -189,6 +266,51 @@ mod tests {
                 .filter(|&k| ((k & 0xfffff) as usize) < 1000)
                 .collect::<Vec<_>>()
         );
+    }
+
+    /// Slices of every size class (insertion sort, narrow and full-width digits) sort stably
+    /// by bits `lo..hi`, the bits outside that range left as a tiebreak in input order.
+    #[test]
+    fn lsd_is_a_stable_sort_by_its_bit_range_at_every_length() {
+        let mut s = 99u64;
+        for len in [0usize, 1, 2, 5, 31, 32, 33, 100, 400, 1500, 5000] {
+            for (lo, hi) in [(0u32, 9u32), (7, 30), (20, 61)] {
+                let v: Vec<u64> = (0..len)
+                    .map(|_| {
+                        s ^= s << 13;
+                        s ^= s >> 7;
+                        s ^= s << 17;
+                        s
+                    })
+                    .collect();
+                let field = |x: u64| (x >> lo) & ((1u64 << (hi - lo)) - 1);
+                // Keys below 2^hi, as every caller's are.
+                let v: Vec<u64> = v.iter().map(|&x| x & ((1u64 << hi) - 1)).collect();
+                let mut want = v.clone();
+                want.sort_by_key(|&x| field(x)); // stable
+                let mut got = v.clone();
+                lsd(&mut got, lo, hi);
+                assert_eq!(got, want, "len {len}, bits {lo}..{hi}");
+            }
+        }
+    }
+
+    /// A skewed distribution (almost every key in one top-digit bucket, as a far outlier makes)
+    /// goes through the recursive split and still sorts stably.
+    #[test]
+    fn sorted_keys_splits_a_skewed_bucket_and_stays_stable() {
+        let n = 400_000usize;
+        let key = |i: usize| {
+            let cell = if i == 7 {
+                (1u64 << 30) - 1
+            } else {
+                (i as u64).wrapping_mul(2654435761) % 90_000
+            };
+            (cell << 20) | i as u64
+        };
+        let mut want: Vec<u64> = (0..n).map(key).collect();
+        want.sort_unstable();
+        assert_eq!(sorted_keys(n, key, 20, 50), want);
     }
 
     #[test]

@@ -61,56 +61,56 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
         ));
     }
     cloud.validate()?;
+    // Bounds of the finite points, and whether there are others, in one pass.
+    let n_all = cloud.len();
+    let pts = &cloud.points;
+    let (bmin, bmax, dense) = (0..n_all.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let (mut lo, mut hi, mut dense) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], true);
+            for p in &pts[c * CHUNK..((c + 1) * CHUNK).min(n_all)] {
+                if is_finite(p) {
+                    for k in 0..3 {
+                        lo[k] = lo[k].min(p[k]);
+                        hi[k] = hi[k].max(p[k]);
+                    }
+                } else {
+                    dense = false;
+                }
+            }
+            (lo, hi, dense)
+        })
+        .reduce(
+            || ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], true),
+            |(la, ha, da), (lb, hb, db)| {
+                (
+                    [0, 1, 2].map(|k| la[k].min(lb[k])),
+                    [0, 1, 2].map(|k| ha[k].max(hb[k])),
+                    da && db,
+                )
+            },
+        );
     // Positions of the finite points: all of them when the cloud is dense (no copy).
-    let finite: Option<Vec<u32>> = if cloud.points.par_iter().with_min_len(CHUNK).all(is_finite) {
-        None
-    } else {
-        Some(
-            cloud
-                .points
-                .iter()
-                .enumerate()
-                .filter(|(_, p)| is_finite(p))
-                .map(|(i, _)| i as u32)
-                .collect(),
-        )
-    };
-    let n = finite.as_ref().map_or(cloud.len(), Vec::len);
+    let finite: Option<Vec<u32>> = (!dense).then(|| {
+        pts.iter()
+            .enumerate()
+            .filter(|(_, p)| is_finite(p))
+            .map(|(i, _)| i as u32)
+            .collect()
+    });
+    let n = finite.as_ref().map_or(n_all, Vec::len);
     if n == 0 {
         return Err(CloudError::EmptyCloud {
             op: "voxel grid",
-            total: cloud.len(),
+            total: n_all,
         });
     }
     if n > u32::MAX as usize {
         return Err(CloudError::param("points", n, "at most 2^32-1 points"));
     }
     let orig = |i: usize| -> usize { finite.as_ref().map_or(i, |f| f[i] as usize) };
-    let pts = &cloud.points;
     // Integer voxel coordinates exactly as PCL computes them: floor of the f32 product.
     // Rounding and floor are monotonic, so the index bounds are those of the float bounds.
-    let (bmin, bmax) = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                let p = &pts[orig(i)];
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
-            }
-            (lo, hi)
-        })
-        .reduce(
-            || ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]),
-            |(la, ha), (lb, hb)| {
-                (
-                    [0, 1, 2].map(|k| la[k].min(lb[k])),
-                    [0, 1, 2].map(|k| ha[k].max(hb[k])),
-                )
-            },
-        );
     let scaled_ok = |v: f32| {
         let s = v * inv;
         s.is_finite() && s.abs() < INDEX_LIMIT
@@ -131,8 +131,14 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
         .checked_mul(span[1])
         .and_then(|v| v.checked_mul(span[2]));
     // `order` lists input positions grouped by voxel in PCL's order (z, then y, then x index),
-    // input order within a voxel; group g is `order[cuts[g]..cuts[g + 1]]`.
-    let (order, cuts): (Vec<u64>, Vec<u32>) =
+    // input order within a voxel: as sorted keys `(voxel << idx_bits) | position`, or (when
+    // the grid needs more than 64 bits) as positions beside a key function.
+    let want_runs = cloud.normals.is_some()
+        || cloud.colors.is_some()
+        || cloud.curvature.is_some()
+        || cloud.intensity.is_some();
+    let centroid = |i: usize| pts[orig(i)].coords.cast::<f64>();
+    let (order, out_points, runs): (Vec<u64>, Vec<Point>, Vec<(usize, usize)>) =
         match cells.map(|c| crate::radix::bits_for(c) + idx_bits) {
             Some(b) if b <= 64 => {
                 let (sx, sy) = (span[0] as u64, span[1] as u64);
@@ -148,15 +154,21 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                     idx_bits,
                     b,
                 );
-                let cuts = runs_of_par(keys.len(), |a, b| {
-                    keys[a] >> idx_bits == keys[b] >> idx_bits
-                });
                 let mask = (1u64 << idx_bits) - 1;
-                // The keys become the positions (no second array).
-                keys.par_iter_mut()
-                    .with_min_len(CHUNK)
-                    .for_each(|k| *k &= mask);
-                (keys, cuts)
+                let (pts_out, runs) = reduce_groups(
+                    n,
+                    |a, b| keys[a] >> idx_bits == keys[b] >> idx_bits,
+                    |j| centroid((keys[j] & mask) as usize),
+                    params.min_points,
+                    want_runs,
+                );
+                if want_runs {
+                    // The keys become the positions (no second array).
+                    keys.par_iter_mut()
+                        .with_min_len(CHUNK)
+                        .for_each(|k| *k &= mask);
+                }
+                (keys, pts_out, runs)
             }
             _ => {
                 let key = |i: u32| {
@@ -165,30 +177,16 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 };
                 let mut o: Vec<u32> = (0..n as u32).collect();
                 o.par_sort_unstable_by_key(|&i| (key(i), i));
-                let cuts = runs_of(o.len(), |a, b| key(o[a]) == key(o[b]));
-                (o.into_iter().map(u64::from).collect(), cuts)
+                let (pts_out, runs) = reduce_groups(
+                    n,
+                    |a, b| key(o[a]) == key(o[b]),
+                    |j| centroid(o[j] as usize),
+                    params.min_points,
+                    want_runs,
+                );
+                (o.into_iter().map(u64::from).collect(), pts_out, runs)
             }
         };
-    // The groups come from a u32 cut list (not a second array of usize pairs), which keeps this
-    // pass's fresh buffers small: on sparse clouds (about a point a voxel) their page faults
-    // cost as much as the sort.
-    let runs: Vec<(usize, usize)> = cuts
-        .par_windows(2)
-        .with_min_len(CHUNK)
-        .filter(|w| (w[1] - w[0]) as usize >= params.min_points)
-        .map(|w| (w[0] as usize, w[1] as usize))
-        .collect();
-    drop(cuts);
-    let out_points: Vec<Point> = runs
-        .par_iter()
-        .with_min_len(256)
-        .map(|&(a, b)| {
-            let s = order[a..b].iter().fold(Vector3::<f64>::zeros(), |s, &i| {
-                s + pts[orig(i as usize)].coords.cast::<f64>()
-            });
-            Point::from((s / (b - a) as f64).cast::<f32>())
-        })
-        .collect();
     let orig = |i: u64| orig(i as usize);
     let avg_f32 = |v: &Vec<f32>| -> Vec<f32> {
         runs.iter()
@@ -236,25 +234,58 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
     })
 }
 
-/// [`runs_of`] with the boundaries found in parallel (same result).
-fn runs_of_par(n: usize, same: impl Fn(usize, usize) -> bool + Sync) -> Vec<u32> {
-    let mut cuts = vec![0u32];
-    cuts.par_extend(
-        (1..n)
-            .into_par_iter()
-            .with_min_len(CHUNK)
-            .filter(|&j| !same(j - 1, j))
-            .map(|j| j as u32),
-    );
-    cuts.push(n as u32);
-    cuts
-}
-
-/// The cuts between runs of equal neighbours in `0..n` (`n < 2^32`), 0 and `n` included:
-/// run r is `cuts[r]..cuts[r + 1]`; `same(a, b)` compares positions `a` and `b`.
-fn runs_of(n: usize, same: impl Fn(usize, usize) -> bool) -> Vec<u32> {
-    let mut cuts = vec![0u32];
-    cuts.extend((1..n).filter(|&j| !same(j - 1, j)).map(|j| j as u32));
-    cuts.push(n as u32);
-    cuts
+/// The centroids of the groups of equal neighbours among sorted positions `0..n` (`same(a, b)`
+/// compares two; `point(j)` is position j's point in f64) that have at least `min_points`
+/// members, in order, each summed in input order; and, when `want_runs`, those groups as
+/// `start..end` ranges (for the attributes).
+///
+/// One pass: fixed chunks of positions in parallel, each starting at the first group that
+/// begins inside it and finishing the group it ends in, so the result does not depend on the
+/// thread count. (It replaced a list of cuts, a list of ranges and a centroid pass: on sparse
+/// clouds, about a point a voxel, those buffers cost as much as the sort.)
+fn reduce_groups(
+    n: usize,
+    same: impl Fn(usize, usize) -> bool + Sync,
+    point: impl Fn(usize) -> Vector3<f64> + Sync,
+    min_points: usize,
+    want_runs: bool,
+) -> (Vec<Point>, Vec<(usize, usize)>) {
+    type Part = (Vec<Point>, Vec<(usize, usize)>);
+    let parts: Vec<Part> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let end = ((c + 1) * CHUNK).min(n);
+            let mut a = c * CHUNK;
+            while a > 0 && a < end && same(a - 1, a) {
+                a += 1;
+            }
+            let mut pts = Vec::with_capacity((end - a) / 2 + 1);
+            let mut runs = Vec::new();
+            while a < end {
+                // From +0, as PCL sums (a lone -0 coordinate stays +0).
+                let mut s = Vector3::zeros() + point(a);
+                let mut b = a + 1;
+                while b < n && same(b - 1, b) {
+                    s += point(b);
+                    b += 1;
+                }
+                if b - a >= min_points {
+                    pts.push(Point::from((s / (b - a) as f64).cast::<f32>()));
+                    if want_runs {
+                        runs.push((a, b));
+                    }
+                }
+                a = b;
+            }
+            (pts, runs)
+        })
+        .collect();
+    let total = parts.iter().map(|p| p.0.len()).sum();
+    let mut pts = Vec::with_capacity(total);
+    let mut runs = Vec::with_capacity(if want_runs { total } else { 0 });
+    for (p, r) in parts {
+        pts.extend_from_slice(&p);
+        runs.extend_from_slice(&r);
+    }
+    (pts, runs)
 }
