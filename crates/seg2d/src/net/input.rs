@@ -43,7 +43,7 @@ fn moments(v: &[f32]) -> (f64, f64) {
     (mean, var.sqrt().max(1e-3))
 }
 
-/// The input tensor for `arch` (see the module docs for the channels).
+/// The input tensors for `arch`, one per backbone (see the module docs for the channels).
 pub fn make_input(arch: Arch, intensity: &Image, polar: Option<&Products>) -> Result<Input> {
     let (w, h) = (intensity.width, intensity.height);
     if w < MIN_SIDE || h < MIN_SIDE || w > MAX_SIDE || h > MAX_SIDE {

@@ -250,8 +250,8 @@ impl MaskRcnn {
             .sum()
     }
 
-    /// The input tensor for an intensity image and (for `concat` and `polarized`) the
-    /// polarization products. Sizes must agree.
+    /// The input tensors (one per backbone) for an intensity image and (for `concat` and
+    /// `polarized`) the polarization products. Sizes must agree.
     pub fn input(&self, intensity: &Image, polar: Option<&Products>) -> Result<Input> {
         make_input(self.config.arch, intensity, polar)
     }
