@@ -36,7 +36,7 @@ impl ConvGn {
     /// data (equal up to float rounding).
     fn forward_repeated(&self, x: &Tensor) -> Tensor {
         let w = &self.conv.ws;
-        if x.size()[1] == w.size()[1] {
+        if x.size()[1] != 1 || w.size()[1] == 1 {
             return self.forward(x);
         }
         let folded = w.sum_dim_intlist([1i64].as_slice(), true, w.kind());

@@ -68,7 +68,7 @@ pub(crate) fn tch_err(op: &'static str, e: tch::TchError) -> Seg2dError {
 /// 128 KB with mmap (raising that threshold only as such blocks are freed, to 32 MB at most)
 /// and hands a free heap top over 128 KB back to the system, so a frame's activations, a few
 /// hundred MB at 1024 x 1024, were page-faulted in afresh on every frame: about 40 % of the
-/// polarized network's time on this machine (705 against 417 ms a frame). With mmap kept for
+/// polarized network's time on this machine (659 against 418 ms a frame, summed stage by stage). With mmap kept for
 /// blocks over 32 MB and the heap trimmed only beyond 1 GB, the second frame reuses the
 /// first's pages. The cost: a process keeps the peak it reached (the service wants that).
 fn keep_freed_memory() {
