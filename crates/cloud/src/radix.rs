@@ -147,17 +147,16 @@ const D: u32 = 11;
 /// cloud) sort in 8-bit digits instead of clearing and summing 2^11 counters a pass, which
 /// cost 5x the keys themselves.
 fn lsd(v: &mut [u64], lo: u32, hi: u32) {
-    let mask = |x: u64| -> u64 {
-        let w = hi.saturating_sub(lo);
-        if w >= 64 {
-            x >> lo
-        } else {
-            (x >> lo) & ((1u64 << w) - 1)
-        }
-    };
     if v.len() < 2 || hi <= lo {
         return;
     }
+    let width = hi - lo;
+    let field = if width >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << width) - 1
+    };
+    let mask = |x: u64| (x >> lo) & field;
     if v.len() <= 32 {
         // Insertion sort: stable, no counters at all.
         for i in 1..v.len() {
