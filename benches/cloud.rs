@@ -1,14 +1,16 @@
 //! Criterion benchmarks of the cloud stage: every filter and normal estimation at 100 k and
 //! 2 M points (synthetic organized bin scenes, 400x250 and 1920x1080), plus IO and sampling.
+//! The voxel grid also on five scenes of different extent and density (`voxel_scenes`, the
+//! scenes of `benches/peers/compare_voxel.sh`; the two real scans here as read, NaN included).
 //! Run: `cargo bench -p binpick-benches --bench cloud`.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-use binpick_benches::bin_scene;
+use binpick_benches::{bin_scene, lidar_scene};
 use binpick_cloud::filter::*;
 use binpick_cloud::io::{PcdEncoding, TriMesh, pcd};
 use binpick_cloud::normals::*;
 use binpick_cloud::sample::{sample_poisson_disk, sample_uniform};
-use binpick_cloud::{Axis, Point};
+use binpick_cloud::{Axis, Point, PointCloud, io};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 
 fn filters(c: &mut Criterion) {
@@ -119,5 +121,47 @@ fn io_and_sampling(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, filters, io_and_sampling);
+fn voxel_scenes(c: &mut Criterion) {
+    let fixture = |f: &str| {
+        let path = format!("{}/../fixtures/pcl/{f}", env!("CARGO_MANIFEST_DIR"));
+        io::read_cloud(path).unwrap().cloud
+    };
+    let (bin, _) = bin_scene(1920, 1080, 1).to_unorganized();
+    let mut far = bin.clone();
+    far.points.push(Point::new(0.0, 0.0, 10.0));
+    let scenes: [(&str, PointCloud, f32); 5] = [
+        ("bin_2M_2mm", bin, 0.002),
+        ("bin_2M_far_outlier_2mm", far, 0.002),
+        (
+            "kinect_milk_2mm",
+            fixture("milk_cartoon_all_small_clorox.pcd"),
+            0.002,
+        ),
+        (
+            "stereo_mug_5mm",
+            fixture("table_scene_mug_stereo_textured.pcd"),
+            0.005,
+        ),
+        ("lidar_5cm", lidar_scene(7), 0.05),
+    ];
+    let mut g = c.benchmark_group("voxel_scenes");
+    g.sample_size(20);
+    for (name, cloud, leaf) in &scenes {
+        g.bench_function(*name, |b| {
+            b.iter(|| {
+                voxel_grid(
+                    cloud,
+                    &VoxelGrid {
+                        leaf: *leaf,
+                        min_points: 1,
+                    },
+                )
+                .unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, filters, io_and_sampling, voxel_scenes);
 criterion_main!(benches);

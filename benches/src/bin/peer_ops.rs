@@ -249,66 +249,8 @@ fn main() {
             );
         }
         Some("gen-lidar") => {
-            // A spinning LiDAR 1.8 m above flat ground among boxes: 64 rings from -25 to +3
-            // degrees, 1800 azimuths, returns from 2 to 60 m (rays that hit nothing dropped).
             let seed: u64 = a.get(3).map_or(7, |s| s.parse().unwrap());
-            let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-            let mut rnd = move || {
-                st ^= st << 13;
-                st ^= st >> 7;
-                st ^= st << 17;
-                (st >> 11) as f64 / (1u64 << 53) as f64
-            };
-            // Axis-aligned boxes: (centre x, y, half sizes x, y, height).
-            let boxes: Vec<[f64; 5]> = (0..60)
-                .map(|_| {
-                    let (r, t) = (5.0 + 50.0 * rnd(), std::f64::consts::TAU * rnd());
-                    [
-                        r * t.cos(),
-                        r * t.sin(),
-                        0.5 + 2.0 * rnd(),
-                        0.5 + 2.0 * rnd(),
-                        0.5 + 3.0 * rnd(),
-                    ]
-                })
-                .collect();
-            let mut pts = Vec::new();
-            for ring in 0..64 {
-                let el = (-25.0 + 28.0 * ring as f64 / 63.0f64).to_radians();
-                for az in 0..1800 {
-                    let th = std::f64::consts::TAU * az as f64 / 1800.0;
-                    let d = [el.cos() * th.cos(), el.cos() * th.sin(), el.sin()];
-                    let o = [0.0, 0.0, 1.8];
-                    let mut best = if d[2] < 0.0 {
-                        -o[2] / d[2]
-                    } else {
-                        f64::INFINITY
-                    };
-                    for b in &boxes {
-                        // Slab test against the box [cx +- hx] x [cy +- hy] x [0, h].
-                        let lo = [b[0] - b[2], b[1] - b[3], 0.0];
-                        let hi = [b[0] + b[2], b[1] + b[3], b[4]];
-                        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
-                        for k in 0..3 {
-                            let (ta, tb) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
-                            t0 = t0.max(ta.min(tb));
-                            t1 = t1.min(ta.max(tb));
-                        }
-                        if t0 <= t1 && t0 > 0.0 {
-                            best = best.min(t0);
-                        }
-                    }
-                    if (2.0..60.0).contains(&best) {
-                        let r = best + 0.01 * (rnd() - 0.5);
-                        pts.push(binpick_cloud::Point::new(
-                            (o[0] + r * d[0]) as f32,
-                            (o[1] + r * d[1]) as f32,
-                            (o[2] + r * d[2]) as f32,
-                        ));
-                    }
-                }
-            }
-            let c = PointCloud::from_points(pts);
+            let c = binpick_benches::lidar_scene(seed);
             io::write_pcd(&a[2], &c, PcdEncoding::Binary, None).unwrap();
             eprintln!("wrote {} points to {}", c.len(), a[2]);
         }

@@ -19,70 +19,136 @@ pub(crate) fn floor_i64(v: f32) -> i64 {
     if (t as f32) > v { t - 1 } else { t }
 }
 
-/// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable, without
-/// materialising them unsorted: a counting pass, then a parallel scatter straight into the
-/// buckets of the top digit (each fixed chunk of indices owns disjoint slices of every bucket,
-/// so the scatter is stable and independent of the thread count), then the buckets sorted by
-/// LSD radix in parallel. Peak memory is the one output array.
+/// Below this magnitude [`floor_small`] is exact.
+pub(crate) const SMALL: f32 = 4_194_304.0; // 2^22
+
+/// `v.floor()` for `|v| < 2^22` ([`SMALL`]), in float arithmetic only, so that a loop of it
+/// vectorises on baseline x86-64 (which has no packed float-to-int64 conversion and no
+/// `roundps`): adding and subtracting `1.5·2^23` rounds to the nearest integer, then one down
+/// where that went up.
+#[inline]
+pub(crate) fn floor_small(v: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
+    let r = (v + MAGIC) - MAGIC;
+    if r > v { r - 1.0 } else { r }
+}
+
+/// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable: see
+/// [`sorted_keys_by_block`], which this calls with one key at a time.
 pub(crate) fn sorted_keys(
     n: usize,
     key_of: impl Fn(usize) -> u64 + Sync,
     lo: u32,
     hi: u32,
 ) -> Vec<u64> {
+    sorted_keys_by_block(
+        n,
+        |start, out: &mut [u64]| {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = key_of(start + j);
+            }
+        },
+        lo,
+        hi,
+    )
+}
+
+/// Keys computed a block at a time (fits L1 beside the counters).
+const BLOCK: usize = 512;
+
+/// The keys of positions `0..n` (values below `2^hi`), sorted by bits `lo..hi`, stable,
+/// without materialising them unsorted: `fill(start, out)` writes the keys of positions
+/// `start..start + out.len()` (at most [`BLOCK`] at a time, so a caller's loop over a slice
+/// of points can vectorise). A counting pass, then a parallel scatter straight into the
+/// buckets of the top digit (each fixed chunk of positions owns disjoint slices of every
+/// bucket, so the scatter is stable and independent of the thread count), then the buckets
+/// sorted by LSD radix in parallel. Peak memory is the one output array.
+pub(crate) fn sorted_keys_by_block(
+    n: usize,
+    fill: impl Fn(usize, &mut [u64]) + Sync,
+    lo: u32,
+    hi: u32,
+) -> Vec<u64> {
     const CH: usize = 1 << 16;
     if n < CH || hi.saturating_sub(lo) <= D {
-        let mut v: Vec<u64> = (0..n)
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(&key_of)
-            .collect();
-        lsd(&mut v, lo, hi);
+        let mut v = vec![0u64; n];
+        v.par_chunks_mut(BLOCK)
+            .with_min_len(8)
+            .enumerate()
+            .for_each(|(b, out)| fill(b * BLOCK, out));
+        lsd(&mut v, lo, hi, &mut Scratch::default());
         return v;
     }
-    let top = 8.min(hi - lo);
-    let shift = hi - top;
-    let nb = 1usize << top;
-    let digit = |x: u64| ((x >> shift) as usize) & (nb - 1);
+    // The top digit is 8 bits (there are more than D bits here): fixed-size counters and
+    // slots, indexed without bounds checks.
+    const NB: usize = 256;
+    let shift = hi - 8;
+    let digit = |x: u64| ((x >> shift) as usize) & (NB - 1);
     let nchunks = n.div_ceil(CH);
     let chunk = |c: usize| c * CH..((c + 1) * CH).min(n);
-    let hists: Vec<Vec<usize>> = (0..nchunks)
+    // Calls `f` on the keys of chunk `c`, a block at a time.
+    let blocks = |c: usize, f: &mut dyn FnMut(&[u64])| {
+        let mut block = [0u64; BLOCK];
+        let r = chunk(c);
+        let mut s = r.start;
+        while s < r.end {
+            let m = BLOCK.min(r.end - s);
+            fill(s, &mut block[..m]);
+            f(&block[..m]);
+            s += m;
+        }
+    };
+    let hists: Vec<[usize; NB]> = (0..nchunks)
         .into_par_iter()
         .map(|c| {
-            let mut h = vec![0usize; nb];
-            for i in chunk(c) {
-                h[digit(key_of(i))] += 1;
-            }
+            let mut h = [0usize; NB];
+            blocks(c, &mut |ks| {
+                for &k in ks {
+                    h[digit(k)] += 1;
+                }
+            });
             h
         })
         .collect();
     let mut buf = vec![0u64; n];
-    let mut slots: Vec<Vec<&mut [u64]>> = (0..nchunks).map(|_| Vec::with_capacity(nb)).collect();
-    let mut totals = vec![0usize; nb];
+    let mut slots: Vec<[std::slice::IterMut<'_, u64>; NB]> = (0..nchunks)
+        .map(|_| std::array::from_fn(|_| Default::default()))
+        .collect();
+    let mut totals = vec![0usize; NB];
     {
         let mut rest: &mut [u64] = &mut buf;
-        for d in 0..nb {
+        for d in 0..NB {
             for c in 0..nchunks {
                 let (a, b) = std::mem::take(&mut rest).split_at_mut(hists[c][d]);
-                slots[c].push(a);
+                slots[c][d] = a.iter_mut();
                 rest = b;
                 totals[d] += hists[c][d];
             }
         }
-        slots.into_par_iter().enumerate().for_each(|(c, mut s)| {
-            let mut cur = vec![0usize; nb];
-            for i in chunk(c) {
-                let k = key_of(i);
-                let d = digit(k);
-                s[d][cur[d]] = k;
-                cur[d] += 1;
-            }
+        slots.par_iter_mut().enumerate().for_each(|(c, s)| {
+            blocks(c, &mut |ks| {
+                for &k in ks {
+                    // The counting pass sized every slot for exactly its keys.
+                    if let Some(x) = s[digit(k)].next() {
+                        *x = k;
+                    }
+                }
+            });
         });
     }
     split(&mut buf, &totals)
         .into_par_iter()
-        .for_each(|b| sort_bucket(b, lo, shift));
+        .for_each_init(Scratch::default, |s, b| sort_bucket(b, lo, shift, s));
     buf
+}
+
+/// Buffers that [`lsd`] reuses from one bucket to the next on a thread (allocating and zeroing
+/// them for each of a few hundred buckets cost a fifth of a small cloud's sort).
+#[derive(Default)]
+struct Scratch {
+    keys: Vec<u64>,
+    hist: Vec<u32>,
+    off: Vec<usize>,
 }
 
 /// `v` cut into consecutive slices of the given lengths (which sum to at most its length).
@@ -100,10 +166,10 @@ fn split<'a>(mut v: &'a mut [u64], lens: &[usize]) -> Vec<&'a mut [u64]> {
 /// varying bits (in parallel, recursively) while it is larger than a few L2 caches. A cloud
 /// with one far outlier puts almost every point in a handful of top-digit buckets; without
 /// the split those sorted slowly (out of cache) and on one thread each.
-fn sort_bucket(v: &mut [u64], lo: u32, hi: u32) {
+fn sort_bucket(v: &mut [u64], lo: u32, hi: u32, scratch: &mut Scratch) {
     const BIG: usize = 1 << 17;
     if v.len() <= BIG || hi <= lo {
-        lsd(v, lo, hi);
+        lsd(v, lo, hi, scratch);
         return;
     }
     let (or, and) = v.iter().fold((0u64, u64::MAX), |(o, a), &x| (o | x, a & x));
@@ -135,7 +201,7 @@ fn sort_bucket(v: &mut [u64], lo: u32, hi: u32) {
     }
     split(&mut buf, &counts)
         .into_par_iter()
-        .for_each(|p| sort_bucket(p, lo, shift));
+        .for_each_init(Scratch::default, |s, p| sort_bucket(p, lo, shift, s));
     v.copy_from_slice(&buf);
 }
 
@@ -146,7 +212,7 @@ const D: u32 = 11;
 /// as wide as the slice is long, up to [`D`] bits: a few hundred keys (a bucket of a sparse
 /// cloud) sort in 8-bit digits instead of clearing and summing 2^11 counters a pass, which
 /// cost 5x the keys themselves.
-fn lsd(v: &mut [u64], lo: u32, hi: u32) {
+fn lsd(v: &mut [u64], lo: u32, hi: u32, scratch: &mut Scratch) {
     if v.len() < 2 || hi <= lo {
         return;
     }
@@ -171,18 +237,30 @@ fn lsd(v: &mut [u64], lo: u32, hi: u32) {
         }
         return;
     }
-    let d = bits_for(v.len() as u128).clamp(4, D);
+    // As few passes as the widest digit allows, the bits shared evenly among them (16 bits
+    // sort as 8 + 8, not 10 + 6: each pass sums all its counters).
+    let passes = (hi - lo).div_ceil(bits_for(v.len() as u128).clamp(4, D));
+    let d = (hi - lo).div_ceil(passes);
     let b = 1usize << d;
-    let passes = (hi - lo).div_ceil(d) as usize;
-    let mut hist = vec![0u32; passes * b];
-    for &x in v.iter() {
-        for p in 0..passes {
-            hist[p * b + (((x >> (lo + p as u32 * d)) as usize) & (b - 1))] += 1;
+    let passes = passes as usize;
+    let Scratch { keys, hist, off } = scratch;
+    hist.clear();
+    hist.resize(passes * b, 0);
+    // One tight loop a pass: a slice this size is in L1 or L2, and an inner loop over the
+    // passes cost five times the increments.
+    for (p, h) in hist.chunks_exact_mut(b).enumerate() {
+        let shift = lo + p as u32 * d;
+        for &x in v.iter() {
+            h[((x >> shift) as usize) & (b - 1)] += 1;
         }
     }
-    let mut buf = vec![0u64; v.len()];
+    if keys.len() < v.len() {
+        keys.resize(v.len(), 0);
+    }
+    let buf = &mut keys[..v.len()];
     let mut in_buf = false;
-    let mut off = vec![0usize; b];
+    off.clear();
+    off.resize(b, 0);
     for p in 0..passes {
         let h = &hist[p * b..(p + 1) * b];
         if h.contains(&(v.len() as u32)) {
@@ -195,9 +273,9 @@ fn lsd(v: &mut [u64], lo: u32, hi: u32) {
         }
         let shift = lo + p as u32 * d;
         let (src, dst): (&[u64], &mut [u64]) = if in_buf {
-            (&buf, &mut *v)
+            (&*buf, &mut *v)
         } else {
-            (&*v, &mut buf)
+            (&*v, &mut *buf)
         };
         for &x in src {
             let k = ((x >> shift) as usize) & (b - 1);
@@ -207,7 +285,7 @@ fn lsd(v: &mut [u64], lo: u32, hi: u32) {
         in_buf = !in_buf;
     }
     if in_buf {
-        v.copy_from_slice(&buf);
+        v.copy_from_slice(buf);
     }
 }
 
@@ -252,6 +330,47 @@ mod tests {
     }
 
     #[test]
+    fn floor_small_matches_std_below_two_to_the_22() {
+        let mut s = 7u64;
+        let edge = [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.5,
+            -2.5,
+            3.5,
+            -3.5,
+            1e-30,
+            -1e-30,
+            0.999_999_9,
+            -0.999_999_9,
+            4_194_303.5,
+            -4_194_303.5,
+            4_194_303.0,
+            -4_194_304.0,
+            2_097_152.2,
+        ];
+        let random = (0..200_000).map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            // Magnitudes from 2^-20 to 2^22, either sign.
+            let m =
+                f32::from_bits(((s >> 40) as u32 & 0x7f_ffff) | ((107 + (s % 42) as u32) << 23));
+            if s & 1 == 1 { -m } else { m }
+        });
+        for v in edge.into_iter().chain(random) {
+            if v.abs() < SMALL {
+                // Equal as numbers (-0.0 may come out +0.0: the same voxel index).
+                assert_eq!(floor_small(v), v.floor(), "{v}");
+            }
+        }
+    }
+
+    #[test]
     fn sorted_keys_matches_std_and_is_stable() {
         let n = 300_000usize;
         let key = |i: usize| (((i as u64).wrapping_mul(2654435761) % 5000) << 20) | i as u64;
@@ -288,7 +407,7 @@ mod tests {
                 let mut want = v.clone();
                 want.sort_by_key(|&x| field(x)); // stable
                 let mut got = v.clone();
-                lsd(&mut got, lo, hi);
+                lsd(&mut got, lo, hi, &mut Scratch::default());
                 assert_eq!(got, want, "len {len}, bits {lo}..{hi}");
             }
         }

@@ -119,6 +119,64 @@ fn voxel_grid_matches_brute_force_hash_map() {
     }
 }
 
+/// Every way the voxel grid computes and sorts its keys, against the hash map: clouds large
+/// enough for the bucketed sort, dense and with NaN points (the gathered path), near the origin
+/// (float floors) and 50 km from it (integer floors), grids of under 2^32 voxels (u32
+/// indices), of more (u64 keys) and of more than 64 bits with the point index (tuples).
+#[test]
+fn voxel_grid_matches_brute_force_on_every_key_path() {
+    let s = seed();
+    let mut rng = Rng(s ^ 0x70c5e1);
+    // (points, leaf, offset of the cloud, half-extent, NaN fraction)
+    let cases = [
+        (150_000, 0.01f32, [0.0f32; 3], 1.0f32, 0.0f32),
+        (150_000, 0.01, [0.3, -0.2, 0.1], 1.0, 0.1),
+        (120_000, 0.01, [50_000.0, -50_000.0, 50_000.0], 1.0, 0.0),
+        (120_000, 0.01, [50_000.0, -50_000.0, 50_000.0], 1.0, 0.05),
+        (120_000, 0.01, [0.0; 3], 40.0, 0.0),
+        (100_000, 0.01, [0.0; 3], 40.0, 0.1),
+        (100_000, 0.0005, [0.0; 3], 1000.0, 0.0),
+    ];
+    for (n, leaf, off, half, nan) in cases {
+        let pts: Vec<Point> = random_cloud(&mut rng, n)
+            .into_iter()
+            .map(|p| {
+                if rng.f32() < nan {
+                    Point::new(f32::NAN, 0.0, f32::NAN)
+                } else {
+                    Point::new(
+                        off[0] + p.x * half,
+                        off[1] + p.y * half,
+                        off[2] + p.z * half,
+                    )
+                }
+            })
+            .collect();
+        let finite: Vec<Point> = pts
+            .iter()
+            .copied()
+            .filter(|p| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+            .collect();
+        let got = voxel_grid(
+            &PointCloud::from_points(pts),
+            &VoxelGrid {
+                leaf,
+                min_points: 1,
+            },
+        )
+        .unwrap();
+        let want = brute_voxel(&finite, leaf, 1);
+        let case = format!("seed {s} n {n} leaf {leaf} offset {off:?} half {half} nan {nan}");
+        assert_eq!(got.len(), want.len(), "{case}");
+        for (g, w) in got.points.iter().zip(&want) {
+            for k in 0..3 {
+                let tol = 1e-6 * w[k].abs().max(1.0);
+                assert!((g[k] as f64 - w[k]).abs() < tol, "{case}: {g:?} vs {w:?}");
+            }
+        }
+    }
+}
+
 #[test]
 fn sor_matches_brute_force() {
     let s = seed();

@@ -66,20 +66,7 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
     let pts = &cloud.points;
     let (bmin, bmax, dense) = (0..n_all.div_ceil(CHUNK))
         .into_par_iter()
-        .map(|c| {
-            let (mut lo, mut hi, mut dense) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], true);
-            for p in &pts[c * CHUNK..((c + 1) * CHUNK).min(n_all)] {
-                if is_finite(p) {
-                    for k in 0..3 {
-                        lo[k] = lo[k].min(p[k]);
-                        hi[k] = hi[k].max(p[k]);
-                    }
-                } else {
-                    dense = false;
-                }
-            }
-            (lo, hi, dense)
-        })
+        .map(|c| chunk_bounds(&pts[c * CHUNK..((c + 1) * CHUNK).min(n_all)]))
         .reduce(
             || ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], true),
             |(la, ha, da), (lb, hb, db)| {
@@ -142,22 +129,83 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
         match cells.map(|c| crate::radix::bits_for(c) + idx_bits) {
             Some(b) if b <= 64 => {
                 let (sx, sy) = (span[0] as u64, span[1] as u64);
-                let mut keys = crate::radix::sorted_keys(
-                    n,
-                    |i| {
-                        let c = cell(&pts[orig(i)]);
-                        let lin = (c[2] - lo[2]) as u64 * sy * sx
+                // Within 2^22 voxels of the origin (8 km at 2 mm) the floors are taken in
+                // float arithmetic, which vectorises; the integer floor is the fallback.
+                let small = (0..3).all(|k| {
+                    (bmin[k] * inv).abs() < crate::radix::SMALL
+                        && (bmax[k] * inv).abs() < crate::radix::SMALL
+                });
+                let lof = lo.map(|v| v as f32);
+                let lin = |p: &Point| -> u64 {
+                    if small {
+                        let fs = crate::radix::floor_small;
+                        // Exact: integers below 2^23 in magnitude.
+                        let cx = (fs(p.x * inv) - lof[0]) as u64;
+                        let cy = (fs(p.y * inv) - lof[1]) as u64;
+                        let cz = (fs(p.z * inv) - lof[2]) as u64;
+                        cz * sy * sx + cy * sx + cx
+                    } else {
+                        let c = cell(p);
+                        (c[2] - lo[2]) as u64 * sy * sx
                             + (c[1] - lo[1]) as u64 * sx
-                            + (c[0] - lo[0]) as u64;
-                        (lin << idx_bits) | i as u64
-                    },
-                    idx_bits,
-                    b,
-                );
+                            + (c[0] - lo[0]) as u64
+                    }
+                };
+                let point_at = |j: usize| &pts[orig(j)];
+                // For the grids of at most 2^32 voxels (u32 indices).
+                let (sx32, syx32) = (sx as u32, (sx * sy) as u32);
+                let mut keys = if b - idx_bits <= 32 {
+                    // Each point's voxel once, in 4 bytes (the sort's two passes read it).
+                    let mut v = vec![0u32; n];
+                    v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
+                        let (s, m) = (c * CHUNK, out.len());
+                        match &finite {
+                            None => {
+                                let src = &pts[s..s + m];
+                                if small {
+                                    lin32_small(src, inv, lo, sx32, syx32, out);
+                                } else {
+                                    for (o, p) in out.iter_mut().zip(src) {
+                                        *o = lin(p) as u32;
+                                    }
+                                }
+                            }
+                            Some(f) if small => {
+                                // Gathered a block at a time for the vectorised path.
+                                let mut block = [Point::origin(); 256];
+                                let idx = &f[s..s + m];
+                                for (o, is) in out.chunks_mut(256).zip(idx.chunks(256)) {
+                                    for (b, &i) in block.iter_mut().zip(is) {
+                                        *b = pts[i as usize];
+                                    }
+                                    lin32_small(&block[..is.len()], inv, lo, sx32, syx32, o);
+                                }
+                            }
+                            Some(_) => {
+                                for (j, o) in out.iter_mut().enumerate() {
+                                    *o = lin(point_at(s + j)) as u32;
+                                }
+                            }
+                        }
+                    });
+                    crate::radix::sorted_keys(
+                        n,
+                        |i| ((v[i] as u64) << idx_bits) | i as u64,
+                        idx_bits,
+                        b,
+                    )
+                } else {
+                    crate::radix::sorted_keys(
+                        n,
+                        |i| (lin(point_at(i)) << idx_bits) | i as u64,
+                        idx_bits,
+                        b,
+                    )
+                };
                 let mask = (1u64 << idx_bits) - 1;
                 let (pts_out, runs) = reduce_groups(
                     n,
-                    |a, b| keys[a] >> idx_bits == keys[b] >> idx_bits,
+                    |j| keys[j] >> idx_bits,
                     |j| centroid((keys[j] & mask) as usize),
                     params.min_points,
                     want_runs,
@@ -179,7 +227,7 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 o.par_sort_unstable_by_key(|&i| (key(i), i));
                 let (pts_out, runs) = reduce_groups(
                     n,
-                    |a, b| key(o[a]) == key(o[b]),
+                    |j| key(o[j]),
                     |j| centroid(o[j] as usize),
                     params.min_points,
                     want_runs,
@@ -234,8 +282,91 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
     })
 }
 
-/// The centroids of the groups of equal neighbours among sorted positions `0..n` (`same(a, b)`
-/// compares two; `point(j)` is position j's point in f64) that have at least `min_points`
+/// `out[i]` = the linear voxel index of `pts[i]` (x fastest), for a grid of at most 2^32
+/// voxels whose scaled coordinates are below [`crate::radix::SMALL`], with `lo` the grid's
+/// first voxel. Float and bit arithmetic only, four points at a time, so that it vectorises
+/// on baseline x86-64: `t + 1.5·2^23` holds `round(t) + 2^22` in its mantissa bits, one is
+/// taken off where that rounded up, and the floors equal [`crate::radix::floor_i64`]'s.
+fn lin32_small(pts: &[Point], inv: f32, lo: [i64; 3], sx: u32, syx: u32, out: &mut [u32]) {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
+    // The mantissa's bias 2^22 and the grid's origin, taken off in one subtraction.
+    let base = lo.map(|l| ((1i64 << 22) + l) as u32);
+    let cell = |t: f32, k: usize| -> u32 {
+        let u = t + MAGIC;
+        let up = u32::from((u - MAGIC) > t);
+        (u.to_bits() & 0x7f_ffff)
+            .wrapping_sub(base[k])
+            .wrapping_sub(up)
+    };
+    let lin = |c: [u32; 3]| {
+        c[2].wrapping_mul(syx)
+            .wrapping_add(c[1].wrapping_mul(sx))
+            .wrapping_add(c[0])
+    };
+    let mut quads = pts.chunks_exact(4);
+    let mut outs = out.chunks_exact_mut(4);
+    for (q, o) in (&mut quads).zip(&mut outs) {
+        let mut c = [[0u32; 4]; 3];
+        for (k, ck) in c.iter_mut().enumerate() {
+            let v = [q[0][k], q[1][k], q[2][k], q[3][k]];
+            for l in 0..4 {
+                ck[l] = cell(v[l] * inv, k);
+            }
+        }
+        for l in 0..4 {
+            o[l] = lin([c[0][l], c[1][l], c[2][l]]);
+        }
+    }
+    for (o, p) in outs.into_remainder().iter_mut().zip(quads.remainder()) {
+        *o = lin([0, 1, 2].map(|k| cell(p[k] * inv, k)));
+    }
+}
+
+/// The bounds of the finite points of `pts`, and whether all are finite. Four points at a time
+/// in twelve lanes with branch-free comparisons, so that it vectorises; a slice with a
+/// non-finite coordinate (flagged by its exponent bits) is done again one point at a time.
+fn chunk_bounds(pts: &[Point]) -> ([f32; 3], [f32; 3], bool) {
+    // `v * 0` is 0 for a finite v and NaN otherwise, so `bad` ends NaN when any point is not
+    // finite; `if v < lo` is `minps`'s own rule.
+    let (mut lo, mut hi, mut bad) = ([f32::INFINITY; 12], [f32::NEG_INFINITY; 12], [0f32; 12]);
+    let quads = pts.chunks_exact(4);
+    let rest = quads.remainder();
+    for q in quads {
+        let v = [
+            q[0].x, q[0].y, q[0].z, q[1].x, q[1].y, q[1].z, q[2].x, q[2].y, q[2].z, q[3].x, q[3].y,
+            q[3].z,
+        ];
+        for j in 0..12 {
+            bad[j] += v[j] * 0.0;
+            lo[j] = if v[j] < lo[j] { v[j] } else { lo[j] };
+            hi[j] = if v[j] > hi[j] { v[j] } else { hi[j] };
+        }
+    }
+    for p in rest {
+        for j in 0..3 {
+            bad[j] += p[j] * 0.0;
+            lo[j] = if p[j] < lo[j] { p[j] } else { lo[j] };
+            hi[j] = if p[j] > hi[j] { p[j] } else { hi[j] };
+        }
+    }
+    if bad.iter().sum::<f32>() == 0.0 {
+        let fold = |v: &[f32; 12], f: fn(f32, f32) -> f32| {
+            [0, 1, 2].map(|k| f(f(v[k], v[k + 3]), f(v[k + 6], v[k + 9])))
+        };
+        return (fold(&lo, f32::min), fold(&hi, f32::max), true);
+    }
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in pts.iter().filter(|p| is_finite(p)) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi, false)
+}
+
+/// The centroids of the groups of equal neighbours among sorted positions `0..n` (`group(j)`
+/// is position j's voxel; `point(j)` its point in f64) that have at least `min_points`
 /// members, in order, each summed in input order; and, when `want_runs`, those groups as
 /// `start..end` ranges (for the attributes).
 ///
@@ -243,9 +374,9 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
 /// begins inside it and finishing the group it ends in, so the result does not depend on the
 /// thread count. (It replaced a list of cuts, a list of ranges and a centroid pass: on sparse
 /// clouds, about a point a voxel, those buffers cost as much as the sort.)
-fn reduce_groups(
+fn reduce_groups<G: PartialEq>(
     n: usize,
-    same: impl Fn(usize, usize) -> bool + Sync,
+    group: impl Fn(usize) -> G + Sync,
     point: impl Fn(usize) -> Vector3<f64> + Sync,
     min_points: usize,
     want_runs: bool,
@@ -256,16 +387,20 @@ fn reduce_groups(
         .map(|c| {
             let end = ((c + 1) * CHUNK).min(n);
             let mut a = c * CHUNK;
-            while a > 0 && a < end && same(a - 1, a) {
-                a += 1;
+            if a > 0 && a < end {
+                let before = group(a - 1);
+                while a < end && group(a) == before {
+                    a += 1;
+                }
             }
             let mut pts = Vec::with_capacity((end - a) / 2 + 1);
             let mut runs = Vec::new();
             while a < end {
                 // From +0, as PCL sums (a lone -0 coordinate stays +0).
                 let mut s = Vector3::zeros() + point(a);
+                let g = group(a);
                 let mut b = a + 1;
-                while b < n && same(b - 1, b) {
+                while b < n && group(b) == g {
                     s += point(b);
                     b += 1;
                 }
