@@ -77,15 +77,37 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
                 )
             },
         );
-    // Positions of the finite points: all of them when the cloud is dense (no copy).
-    let finite: Option<Vec<u32>> = (!dense).then(|| {
-        pts.iter()
-            .enumerate()
-            .filter(|(_, p)| is_finite(p))
-            .map(|(i, _)| i as u32)
-            .collect()
-    });
-    let n = finite.as_ref().map_or(n_all, Vec::len);
+    let want_runs = cloud.normals.is_some()
+        || cloud.colors.is_some()
+        || cloud.curvature.is_some()
+        || cloud.intensity.is_some();
+    // A cloud with non-finite points (an organized scan) is compacted once, in parallel, so
+    // that every later pass reads a dense slice; `finite` maps the compact positions back to
+    // the input's, for the attributes. A dense cloud is used as it is (no copy).
+    let (compact, finite): (Option<Vec<Point>>, Option<Vec<u32>>) = if dense {
+        (None, None)
+    } else {
+        let parts: Vec<(Vec<Point>, Vec<u32>)> = (0..n_all.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let s = c * CHUNK;
+                let (mut p, mut f) = (Vec::new(), Vec::new());
+                for (j, q) in pts[s..(s + CHUNK).min(n_all)].iter().enumerate() {
+                    if is_finite(q) {
+                        p.push(*q);
+                        if want_runs {
+                            f.push((s + j) as u32);
+                        }
+                    }
+                }
+                (p, f)
+            })
+            .collect();
+        let (p, f): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+        (Some(p.concat()), want_runs.then(|| f.concat()))
+    };
+    let pts: &[Point] = compact.as_deref().unwrap_or(pts);
+    let n = pts.len();
     if n == 0 {
         return Err(CloudError::EmptyCloud {
             op: "voxel grid",
@@ -120,124 +142,95 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
     // `order` lists input positions grouped by voxel in PCL's order (z, then y, then x index),
     // input order within a voxel: as sorted keys `(voxel << idx_bits) | position`, or (when
     // the grid needs more than 64 bits) as positions beside a key function.
-    let want_runs = cloud.normals.is_some()
-        || cloud.colors.is_some()
-        || cloud.curvature.is_some()
-        || cloud.intensity.is_some();
-    let centroid = |i: usize| pts[orig(i)].coords.cast::<f64>();
-    let (order, out_points, runs): (Vec<u64>, Vec<Point>, Vec<(usize, usize)>) =
-        match cells.map(|c| crate::radix::bits_for(c) + idx_bits) {
-            Some(b) if b <= 64 => {
-                let (sx, sy) = (span[0] as u64, span[1] as u64);
-                // Within 2^22 voxels of the origin (8 km at 2 mm) the floors are taken in
-                // float arithmetic, which vectorises; the integer floor is the fallback.
-                let small = (0..3).all(|k| {
-                    (bmin[k] * inv).abs() < crate::radix::SMALL
-                        && (bmax[k] * inv).abs() < crate::radix::SMALL
-                });
-                let lof = lo.map(|v| v as f32);
-                let lin = |p: &Point| -> u64 {
-                    if small {
-                        let fs = crate::radix::floor_small;
-                        // Exact: integers below 2^23 in magnitude.
-                        let cx = (fs(p.x * inv) - lof[0]) as u64;
-                        let cy = (fs(p.y * inv) - lof[1]) as u64;
-                        let cz = (fs(p.z * inv) - lof[2]) as u64;
-                        cz * sy * sx + cy * sx + cx
-                    } else {
-                        let c = cell(p);
-                        (c[2] - lo[2]) as u64 * sy * sx
-                            + (c[1] - lo[1]) as u64 * sx
-                            + (c[0] - lo[0]) as u64
-                    }
-                };
-                let point_at = |j: usize| &pts[orig(j)];
-                // For the grids of at most 2^32 voxels (u32 indices).
-                let (sx32, syx32) = (sx as u32, (sx * sy) as u32);
-                let mut keys = if b - idx_bits <= 32 {
-                    // Each point's voxel once, in 4 bytes (the sort's two passes read it).
-                    let mut v = vec![0u32; n];
-                    v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-                        let (s, m) = (c * CHUNK, out.len());
-                        match &finite {
-                            None => {
-                                let src = &pts[s..s + m];
-                                if small {
-                                    lin32_small(src, inv, lo, sx32, syx32, out);
-                                } else {
-                                    for (o, p) in out.iter_mut().zip(src) {
-                                        *o = lin(p) as u32;
-                                    }
-                                }
-                            }
-                            Some(f) if small => {
-                                // Gathered a block at a time for the vectorised path.
-                                let mut block = [Point::origin(); 256];
-                                let idx = &f[s..s + m];
-                                for (o, is) in out.chunks_mut(256).zip(idx.chunks(256)) {
-                                    for (b, &i) in block.iter_mut().zip(is) {
-                                        *b = pts[i as usize];
-                                    }
-                                    lin32_small(&block[..is.len()], inv, lo, sx32, syx32, o);
-                                }
-                            }
-                            Some(_) => {
-                                for (j, o) in out.iter_mut().enumerate() {
-                                    *o = lin(point_at(s + j)) as u32;
-                                }
-                            }
-                        }
-                    });
-                    crate::radix::sorted_keys(
-                        n,
-                        |i| ((v[i] as u64) << idx_bits) | i as u64,
-                        idx_bits,
-                        b,
-                    )
+    let centroid = |i: usize| pts[i].coords.cast::<f64>();
+    let (order, out_points, runs): (Vec<u64>, Vec<Point>, Vec<(usize, usize)>) = match cells
+        .map(|c| crate::radix::bits_for(c) + idx_bits)
+    {
+        Some(b) if b <= 64 => {
+            let (sx, sy) = (span[0] as u64, span[1] as u64);
+            // Within 2^22 voxels of the origin (8 km at 2 mm) the floors are taken in
+            // float arithmetic, which vectorises; the integer floor is the fallback.
+            let small = (0..3).all(|k| {
+                (bmin[k] * inv).abs() < crate::radix::SMALL
+                    && (bmax[k] * inv).abs() < crate::radix::SMALL
+            });
+            let lof = lo.map(|v| v as f32);
+            let lin = |p: &Point| -> u64 {
+                if small {
+                    let fs = crate::radix::floor_small;
+                    // Exact: integers below 2^23 in magnitude.
+                    let cx = (fs(p.x * inv) - lof[0]) as u64;
+                    let cy = (fs(p.y * inv) - lof[1]) as u64;
+                    let cz = (fs(p.z * inv) - lof[2]) as u64;
+                    cz * sy * sx + cy * sx + cx
                 } else {
-                    crate::radix::sorted_keys(
-                        n,
-                        |i| (lin(point_at(i)) << idx_bits) | i as u64,
-                        idx_bits,
-                        b,
-                    )
-                };
-                let mask = (1u64 << idx_bits) - 1;
-                let (pts_out, runs) = reduce_groups(
-                    n,
-                    |j| keys[j] >> idx_bits,
-                    |j| centroid((keys[j] & mask) as usize),
-                    params.min_points,
-                    want_runs,
-                );
-                if want_runs {
-                    // The keys become the positions (no second array).
-                    keys.par_iter_mut()
-                        .with_min_len(CHUNK)
-                        .for_each(|k| *k &= mask);
+                    let c = cell(p);
+                    (c[2] - lo[2]) as u64 * sy * sx
+                        + (c[1] - lo[1]) as u64 * sx
+                        + (c[0] - lo[0]) as u64
                 }
-                (keys, pts_out, runs)
-            }
-            _ => {
-                let key = |i: u32| {
-                    let c = cell(&pts[orig(i as usize)]);
-                    (c[2], c[1], c[0])
-                };
-                let mut o: Vec<u32> = (0..n as u32).collect();
-                o.par_sort_unstable_by_key(|&i| (key(i), i));
-                let (pts_out, runs) = reduce_groups(
+            };
+            // For the grids of at most 2^32 voxels (u32 indices).
+            let (sx32, syx32) = (sx as u32, (sx * sy) as u32);
+            let mut keys = if b - idx_bits <= 32 {
+                // Each point's voxel once, in 4 bytes (the sort's two passes read it).
+                let mut v = vec![0u32; n];
+                v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
+                    let src = &pts[c * CHUNK..c * CHUNK + out.len()];
+                    if small {
+                        lin32_small(src, inv, lo, sx32, syx32, out);
+                    } else {
+                        for (o, p) in out.iter_mut().zip(src) {
+                            *o = lin(p) as u32;
+                        }
+                    }
+                });
+                crate::radix::sorted_keys(
                     n,
-                    |j| key(o[j]),
-                    |j| centroid(o[j] as usize),
-                    params.min_points,
-                    want_runs,
-                );
-                (o.into_iter().map(u64::from).collect(), pts_out, runs)
+                    |i| ((v[i] as u64) << idx_bits) | i as u64,
+                    idx_bits,
+                    b,
+                )
+            } else {
+                crate::radix::sorted_keys(n, |i| (lin(&pts[i]) << idx_bits) | i as u64, idx_bits, b)
+            };
+            let mask = (1u64 << idx_bits) - 1;
+            let (pts_out, runs) = reduce_groups(
+                n,
+                |j| keys[j] >> idx_bits,
+                |j| centroid((keys[j] & mask) as usize),
+                params.min_points,
+                want_runs,
+            );
+            if want_runs {
+                // The keys become the positions (no second array).
+                keys.par_iter_mut()
+                    .with_min_len(CHUNK)
+                    .for_each(|k| *k &= mask);
             }
-        };
+            (keys, pts_out, runs)
+        }
+        _ => {
+            let key = |i: u32| {
+                let c = cell(&pts[i as usize]);
+                (c[2], c[1], c[0])
+            };
+            let mut o: Vec<u32> = (0..n as u32).collect();
+            o.par_sort_unstable_by_key(|&i| (key(i), i));
+            let (pts_out, runs) = reduce_groups(
+                n,
+                |j| key(o[j]),
+                |j| centroid(o[j] as usize),
+                params.min_points,
+                want_runs,
+            );
+            (o.into_iter().map(u64::from).collect(), pts_out, runs)
+        }
+    };
     let orig = |i: u64| orig(i as usize);
     let avg_f32 = |v: &Vec<f32>| -> Vec<f32> {
-        runs.iter()
+        runs.par_iter()
+            .with_min_len(4096)
             .map(|&(a, b)| {
                 (order[a..b].iter().map(|&i| v[orig(i)] as f64).sum::<f64>() / (b - a) as f64)
                     as f32
@@ -245,7 +238,8 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
             .collect()
     };
     let normals = cloud.normals.as_ref().map(|nr| {
-        runs.iter()
+        runs.par_iter()
+            .with_min_len(4096)
             .map(|&(a, b)| {
                 let s = order[a..b].iter().fold(Vector3::<f64>::zeros(), |s, &i| {
                     s + nr[orig(i)].cast::<f64>()
@@ -260,7 +254,8 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
             .collect()
     });
     let colors = cloud.colors.as_ref().map(|c| {
-        runs.iter()
+        runs.par_iter()
+            .with_min_len(4096)
             .map(|&(a, b)| {
                 let mut s = [0u64; 3];
                 for &i in &order[a..b] {
