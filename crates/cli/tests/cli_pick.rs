@@ -27,6 +27,48 @@ fn pick_on_the_bundled_frame_prints_the_contract_and_writes_its_files() {
     assert!(g["name"].as_str().unwrap().starts_with("suction-"));
     assert_eq!(g["pose"].as_array().unwrap().len(), 4);
     assert!(g["cost"].as_f64().is_some() && g["terms"].is_object());
+    // The same grasp for the robot, in the cell's base frame: the fandisk cell's base sits at
+    // (-0.5, 0, 0.7) m in the camera frame, turned a half turn about x, so the base-frame grasp
+    // is the camera-frame one moved and turned by exactly that.
+    let rows = |m: &serde_json::Value| -> Vec<Vec<f64>> {
+        m.as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect()
+    };
+    let cam = rows(&g["pose"]);
+    let base = rows(&g["in_base"]["grasp"]);
+    for key in ["pre_grasp", "retreat"] {
+        let p = rows(&g["in_base"][key]);
+        // 5 cm back along the approach (the tool's z, third column).
+        for r in 0..3 {
+            let want = base[r][3] - 0.05 * base[r][2];
+            assert!(
+                (p[r][3] - want).abs() < 1e-9,
+                "{key} row {r}: {} vs {want}",
+                p[r][3]
+            );
+        }
+    }
+    // x_base = x_cam + 0.5; y_base = -y_cam; z_base = 0.7 - z_cam (to 1e-7: the file's floats).
+    assert!(
+        (base[0][3] - (cam[0][3] + 0.5)).abs() < 1e-7,
+        "{base:?} {cam:?}"
+    );
+    assert!((base[1][3] + cam[1][3]).abs() < 1e-7);
+    assert!((base[2][3] - (0.7 - cam[2][3])).abs() < 1e-7);
+    // The tool's approach (z column) turns the same way.
+    for r in 0..3 {
+        let sign = if r == 0 { 1.0 } else { -1.0 };
+        assert!((base[r][2] - sign * cam[r][2]).abs() < 1e-7);
+    }
     assert!(v["alternatives"].is_array());
     for k in ["segment", "choose", "crop", "filter", "pose", "grasp"] {
         assert!(v["stages_ms"][k].as_f64().is_some(), "stages_ms.{k}");

@@ -36,6 +36,6 @@ pub mod geometry;
 pub mod occupancy;
 pub mod plan;
 
-pub use cell::Cell;
+pub use cell::{Cell, Motion};
 pub use error::{GraspError, Result};
 pub use plan::{Candidate, Planner, Rejection, Terms, non_maximum_suppression, target_mask};

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::cell::{Cell, Gripper};
+use crate::cell::{Cell, Gripper, Motion};
 use crate::collision::BinWalls;
 use crate::error::{GraspError, Result};
 use crate::geometry::Solid;
@@ -50,6 +50,9 @@ pub struct Candidate {
     /// The tool frame in the camera frame (z = approach).
     #[serde(skip)]
     pub pose: Isometry3<f64>,
+    /// The same grasp for the robot: pre-grasp, grasp and retreat in its base frame.
+    #[serde(rename = "in_base")]
+    pub motion: Motion,
     /// The weighted cost.
     pub cost: f64,
     /// Its breakdown.
@@ -349,6 +352,7 @@ impl<'a> Planner<'a> {
         Candidate {
             name: name.to_string(),
             pose: *tool,
+            motion: cell.motion(tool),
             cost: terms.total(),
             terms,
             raw,

@@ -292,3 +292,42 @@ fn plans_are_identical_on_1_and_3_threads() {
     };
     assert_eq!(run(1), run(3));
 }
+
+/// The robot-frame answer: `grasp` is the camera-frame tool frame taken into the base frame,
+/// and pre-grasp and retreat sit `approach_distance` back along the approach, same rotation.
+#[test]
+fn candidates_carry_their_motion_in_the_robot_base_frame() {
+    let cell = cell();
+    let pose = box_pose(&cell, 0.0, 0.0, 0.0);
+    let t = target(&pose);
+    let (pts, mask) = scene(&t, &floor(&cell, 0.005));
+    let planner = Planner::new(&cell, &pts, &mask).unwrap();
+    let d = cell.file.checks.approach_distance;
+    for c in planner.plan("box", &pose).unwrap() {
+        let m = c.motion;
+        // Back in the camera frame, the base-frame grasp is the tool frame.
+        let back = cell.base_pose * m.grasp;
+        assert!((back.translation.vector - c.pose.translation.vector).norm() < 1e-12);
+        assert!(back.rotation.angle_to(&c.pose.rotation) < 1e-12);
+        for p in [m.pre_grasp, m.retreat] {
+            assert!(p.rotation.angle_to(&m.grasp.rotation) < 1e-12);
+            let approach = m.grasp.rotation * Vector3::z();
+            let off = p.translation.vector - m.grasp.translation.vector;
+            assert!((off + approach * d).norm() < 1e-12, "{}: {off:?}", c.name);
+        }
+        // The approach points down into the bin: in the camera frame the pre-grasp is further
+        // along `up` than the grasp by the approach distance times the cone's cosine at least.
+        if c.feasible {
+            let up = cell.up.into_inner();
+            let rise =
+                (cell.base_pose * m.pre_grasp).translation.vector - c.pose.translation.vector;
+            let cone = cell.file.checks.approach_cone_deg.to_radians().cos();
+            assert!(
+                rise.dot(&up) >= d * cone - 1e-9,
+                "{}: rises {}",
+                c.name,
+                rise.dot(&up)
+            );
+        }
+    }
+}

@@ -232,3 +232,28 @@ fn parry_agrees_with_analytic_wall_contacts() {
     }];
     assert!(walls.hits(&s).is_empty());
 }
+
+proptest! {
+    /// For any base pose and tool frame, the motion's grasp maps back to the tool frame and its
+    /// pre-grasp is `approach_distance` from it along minus the approach axis.
+    #[test]
+    fn motion_round_trips_through_the_base_frame(
+        t in prop::array::uniform3(-2.0f64..2.0),
+        r in prop::array::uniform3(-3.0f64..3.0),
+        bt in prop::array::uniform3(-2.0f64..2.0),
+        br in prop::array::uniform3(-3.0f64..3.0),
+    ) {
+        let mut cell = common::cell();
+        cell.base_pose = nalgebra::Isometry3::new(bt.into(), br.into());
+        let tool = nalgebra::Isometry3::new(t.into(), r.into());
+        let m = cell.motion(&tool);
+        let back = cell.base_pose * m.grasp;
+        prop_assert!((back.translation.vector - tool.translation.vector).norm() < 1e-9);
+        prop_assert!(back.rotation.angle_to(&tool.rotation) < 1e-9);
+        let d = cell.file.checks.approach_distance;
+        let pre = cell.base_pose * m.pre_grasp;
+        let want = tool.translation.vector - tool.rotation * nalgebra::Vector3::z() * d;
+        prop_assert!((pre.translation.vector - want).norm() < 1e-9);
+        prop_assert_eq!(m.pre_grasp, m.retreat);
+    }
+}

@@ -3,7 +3,7 @@
 //! object (the keys are a contract, see `docs/cli.md`).
 
 use binpick_cloud::PointCloud;
-use binpick_grasp::{Candidate, Rejection, Terms};
+use binpick_grasp::{Candidate, Motion, Rejection, Terms};
 use binpick_pose::se3::to_rows;
 use binpick_pose::timing::StageTimes;
 use nalgebra::Isometry3;
@@ -95,6 +95,9 @@ pub struct GraspOut {
     pub name: String,
     /// Tool frame in the camera frame, row-major 4x4.
     pub pose: [[f64; 4]; 4],
+    /// Pre-grasp, grasp and retreat in the robot's base frame (the cell's `robot.base`), each a
+    /// row-major 4x4: what a controller moves to, with no transform of its own.
+    pub in_base: Motion,
     /// Weighted cost.
     pub cost: f64,
     /// The cost's terms.
@@ -110,6 +113,7 @@ impl From<&Candidate> for GraspOut {
         GraspOut {
             name: c.name.clone(),
             pose: to_rows(&c.pose),
+            in_base: c.motion,
             cost: c.cost,
             terms: c.terms,
             feasible: c.feasible,

@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::{Isometry3, Point3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, Vector3};
 
 use crate::error::{GraspError, Result};
 
@@ -57,7 +57,55 @@ pub struct Cell {
     pub grasps: BTreeMap<String, Vec<ObjectGrasp>>,
 }
 
+/// The poses a robot controller moves its tool through for one grasp, in the robot's base
+/// frame ([`Cell::base_pose`]), so that it needs no transform of its own: in at `pre_grasp`,
+/// down the approach to `grasp`, and out along the approach again to `retreat`.
+///
+/// `pre_grasp` and `retreat` are `grasp` moved back along its approach axis (the tool's z) by
+/// the cell's `checks.approach_distance`: the path the swept-gripper collision check cleared.
+/// They are the same pose (the gripper leaves the way it came) and are given apart so that a
+/// controller can treat the two motions differently (speed, with or without the part).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    /// Above the part, on the approach axis.
+    pub pre_grasp: Isometry3<f64>,
+    /// The tool frame at the grasp.
+    pub grasp: Isometry3<f64>,
+    /// After closing, back out along the approach.
+    pub retreat: Isometry3<f64>,
+}
+
+/// Row-major 4x4.
+fn rows(t: &Isometry3<f64>) -> [[f64; 4]; 4] {
+    let m = t.to_homogeneous();
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+impl serde::Serialize for Motion {
+    /// Each pose a row-major 4x4 matrix (base frame, metres).
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut st = s.serialize_struct("Motion", 3)?;
+        st.serialize_field("pre_grasp", &rows(&self.pre_grasp))?;
+        st.serialize_field("grasp", &rows(&self.grasp))?;
+        st.serialize_field("retreat", &rows(&self.retreat))?;
+        st.end()
+    }
+}
+
 impl Cell {
+    /// The [`Motion`] of a grasp whose tool frame in the camera frame is `tool`.
+    pub fn motion(&self, tool: &Isometry3<f64>) -> Motion {
+        let grasp = self.base_pose.inverse() * tool;
+        let back = Translation3::new(0.0, 0.0, -self.file.checks.approach_distance);
+        let out = grasp * back;
+        Motion {
+            pre_grasp: out,
+            grasp,
+            retreat: out,
+        }
+    }
+
     /// Margin kept inside the bin's walls and above its floor by [`Cell::bin_passthrough`],
     /// metres.
     pub const BIN_MARGIN: f32 = 0.003;
