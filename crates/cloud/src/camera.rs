@@ -76,3 +76,188 @@ impl CameraIntrinsics {
             .then_some((u as usize, v as usize))
     }
 }
+
+/// A 16-bit depth image back-projected to the organized cloud a scanner would give (camera
+/// frame, metres): pixel `(x, y)` with reading `d > 0` becomes the point at depth
+/// `z = d * metres_per_unit` on the ray through the pixel's centre ([`CameraIntrinsics::ray_dir`]);
+/// a reading of 0 (no return) becomes NaN. `depth` is row-major, `cam.width x cam.height`.
+///
+/// Errors: a depth buffer of another size than the intrinsics say, invalid intrinsics, or a
+/// scale that is not a positive finite number.
+pub fn cloud_from_depth(
+    depth: &[u16],
+    metres_per_unit: f64,
+    cam: &CameraIntrinsics,
+) -> Result<crate::OrganizedCloud> {
+    cam.validate()?;
+    if !(metres_per_unit.is_finite() && metres_per_unit > 0.0) {
+        return Err(CloudError::param(
+            "depth_scale",
+            metres_per_unit,
+            "must be a positive finite number of metres per depth unit",
+        ));
+    }
+    let (w, h) = (cam.width, cam.height);
+    if depth.len() != w * h {
+        return Err(CloudError::param(
+            "depth",
+            format!("{} values", depth.len()),
+            format!("the camera is {w} x {h} = {} pixels", w * h),
+        ));
+    }
+    use rayon::prelude::*;
+    let points: Vec<crate::Point> = depth
+        .par_iter()
+        .enumerate()
+        .with_min_len(4096)
+        .map(|(i, &d)| {
+            if d == 0 {
+                return crate::Point::new(f32::NAN, f32::NAN, f32::NAN);
+            }
+            let z = d as f64 * metres_per_unit;
+            let r = cam.ray_dir(i % w, i / w) * z;
+            crate::Point::new(r.x as f32, r.y as f32, r.z as f32)
+        })
+        .collect();
+    crate::OrganizedCloud::new(w, h, crate::PointCloud::from_points(points))
+}
+
+/// Camera intrinsics in BOP's `camera.json` form (the BOP benchmark's and OpenCV's convention:
+/// pixel centres at integer coordinates; `depth_scale` in millimetres per depth unit), as a
+/// frame folder may hold beside `depth.png`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BopCamera {
+    /// Focal length, x, pixels.
+    pub fx: f64,
+    /// Focal length, y, pixels.
+    pub fy: f64,
+    /// Principal point, x, pixels (OpenCV: the first pixel's centre is 0).
+    pub cx: f64,
+    /// Principal point, y.
+    pub cy: f64,
+    /// Millimetres per depth unit (BOP's convention): metres = value * depth_scale / 1000.
+    pub depth_scale: f64,
+    /// Columns, when given (else the depth image's).
+    #[serde(default)]
+    pub width: Option<usize>,
+    /// Rows, when given.
+    #[serde(default)]
+    pub height: Option<usize>,
+}
+
+impl BopCamera {
+    /// This crate's intrinsics for a `width x height` image (pixel centres at integers + 0.5:
+    /// `cx` and `cy` move by half a pixel), and the depth scale in metres per unit. Errors when
+    /// the file's own width or height disagrees with the image's.
+    pub fn intrinsics(&self, width: usize, height: usize) -> Result<(CameraIntrinsics, f64)> {
+        for (name, own, img) in [
+            ("width", self.width, width),
+            ("height", self.height, height),
+        ] {
+            if let Some(v) = own
+                && v != img
+            {
+                return Err(CloudError::param(
+                    name,
+                    v,
+                    format!("camera.json says {v} but the depth image has {img}"),
+                ));
+            }
+        }
+        let cam = CameraIntrinsics {
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx + 0.5,
+            cy: self.cy + 0.5,
+            width,
+            height,
+        };
+        cam.validate()?;
+        Ok((cam, self.depth_scale / 1000.0))
+    }
+
+    /// The BOP form of this crate's intrinsics (`metres_per_unit` as millimetres).
+    pub fn from_intrinsics(cam: &CameraIntrinsics, metres_per_unit: f64) -> BopCamera {
+        BopCamera {
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx - 0.5,
+            cy: cam.cy - 0.5,
+            depth_scale: metres_per_unit * 1000.0,
+            width: Some(cam.width),
+            height: Some(cam.height),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam() -> CameraIntrinsics {
+        CameraIntrinsics {
+            fx: 500.0,
+            fy: 480.0,
+            cx: 4.2,
+            cy: 2.9,
+            width: 8,
+            height: 6,
+        }
+    }
+
+    #[test]
+    fn depth_back_projects_onto_pixel_rays_and_zero_is_no_point() {
+        let c = cam();
+        let depth: Vec<u16> = (0..48)
+            .map(|i| if i % 7 == 0 { 0 } else { 1000 + i })
+            .collect();
+        let org = cloud_from_depth(&depth, 0.001, &c).unwrap();
+        assert_eq!((org.width(), org.height()), (8, 6));
+        for (i, p) in org.cloud().points.iter().enumerate() {
+            if depth[i] == 0 {
+                assert!(p.x.is_nan() && p.y.is_nan() && p.z.is_nan());
+                continue;
+            }
+            let z = depth[i] as f64 * 0.001;
+            assert!((p.z as f64 - z).abs() < 1e-6);
+            // Projects back to the centre of its own pixel.
+            let (u, v) = c.project(&p.coords.cast::<f64>()).unwrap();
+            assert!((u - (i % 8) as f64 - 0.5).abs() < 1e-3, "{u}");
+            assert!((v - (i / 8) as f64 - 0.5).abs() < 1e-3, "{v}");
+        }
+    }
+
+    #[test]
+    fn depth_with_bad_sizes_or_scales_is_an_error() {
+        let c = cam();
+        let e = cloud_from_depth(&[1; 47], 0.001, &c)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("47") && e.contains("8 x 6"), "{e}");
+        for s in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = cloud_from_depth(&[1; 48], s, &c).unwrap_err().to_string();
+            assert!(e.contains("depth_scale"), "{e}");
+        }
+        let bad = CameraIntrinsics { fx: 0.0, ..c };
+        assert!(cloud_from_depth(&[1; 48], 0.001, &bad).is_err());
+    }
+
+    #[test]
+    fn bop_camera_is_half_a_pixel_from_ours_and_round_trips() {
+        let c = cam();
+        let b = BopCamera::from_intrinsics(&c, 0.0001);
+        assert!((b.cx - 3.7).abs() < 1e-12 && (b.depth_scale - 0.1).abs() < 1e-12);
+        let (back, scale) = b.intrinsics(8, 6).unwrap();
+        assert!((back.cx - c.cx).abs() < 1e-12 && (back.cy - c.cy).abs() < 1e-12);
+        assert_eq!(
+            (back.fx, back.fy, back.width, back.height),
+            (c.fx, c.fy, 8, 6)
+        );
+        assert!((scale - 0.0001).abs() < 1e-15);
+        let e = b.intrinsics(9, 6).unwrap_err().to_string();
+        assert!(
+            e.contains("width") && e.contains('8') && e.contains('9'),
+            "{e}"
+        );
+    }
+}

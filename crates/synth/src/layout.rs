@@ -84,6 +84,16 @@ impl FrameFiles {
     pub fn cloud(&self) -> PathBuf {
         self.dir.join("cloud.pcd")
     }
+    /// `depth.png`: a 16-bit depth image (0 = no reading), read instead of `cloud.pcd` when
+    /// that is missing, with [`FrameFiles::camera`].
+    pub fn depth(&self) -> PathBuf {
+        self.dir.join("depth.png")
+    }
+    /// `camera.json`: the intrinsics and depth scale of `depth.png`, in BOP's convention
+    /// (`fx`, `fy`, `cx`, `cy`, `depth_scale` in millimetres per unit).
+    pub fn camera(&self) -> PathBuf {
+        self.dir.join("camera.json")
+    }
     /// `instances.png`: 16-bit instance ids, 0 background.
     pub fn instances(&self) -> PathBuf {
         self.dir.join("instances.png")

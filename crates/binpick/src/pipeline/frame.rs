@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use binpick_cloud::camera::{BopCamera, CameraIntrinsics, cloud_from_depth};
 use binpick_cloud::{OrganizedCloud, Point};
 use binpick_grasp::Cell;
 use binpick_image::image::{Image, read_png};
@@ -89,8 +90,27 @@ impl Frame {
         })
     }
 
-    /// Reads `intensity.png` and `cloud.pcd` from a frame folder (the layout `binpick synth`
-    /// writes, [`FrameFiles`]), and `instances.png` and `i0.png .. i135.png` when it has them.
+    /// A frame from a camera's image and 16-bit depth image: the depth back-projected to the
+    /// organized cloud ([`cloud_from_depth`]: reading 0 is no point, `z = d *
+    /// metres_per_unit` on the ray through each pixel's centre), then checked as [`Frame::new`]
+    /// checks. `depth` is row-major at the camera's size.
+    pub fn from_depth(
+        intensity: Image,
+        depth: &[u16],
+        metres_per_unit: f64,
+        camera: &CameraIntrinsics,
+        ids: Option<PathBuf>,
+        polar: Option<Channels>,
+    ) -> Result<Frame> {
+        let cloud = cloud_from_depth(depth, metres_per_unit, camera)?;
+        Frame::new(intensity, cloud, ids, polar)
+    }
+
+    /// Reads a frame folder (the layout `binpick synth` writes, [`FrameFiles`]):
+    /// `intensity.png`, and `cloud.pcd` or else a camera's `depth.png` (16-bit) with its
+    /// `camera.json` (BOP's convention: `fx`, `fy`, `cx`, `cy` with pixel centres at integers,
+    /// `depth_scale` in millimetres per unit); `instances.png` and `i0.png .. i135.png` when it
+    /// has them.
     pub fn load(dir: impl AsRef<Path>) -> Result<Frame> {
         let dir = dir.as_ref();
         let bad = |msg: String| PipelineError::Frame {
@@ -104,14 +124,35 @@ impl Frame {
         }
         let intensity = read_png(&ip)?.image;
         let cp = files.cloud();
-        if !cp.exists() {
-            return Err(bad("has no cloud.pcd".into()));
-        }
-        let loaded = binpick_cloud::io::read_cloud(&cp)?;
-        if !loaded.is_organized() {
-            return Err(bad("cloud.pcd is not organized (width x height)".into()));
-        }
-        let cloud = loaded.into_organized()?;
+        let cloud = if cp.exists() {
+            let loaded = binpick_cloud::io::read_cloud(&cp)?;
+            if !loaded.is_organized() {
+                return Err(bad("cloud.pcd is not organized (width x height)".into()));
+            }
+            loaded.into_organized()?
+        } else if files.depth().exists() {
+            let (depth, w, h) = read_depth_png(&files.depth()).map_err(bad)?;
+            let jp = files.camera();
+            let text = std::fs::read_to_string(&jp).map_err(|e| {
+                bad(format!(
+                    "has depth.png but no readable camera.json beside it ({e}); it gives fx, \
+                     fy, cx, cy and depth_scale (BOP's convention)"
+                ))
+            })?;
+            let bop: BopCamera = serde_json::from_str(&text).map_err(|e| {
+                bad(format!(
+                    "camera.json: {e} (needs fx, fy, cx, cy, depth_scale)"
+                ))
+            })?;
+            let (cam, scale) = bop
+                .intrinsics(w, h)
+                .map_err(|e| bad(format!("camera.json: {e}")))?;
+            cloud_from_depth(&depth, scale, &cam).map_err(|e| bad(format!("depth.png: {e}")))?
+        } else {
+            return Err(bad(
+                "has neither cloud.pcd nor depth.png (with camera.json)".into(),
+            ));
+        };
         let ids = files.instances();
         let polar = load_polar(dir)?;
         Frame::new(intensity, cloud, ids.exists().then_some(ids), polar).map_err(|e| match e {
@@ -130,6 +171,21 @@ impl Frame {
             .filter(binpick_cloud::is_finite)
             .collect()
     }
+}
+
+/// A 16-bit grey PNG's readings, width and height; an 8-bit or colour file is refused (a depth
+/// image quantised to 256 levels is almost certainly a visualisation, not the sensor's data).
+pub fn read_depth_png(path: &Path) -> std::result::Result<(Vec<u16>, usize, usize), String> {
+    let loaded = read_png(path).map_err(|e| format!("depth.png: {e}"))?;
+    if loaded.bit_depth != 16 {
+        return Err(format!(
+            "depth.png is {}-bit; a depth image must be a 16-bit grey PNG",
+            loaded.bit_depth
+        ));
+    }
+    let img = loaded.image;
+    let d = img.data.iter().map(|&v| v as u16).collect();
+    Ok((d, img.width, img.height))
 }
 
 /// Segments a frame after the cell's bin pass-through ([`Cell::bin_passthrough`]): the walls,
