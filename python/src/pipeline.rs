@@ -78,8 +78,49 @@ impl Frame {
             .map_err(to_py)
     }
 
-    /// Reads a frame folder: `intensity.png` and `cloud.pcd`, with `instances.png` and
-    /// `i0.png .. i135.png` when it holds them (the layout `binpick synth` writes).
+    /// A frame from a depth camera: `depth` an `(H, W)` array of the sensor's 16-bit readings
+    /// (0 = no reading), `camera` a dict in `camera.json`'s form (BOP's convention: `fx`, `fy`,
+    /// `cx`, `cy` with pixel centres at integers, `depth_scale` in millimetres per unit),
+    /// back-projected to the organized cloud as `Frame.load` does with `depth.png`.
+    #[staticmethod]
+    #[pyo3(signature = (intensity, depth, camera, instances=None))]
+    fn from_depth(
+        py: Python<'_>,
+        intensity: &Bound<'_, PyAny>,
+        depth: &Bound<'_, PyAny>,
+        camera: &Bound<'_, PyAny>,
+        instances: Option<PathBuf>,
+    ) -> PyResult<Frame> {
+        let img = image_from(intensity, "intensity")?;
+        let d = image_from(depth, "depth")?;
+        if let Some(v) = d
+            .data
+            .iter()
+            .find(|v| !(v.is_finite() && **v >= 0.0 && **v <= 65535.0 && v.fract() == 0.0))
+        {
+            return Err(invalid(format!(
+                "depth: {v} is not a 16-bit reading (whole numbers 0..65535; 0 = none)"
+            )));
+        }
+        let raw: Vec<u16> = d.data.iter().map(|&v| v as u16).collect();
+        let text: String = py
+            .import("json")?
+            .call_method1("dumps", (camera,))?
+            .extract()?;
+        let bop: binpick::cloud::camera::BopCamera = serde_json::from_str(&text).map_err(|e| {
+            invalid(format!(
+                "camera: {e} (a dict with fx, fy, cx, cy and depth_scale, as camera.json)"
+            ))
+        })?;
+        let (cam, scale) = bop.intrinsics(d.width, d.height).map_err(to_py)?;
+        py.detach(|| RustFrame::from_depth(img, &raw, scale, &cam, instances, None))
+            .map(|inner| Frame { inner })
+            .map_err(to_py)
+    }
+
+    /// Reads a frame folder: `intensity.png` and `cloud.pcd` (or a camera's `depth.png` with
+    /// `camera.json`), with `instances.png` and `i0.png .. i135.png` when it holds them (the
+    /// layout `binpick synth` writes).
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Frame> {
         py.detach(|| RustFrame::load(&path))
