@@ -19,18 +19,19 @@ pub(crate) fn floor_i64(v: f32) -> i64 {
     if (t as f32) > v { t - 1 } else { t }
 }
 
-/// Below this magnitude [`floor_small`] is exact.
-pub(crate) const SMALL: f32 = 4_194_304.0; // 2^22
+/// Below this magnitude [`floor_biased`] is exact: `2^22 - 1`, so that `round(t) + 2^22` stays
+/// below `2^23` (at `2^22 - 0.5` it would round up to `2^24`'s exponent).
+pub(crate) const SMALL: f32 = 4_194_303.0;
 
-/// `v.floor()` for `|v| < 2^22` ([`SMALL`]), in float arithmetic only, so that a loop of it
-/// vectorises on baseline x86-64 (which has no packed float-to-int64 conversion and no
-/// `roundps`): adding and subtracting `1.5·2^23` rounds to the nearest integer, then one down
-/// where that went up.
+/// `floor(t) + 2^22` as a `u32`, for `|t| < 2^22 - 1` ([`SMALL`]), in float and bit arithmetic
+/// only, so that a loop of it vectorises on baseline x86-64 (which has no packed float-to-int64
+/// conversion and no `roundps`): `t + 1.5·2^23` holds `round(t) + 2^22` in its mantissa bits,
+/// and one is taken off where that rounded up.
 #[inline]
-pub(crate) fn floor_small(v: f32) -> f32 {
+pub(crate) fn floor_biased(t: f32) -> u32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
-    let r = (v + MAGIC) - MAGIC;
-    if r > v { r - 1.0 } else { r }
+    let u = t + MAGIC;
+    (u.to_bits() & 0x7f_ffff).wrapping_sub(u32::from((u - MAGIC) > t))
 }
 
 /// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable: see
@@ -330,7 +331,7 @@ mod tests {
     }
 
     #[test]
-    fn floor_small_matches_std_below_two_to_the_22() {
+    fn floor_biased_matches_std_below_its_bound() {
         let mut s = 7u64;
         let edge = [
             0.0f32,
@@ -347,10 +348,10 @@ mod tests {
             -1e-30,
             0.999_999_9,
             -0.999_999_9,
-            4_194_303.5,
-            -4_194_303.5,
-            4_194_303.0,
-            -4_194_304.0,
+            4_194_302.5,
+            -4_194_302.5,
+            4_194_302.9,
+            -4_194_302.9,
             2_097_152.2,
         ];
         let random = (0..200_000).map(|_| {
@@ -364,8 +365,7 @@ mod tests {
         });
         for v in edge.into_iter().chain(random) {
             if v.abs() < SMALL {
-                // Equal as numbers (-0.0 may come out +0.0: the same voxel index).
-                assert_eq!(floor_small(v), v.floor(), "{v}");
+                assert_eq!(floor_biased(v) as i64 - (1 << 22), v.floor() as i64, "{v}");
             }
         }
     }

@@ -290,3 +290,40 @@ fn batched_knn_matches_brute_force_on_and_off_the_tree_points() {
         }
     }
 }
+
+/// The float floor holds `round(t) + 2^22` in a mantissa, which overflows into the exponent
+/// where `t` rounds to `2^22`: scaled coordinates in `[2^22 - 0.5, 2^22)` were given a wrapped
+/// voxel index (found by the floor's unit test before it landed in a release). The float path
+/// now stops at `2^22 - 1`; a cloud straddling that bound matches the hash map.
+#[test]
+fn regression_voxel_float_floor_near_two_to_the_22() {
+    let edge = 4_194_304.0f32; // 2^22
+    let mut pts = Vec::new();
+    for k in 0..400 {
+        let off = 0.25 * (k % 16) as f32; // f32 steps here are 0.25 or 0.5
+        let y = (k / 16) as f32 * 0.3;
+        pts.push(Point::new(edge - 4.0 + off, y, 1.0));
+        pts.push(Point::new(-(edge - 4.0 + off), -y, 2.0));
+    }
+    for leaf in [1.0f32, 0.5] {
+        let got = voxel_grid(
+            &PointCloud::from_points(pts.clone()),
+            &VoxelGrid {
+                leaf,
+                min_points: 1,
+            },
+        )
+        .unwrap();
+        let want = brute_voxel(&pts, leaf, 1);
+        assert_eq!(got.len(), want.len(), "leaf {leaf}");
+        for (g, w) in got.points.iter().zip(&want) {
+            for k in 0..3 {
+                let tol = 1e-6 * w[k].abs().max(1.0);
+                assert!(
+                    (g[k] as f64 - w[k]).abs() < tol,
+                    "leaf {leaf}: {g:?} vs {w:?}"
+                );
+            }
+        }
+    }
+}

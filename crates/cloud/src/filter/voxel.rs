@@ -148,27 +148,16 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
     {
         Some(b) if b <= 64 => {
             let (sx, sy) = (span[0] as u64, span[1] as u64);
-            // Within 2^22 voxels of the origin (8 km at 2 mm) the floors are taken in
-            // float arithmetic, which vectorises; the integer floor is the fallback.
+            // Within 2^22 - 1 voxels of the origin (8 km at 2 mm), a grid of at most 2^32 voxels
+            // takes its floors in float arithmetic (`lin32_small`), which vectorises; `lin`,
+            // the integer floor, does the rest.
             let small = (0..3).all(|k| {
                 (bmin[k] * inv).abs() < crate::radix::SMALL
                     && (bmax[k] * inv).abs() < crate::radix::SMALL
             });
-            let lof = lo.map(|v| v as f32);
             let lin = |p: &Point| -> u64 {
-                if small {
-                    let fs = crate::radix::floor_small;
-                    // Exact: integers below 2^23 in magnitude.
-                    let cx = (fs(p.x * inv) - lof[0]) as u64;
-                    let cy = (fs(p.y * inv) - lof[1]) as u64;
-                    let cz = (fs(p.z * inv) - lof[2]) as u64;
-                    cz * sy * sx + cy * sx + cx
-                } else {
-                    let c = cell(p);
-                    (c[2] - lo[2]) as u64 * sy * sx
-                        + (c[1] - lo[1]) as u64 * sx
-                        + (c[0] - lo[0]) as u64
-                }
+                let c = cell(p);
+                (c[2] - lo[2]) as u64 * sy * sx + (c[1] - lo[1]) as u64 * sx + (c[0] - lo[0]) as u64
             };
             // For the grids of at most 2^32 voxels (u32 indices).
             let (sx32, syx32) = (sx as u32, (sx * sy) as u32);
@@ -279,20 +268,13 @@ pub fn voxel_grid(cloud: &PointCloud, params: &VoxelGrid) -> Result<PointCloud> 
 
 /// `out[i]` = the linear voxel index of `pts[i]` (x fastest), for a grid of at most 2^32
 /// voxels whose scaled coordinates are below [`crate::radix::SMALL`], with `lo` the grid's
-/// first voxel. Float and bit arithmetic only, four points at a time, so that it vectorises
-/// on baseline x86-64: `t + 1.5·2^23` holds `round(t) + 2^22` in its mantissa bits, one is
-/// taken off where that rounded up, and the floors equal [`crate::radix::floor_i64`]'s.
+/// first voxel. Float and bit arithmetic only ([`crate::radix::floor_biased`]), four points at
+/// a time, so that it vectorises on baseline x86-64; the floors equal
+/// [`crate::radix::floor_i64`]'s.
 fn lin32_small(pts: &[Point], inv: f32, lo: [i64; 3], sx: u32, syx: u32, out: &mut [u32]) {
-    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
-    // The mantissa's bias 2^22 and the grid's origin, taken off in one subtraction.
+    // The floor's bias 2^22 and the grid's origin, taken off in one subtraction.
     let base = lo.map(|l| ((1i64 << 22) + l) as u32);
-    let cell = |t: f32, k: usize| -> u32 {
-        let u = t + MAGIC;
-        let up = u32::from((u - MAGIC) > t);
-        (u.to_bits() & 0x7f_ffff)
-            .wrapping_sub(base[k])
-            .wrapping_sub(up)
-    };
+    let cell = |t: f32, k: usize| -> u32 { crate::radix::floor_biased(t).wrapping_sub(base[k]) };
     let lin = |c: [u32; 3]| {
         c[2].wrapping_mul(syx)
             .wrapping_add(c[1].wrapping_mul(sx))
@@ -319,7 +301,7 @@ fn lin32_small(pts: &[Point], inv: f32, lo: [i64; 3], sx: u32, syx: u32, out: &m
 
 /// The bounds of the finite points of `pts`, and whether all are finite. Four points at a time
 /// in twelve lanes with branch-free comparisons, so that it vectorises; a slice with a
-/// non-finite coordinate (flagged by its exponent bits) is done again one point at a time.
+/// non-finite coordinate is done again one point at a time.
 fn chunk_bounds(pts: &[Point]) -> ([f32; 3], [f32; 3], bool) {
     // `v * 0` is 0 for a finite v and NaN otherwise, so `bad` ends NaN when any point is not
     // finite; `if v < lo` is `minps`'s own rule.
