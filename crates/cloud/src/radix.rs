@@ -34,49 +34,24 @@ pub(crate) fn floor_biased(t: f32) -> u32 {
     (u.to_bits() & 0x7f_ffff).wrapping_sub(u32::from((u - MAGIC) > t))
 }
 
-/// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable: see
-/// [`sorted_keys_by_block`], which this calls with one key at a time.
+/// The keys `key_of(0..n)` (values below `2^hi`), sorted by bits `lo..hi`, stable, without
+/// materialising them unsorted: a counting pass, then a parallel scatter straight into the
+/// buckets of the top digit (each fixed chunk of indices owns disjoint slices of every bucket,
+/// so the scatter is stable and independent of the thread count), then the buckets sorted by
+/// LSD radix in parallel. Peak memory is the one output array.
 pub(crate) fn sorted_keys(
     n: usize,
     key_of: impl Fn(usize) -> u64 + Sync,
     lo: u32,
     hi: u32,
 ) -> Vec<u64> {
-    sorted_keys_by_block(
-        n,
-        |start, out: &mut [u64]| {
-            for (j, o) in out.iter_mut().enumerate() {
-                *o = key_of(start + j);
-            }
-        },
-        lo,
-        hi,
-    )
-}
-
-/// Keys computed a block at a time (fits L1 beside the counters).
-const BLOCK: usize = 512;
-
-/// The keys of positions `0..n` (values below `2^hi`), sorted by bits `lo..hi`, stable,
-/// without materialising them unsorted: `fill(start, out)` writes the keys of positions
-/// `start..start + out.len()` (at most [`BLOCK`] at a time, so a caller's loop over a slice
-/// of points can vectorise). A counting pass, then a parallel scatter straight into the
-/// buckets of the top digit (each fixed chunk of positions owns disjoint slices of every
-/// bucket, so the scatter is stable and independent of the thread count), then the buckets
-/// sorted by LSD radix in parallel. Peak memory is the one output array.
-pub(crate) fn sorted_keys_by_block(
-    n: usize,
-    fill: impl Fn(usize, &mut [u64]) + Sync,
-    lo: u32,
-    hi: u32,
-) -> Vec<u64> {
     const CH: usize = 1 << 16;
     if n < CH || hi.saturating_sub(lo) <= D {
-        let mut v = vec![0u64; n];
-        v.par_chunks_mut(BLOCK)
-            .with_min_len(8)
-            .enumerate()
-            .for_each(|(b, out)| fill(b * BLOCK, out));
+        let mut v: Vec<u64> = (0..n)
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(&key_of)
+            .collect();
         lsd(&mut v, lo, hi, &mut Scratch::default());
         return v;
     }
@@ -87,27 +62,13 @@ pub(crate) fn sorted_keys_by_block(
     let digit = |x: u64| ((x >> shift) as usize) & (NB - 1);
     let nchunks = n.div_ceil(CH);
     let chunk = |c: usize| c * CH..((c + 1) * CH).min(n);
-    // Calls `f` on the keys of chunk `c`, a block at a time.
-    let blocks = |c: usize, f: &mut dyn FnMut(&[u64])| {
-        let mut block = [0u64; BLOCK];
-        let r = chunk(c);
-        let mut s = r.start;
-        while s < r.end {
-            let m = BLOCK.min(r.end - s);
-            fill(s, &mut block[..m]);
-            f(&block[..m]);
-            s += m;
-        }
-    };
     let hists: Vec<[usize; NB]> = (0..nchunks)
         .into_par_iter()
         .map(|c| {
             let mut h = [0usize; NB];
-            blocks(c, &mut |ks| {
-                for &k in ks {
-                    h[digit(k)] += 1;
-                }
-            });
+            for i in chunk(c) {
+                h[digit(key_of(i))] += 1;
+            }
             h
         })
         .collect();
@@ -127,14 +88,13 @@ pub(crate) fn sorted_keys_by_block(
             }
         }
         slots.par_iter_mut().enumerate().for_each(|(c, s)| {
-            blocks(c, &mut |ks| {
-                for &k in ks {
-                    // The counting pass sized every slot for exactly its keys.
-                    if let Some(x) = s[digit(k)].next() {
-                        *x = k;
-                    }
+            for i in chunk(c) {
+                let k = key_of(i);
+                // The counting pass sized every slot for exactly its keys.
+                if let Some(x) = s[digit(k)].next() {
+                    *x = k;
                 }
-            });
+            }
         });
     }
     split(&mut buf, &totals)
