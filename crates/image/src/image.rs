@@ -69,8 +69,13 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> ImageError + '_ {
 pub fn read_png(path: impl AsRef<Path>) -> Result<Loaded> {
     let p = path.as_ref();
     let bytes = std::fs::read(p).map_err(io_err(p))?;
+    decode_png(&bytes, &p.display().to_string())
+}
+
+/// [`read_png`] on bytes already in memory (an upload); `name` is what errors call them.
+pub fn decode_png(bytes: &[u8], name: &str) -> Result<Loaded> {
     let fmt = |msg: String| ImageError::Format {
-        path: p.display().to_string(),
+        path: name.to_string(),
         msg,
     };
     let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
@@ -95,14 +100,7 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<Loaded> {
             )));
         }
     };
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| fmt("image too large".into()))?;
-    let mut buf = vec![0u8; size];
-    let frame = reader
-        .next_frame(&mut buf)
-        .map_err(|e| fmt(format!("truncated or corrupt: {e}")))?;
-    let buf = &buf[..frame.buffer_size()];
+    let buf = next_frame(&mut reader, &fmt)?;
     let data: Vec<f32> = if depth == 8 {
         buf.iter().map(|&v| v as f32).collect()
     } else {
@@ -114,6 +112,110 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<Loaded> {
         image: Image::new(w, h, data).map_err(|e| fmt(e.to_string()))?,
         bit_depth: depth,
     })
+}
+
+/// The decoded bytes of a PNG's one frame, refusing sizes that would not fit in memory.
+fn next_frame<R: std::io::BufRead + std::io::Seek>(
+    reader: &mut png::Reader<R>,
+    fmt: &dyn Fn(String) -> ImageError,
+) -> Result<Vec<u8>> {
+    let size = reader
+        .output_buffer_size()
+        .filter(|&s| s <= MAX_DECODED_BYTES)
+        .ok_or_else(|| fmt("image too large".into()))?;
+    let mut buf = vec![0u8; size];
+    let frame = reader
+        .next_frame(&mut buf)
+        .map_err(|e| fmt(format!("truncated or corrupt: {e}")))?;
+    buf.truncate(frame.buffer_size());
+    Ok(buf)
+}
+
+/// The largest decoded image accepted (1 GiB: a 16-bit RGBA image of 11,585 x 11,585), so that
+/// a header claiming an absurd size is an error, not an allocation failure.
+const MAX_DECODED_BYTES: usize = 1 << 30;
+
+/// The intensity of a photo in memory: a PNG (grey, grey + alpha, RGB or RGBA; 8 or 16 bits;
+/// palettes expanded) or a baseline/progressive JPEG, as `f32` on the 0..255 scale. Colour is
+/// turned to grey with Rec. 601's weights (0.299 R + 0.587 G + 0.114 B, OpenCV's
+/// `COLOR_RGB2GRAY`); alpha is ignored; 16-bit values are divided by 257. `name` is what
+/// errors call the bytes.
+pub fn decode_intensity(bytes: &[u8], name: &str) -> Result<Image> {
+    let fmt = |msg: String| ImageError::Format {
+        path: name.to_string(),
+        msg,
+    };
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        return decode_jpeg(bytes, &fmt);
+    }
+    if !bytes.starts_with(b"\x89PNG") {
+        return Err(fmt(
+            "neither a PNG nor a JPEG (the first bytes are not either's signature)".into(),
+        ));
+    }
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| fmt(format!("not a readable PNG: {e}")))?;
+    let info = reader.info();
+    let (w, h) = (info.width as usize, info.height as usize);
+    let (ct, bd) = reader.output_color_type();
+    let buf = next_frame(&mut reader, &fmt)?;
+    let samples: Vec<f32> = match bd {
+        png::BitDepth::Sixteen => buf
+            .chunks_exact(2)
+            .map(|c| u16::from_be_bytes([c[0], c[1]]) as f32 / 257.0)
+            .collect(),
+        png::BitDepth::Eight => buf.iter().map(|&v| v as f32).collect(),
+        other => return Err(fmt(format!("{other:?}-bit samples after expansion"))),
+    };
+    let data = to_grey(&samples, ct.samples(), w * h).ok_or_else(|| {
+        fmt(format!(
+            "{} samples for a {w} x {h} {ct:?} image",
+            samples.len()
+        ))
+    })?;
+    Image::new(w, h, data).map_err(|e| fmt(e.to_string()))
+}
+
+/// Interleaved samples (1 grey, 2 grey + alpha, 3 RGB, 4 RGBA per pixel) to grey.
+fn to_grey(samples: &[f32], per_pixel: usize, pixels: usize) -> Option<Vec<f32>> {
+    if per_pixel == 0 || samples.len() != per_pixel * pixels {
+        return None;
+    }
+    Some(match per_pixel {
+        1 | 2 => samples.iter().step_by(per_pixel).copied().collect(),
+        _ => samples
+            .chunks_exact(per_pixel)
+            .map(|c| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2])
+            .collect(),
+    })
+}
+
+fn decode_jpeg(bytes: &[u8], fmt: &dyn Fn(String) -> ImageError) -> Result<Image> {
+    let mut dec = jpeg_decoder::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_max_decoding_buffer_size(MAX_DECODED_BYTES);
+    let pixels = dec
+        .decode()
+        .map_err(|e| fmt(format!("not a readable JPEG: {e}")))?;
+    let info = dec
+        .info()
+        .ok_or_else(|| fmt("a JPEG without a frame header".into()))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    let per_pixel = match info.pixel_format {
+        jpeg_decoder::PixelFormat::L8 => 1,
+        jpeg_decoder::PixelFormat::RGB24 => 3,
+        other => {
+            return Err(fmt(format!(
+                "a {other:?} JPEG; grey (L8) and RGB JPEGs are supported"
+            )));
+        }
+    };
+    let samples: Vec<f32> = pixels.iter().map(|&v| v as f32).collect();
+    let data = to_grey(&samples, per_pixel, w * h)
+        .ok_or_else(|| fmt(format!("{} samples for a {w} x {h} JPEG", samples.len())))?;
+    Image::new(w, h, data).map_err(|e| fmt(e.to_string()))
 }
 
 /// Writes an 8- or 16-bit grayscale PNG (values rounded and clamped to the depth's range).
