@@ -22,6 +22,9 @@ pub struct Frame {
     pub cloud: OrganizedCloud,
     /// `instances.png` when the folder has one (the `masks` segmenter reads it).
     pub ids: Option<PathBuf>,
+    /// The id image itself when it came in memory (an upload to `binpick serve`,
+    /// [`Frame::with_instances`]); the `masks` segmenter prefers it to `ids`.
+    pub instances: Option<Image>,
     /// `i0.png`, `i45.png`, `i90.png`, `i135.png` when the folder has them (the polarized
     /// networks need them).
     pub polar: Option<Channels>,
@@ -86,8 +89,25 @@ impl Frame {
             intensity,
             cloud,
             ids,
+            instances: None,
             polar,
         })
+    }
+
+    /// The frame with an id image in memory for the `masks` segmenter (0 background, one
+    /// integer id per instance), checked to be the frame's size.
+    pub fn with_instances(mut self, ids: Image) -> Result<Frame> {
+        let (w, h) = (self.intensity.width, self.intensity.height);
+        if (ids.width, ids.height) != (w, h) || ids.data.len() != w * h {
+            return Err(PipelineError::BadFrame {
+                msg: format!(
+                    "the instance image is {}x{} but the intensity image is {w}x{h}",
+                    ids.width, ids.height
+                ),
+            });
+        }
+        self.instances = Some(ids);
+        Ok(self)
     }
 
     /// A frame from a camera's image and 16-bit depth image: the depth back-projected to the

@@ -151,6 +151,10 @@ impl Pipeline {
         if let Some(s) = &self.shared {
             return segment_frame(&self.cell, s.as_ref(), frame);
         }
+        if let Some(ids) = &frame.instances {
+            let own = segment::IdImage::new(ids.clone(), 1)?;
+            return segment_frame(&self.cell, &own, frame);
+        }
         let own = SegmenterConfig::Masks {
             ids: frame.ids.clone(),
             class: 1,
