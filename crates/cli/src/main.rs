@@ -13,7 +13,7 @@ mod common;
 
 use commands::{
     dataset, eval, eval_seg, features, filter, grasp, info, normals, pick, polar, preprocess,
-    register, sample_mesh, segment, synth, train, weights,
+    register, sample_mesh, segment, serve, synth, train, weights,
 };
 
 #[derive(Parser)]
@@ -92,6 +92,11 @@ enum Cmd {
     /// detection precision, recall, F1, mask IoU and mAP; pose success (ADD-S under 10 % of the
     /// diameter); pick success; per-stage timings.
     Eval(eval::EvalArgs),
+    /// The pick as a long-running HTTP service: the cell and its models loaded once; `POST
+    /// /v1/pick` (a multipart frame: intensity or rgb, cloud or depth with depth_scale,
+    /// optional instances) answers pick --json's object; `GET /v1/health`, `GET /metrics`.
+    /// SIGTERM finishes the picks in flight and exits 0.
+    Serve(serve::ServeArgs),
 }
 
 impl Cmd {
@@ -118,6 +123,7 @@ impl Cmd {
             Cmd::Weights(a) => a.run(),
             Cmd::Pick(a) => a.run(),
             Cmd::Eval(a) => a.run(),
+            Cmd::Serve(a) => a.run(),
         }
     }
 }

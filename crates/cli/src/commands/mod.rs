@@ -16,6 +16,7 @@ pub mod preprocess;
 pub mod register;
 pub mod sample_mesh;
 pub mod segment;
+pub mod serve;
 pub mod synth;
 pub mod train;
 pub mod weights;
