@@ -21,6 +21,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod client;
 pub mod error;
 pub mod metrics;
 pub mod multipart;

@@ -1,0 +1,193 @@
+//! The service in process, with pickers that fail on purpose: a stage that errors is a 500, a
+//! stage that panics is a 500, and either way the service goes on answering.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use binpick::cloud::camera::CameraIntrinsics;
+use binpick::pipeline::{Frame, PickResult, PipelineError};
+use binpick_serve::client::{self, Conn};
+use binpick_serve::{Config, Picker, Server};
+
+/// Fails every pick: an error on even calls, a panic on odd ones.
+struct Faulty(AtomicUsize);
+
+impl Picker for Faulty {
+    fn pick(&self, frame: &Frame) -> Result<PickResult, PipelineError> {
+        let n = self.0.fetch_add(1, Ordering::SeqCst);
+        if n % 2 == 1 {
+            panic!(
+                "stage exploded on a {}x{} frame",
+                frame.cloud.width(),
+                frame.cloud.height()
+            );
+        }
+        Err(PipelineError::Report {
+            name: "pose".into(),
+            msg: "a stage failed on purpose".into(),
+        })
+    }
+    fn models(&self) -> Vec<String> {
+        vec!["faulty".into()]
+    }
+    fn camera(&self) -> Option<CameraIntrinsics> {
+        None
+    }
+}
+
+fn frame_file(name: &str) -> Vec<u8> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures/synth/fandisk/frames/000000")
+        .join(name);
+    std::fs::read(p).unwrap()
+}
+
+/// Runs `f` against a service of `picker` on a free port, then shuts it down.
+fn with_server(picker: impl Picker, config: Config, f: impl FnOnce(SocketAddr)) {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let bound = rt
+        .block_on(
+            Server::new(
+                picker,
+                Config {
+                    listen: "127.0.0.1:0".parse().unwrap(),
+                    ..config
+                },
+            )
+            .unwrap()
+            .bind(),
+        )
+        .unwrap();
+    let addr = bound.local_addr();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let handle = rt.spawn(bound.run(async {
+        let _ = rx.await;
+    }));
+    f(addr);
+    tx.send(()).unwrap();
+    let left = rt.block_on(handle).unwrap().unwrap();
+    assert_eq!(left, 0, "picks left unanswered at shutdown");
+}
+
+#[test]
+fn a_stage_that_fails_or_panics_is_a_500_and_the_service_keeps_serving() {
+    let (img, pcd) = (frame_file("intensity.png"), frame_file("cloud.pcd"));
+    with_server(Faulty(AtomicUsize::new(0)), Config::default(), |addr| {
+        for round in 0..4 {
+            let r = client::pick(addr, &[("intensity", &img), ("cloud", &pcd)]).unwrap();
+            assert_eq!(r.status, 500, "{}", r.text());
+            let v: serde_json::Value = serde_json::from_slice(&r.body).unwrap();
+            let msg = v["error"].as_str().unwrap();
+            if round % 2 == 0 {
+                assert!(
+                    msg.contains("the pick failed") && msg.contains("on purpose"),
+                    "{msg}"
+                );
+            } else {
+                assert!(
+                    msg.contains("panicked") && msg.contains("stage exploded"),
+                    "{msg}"
+                );
+            }
+            let h = client::get(addr, "/v1/health").unwrap();
+            assert_eq!(h.status, 200);
+            assert!(h.text().contains("\"faulty\""), "{}", h.text());
+        }
+        let m = client::get(addr, "/metrics").unwrap().text();
+        assert!(
+            m.contains("binpick_requests_total{route=\"/v1/pick\",status=\"500\"} 4"),
+            "{m}"
+        );
+        assert!(m.contains("binpick_picks_admitted 0"), "{m}");
+    });
+}
+
+#[test]
+fn a_bad_upload_is_a_400_naming_its_part_before_any_pick_runs() {
+    let (img, pcd) = (frame_file("intensity.png"), frame_file("cloud.pcd"));
+    let i0 = frame_file("i0.png");
+    let calls = AtomicUsize::new(0);
+    let faulty = Faulty(calls);
+    with_server(faulty, Config::default(), |addr| {
+        let cases: Vec<(Vec<(&str, &[u8])>, &str)> = vec![
+            (vec![("cloud", &pcd)], "intensity: missing"),
+            (vec![("intensity", &img)], "cloud: missing"),
+            (
+                vec![("intensity", &pcd), ("cloud", &pcd)],
+                "intensity: not a readable PNG",
+            ),
+            (
+                vec![("intensity", &img), ("cloud", &pcd[..pcd.len() / 2])],
+                "cloud:",
+            ),
+            (vec![("intensity", &img), ("cloud", &img)], "cloud:"),
+            (
+                vec![("intensity", &img), ("cloud", &pcd), ("cloud", &pcd)],
+                "cloud: given twice",
+            ),
+            (
+                vec![("intensity", &img), ("cloud", &pcd), ("colour", b"x")],
+                "colour: not a frame part",
+            ),
+            (
+                vec![
+                    ("intensity", &img),
+                    ("depth", &img),
+                    ("depth_scale", b"0.001"),
+                ],
+                "depth: the cell has no [camera]",
+            ),
+            (
+                vec![
+                    ("intensity", &img),
+                    ("cloud", &pcd),
+                    ("instances", &i0[..100]),
+                ],
+                "instances:",
+            ),
+        ];
+        for (parts, want) in cases {
+            let r = client::pick(addr, &parts).unwrap();
+            assert_eq!(r.status, 400, "{want}: {}", r.text());
+            let v: serde_json::Value = serde_json::from_slice(&r.body).unwrap();
+            let msg = v["error"].as_str().unwrap();
+            assert!(msg.starts_with(want), "{msg} should start with {want}");
+            assert!(!msg.contains('\n'));
+        }
+        // Not multipart at all, and routes that do not exist.
+        let mut c = Conn::open(addr, Duration::from_secs(10)).unwrap();
+        let r = c
+            .send("POST", "/v1/pick", Some("application/json"), b"{}")
+            .unwrap();
+        assert_eq!(r.status, 400, "{}", r.text());
+        assert!(r.text().contains("content-type"));
+        let r = c.send("GET", "/v1/pick", None, b"").unwrap();
+        assert_eq!(r.status, 405);
+        let r = c.send("GET", "/nowhere", None, b"").unwrap();
+        assert_eq!(r.status, 404);
+        assert_eq!(c.send("GET", "/v1/health", None, b"").unwrap().status, 200);
+    });
+}
+
+#[test]
+fn absurd_settings_are_refused_before_listening() {
+    for c in [
+        Config {
+            workers: 0,
+            ..Config::default()
+        },
+        Config {
+            body_limit: 10,
+            ..Config::default()
+        },
+        Config {
+            read_timeout: Duration::ZERO,
+            ..Config::default()
+        },
+    ] {
+        assert!(Server::new(Faulty(AtomicUsize::new(0)), c).is_err());
+    }
+}
