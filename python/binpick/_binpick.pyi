@@ -210,9 +210,12 @@ def synth(
     backdrop: str = "standard",
     no_noise: bool = False,
     first_frame: int = 0,
+    depth_png: bool = False,
 ) -> Dict[str, Any]:
     """Renders a data set (or, with `first_frame`, the shard of frames first_frame..
-    first_frame+count-1): the same files as `binpick synth`; returns its --json summary."""
+    first_frame+count-1): the same files as `binpick synth`; returns its --json summary.
+    `depth_png` also writes each frame's depth.png and camera.json (BOP's convention), with
+    cloud.pcd back-projected from that depth."""
 
 def merge_datasets(
     shards: Sequence[PathLike], out: PathLike, move: bool = False

@@ -19,7 +19,7 @@ use crate::errors::{invalid, to_py};
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,
     mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false,
-    first_frame=0))]
+    first_frame=0, depth_png=false))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
     py: Python<'py>,
@@ -36,6 +36,7 @@ fn synth<'py>(
     backdrop: &str,
     no_noise: bool,
     first_frame: usize,
+    depth_png: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let opts = SynthOptions {
         meshes,
@@ -48,6 +49,7 @@ fn synth<'py>(
         width,
         height,
         no_noise,
+        depth_png,
     };
     let json = py.detach(|| -> PyResult<String> {
         let preset = opts.preset().map_err(to_py)?;

@@ -146,3 +146,52 @@ fn depth_frames_with_bad_parts_get_errors_that_name_them() {
     let e = err(&dir);
     assert!(e.contains("cloud.pcd") && e.contains("depth.png"), "{e}");
 }
+
+/// `synth --depth-png`: each frame's `depth.png` + `camera.json` and its `cloud.pcd` hold the
+/// same points, so a folder with the depth files alone reads as the PCD does (to 1e-6 m).
+#[test]
+fn synth_depth_png_back_projects_to_its_own_cloud_pcd() {
+    use binpick::synth::{dataset, generate::SynthOptions};
+    let out = tmp("synth-depth");
+    let opts = SynthOptions {
+        meshes: vec![
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/meshes/fandisk.obj"),
+        ],
+        mesh_scale: 0.02,
+        objects: 4,
+        width: 160,
+        height: 120,
+        seed: 5,
+        depth_png: true,
+        ..Default::default()
+    };
+    let cfg = opts.config().unwrap();
+    dataset::write_frames(&out, &cfg, 0, 2, &mut |_, _| {}).unwrap();
+    for k in 0..2 {
+        let src = out.join(format!("frames/{k:06}"));
+        let from_pcd = Frame::load(&src).unwrap();
+        let only_depth = tmp(&format!("synth-depth-only-{k}"));
+        for f in ["intensity.png", "depth.png", "camera.json"] {
+            std::fs::copy(src.join(f), only_depth.join(f)).unwrap();
+        }
+        let from_depth = Frame::load(&only_depth).unwrap();
+        let (a, b) = (
+            &from_pcd.cloud.cloud().points,
+            &from_depth.cloud.cloud().points,
+        );
+        assert_eq!(a.len(), b.len());
+        let mut seen = 0;
+        for (p, q) in a.iter().zip(b) {
+            assert_eq!(p.z.is_finite(), q.z.is_finite());
+            if p.z.is_finite() {
+                seen += 1;
+                assert!((p - q).norm() <= 1e-6, "{p:?} vs {q:?}");
+            }
+        }
+        assert!(seen > a.len() / 2, "{seen} readings of {}", a.len());
+        assert_eq!(from_pcd.intensity, from_depth.intensity);
+    }
+    // The manifest says so, so that shards with and without depth files never merge.
+    let m = std::fs::read_to_string(out.join("synth.json")).unwrap();
+    assert!(m.contains("\"depth_png\": true"), "{m}");
+}

@@ -21,8 +21,12 @@ struct Served {
 
 impl Served {
     fn start(extra: &[&str]) -> Served {
+        Served::start_with(&fixture("synth/fandisk/cell.toml"), extra)
+    }
+
+    fn start_with(cell: &str, extra: &[&str]) -> Served {
         let mut child = bin()
-            .args(["serve", "--cell", &fixture("synth/fandisk/cell.toml")])
+            .args(["serve", "--cell", cell])
             .args(["--listen", "127.0.0.1:0"])
             .args(extra)
             .stderr(Stdio::piped())
@@ -44,11 +48,15 @@ impl Served {
     }
 
     fn healthy(&self) {
+        self.healthy_with(&["fandisk"]);
+    }
+
+    fn healthy_with(&self, models: &[&str]) {
         let h = client::get(self.addr, "/v1/health").unwrap();
         assert_eq!(h.status, 200, "{}", h.text());
         let v: serde_json::Value = serde_json::from_slice(&h.body).unwrap();
         assert_eq!(v["status"], "ok");
-        assert_eq!(v["models"], serde_json::json!(["fandisk"]));
+        assert_eq!(v["models"], serde_json::json!(models));
     }
 
     fn metric(&self, name: &str) -> f64 {
@@ -271,4 +279,93 @@ fn serve_finishes_the_picks_in_flight_on_sigterm_and_exits_0() {
         client::get(addr, "/v1/health").is_err(),
         "still listening after exit"
     );
+}
+
+#[test]
+fn serve_pick_on_depth_equals_pick_on_the_pcd() {
+    let out = common::tmp("serve-depth");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = common::run(&[
+        "synth",
+        "--mesh",
+        &fixture("meshes/fandisk.obj"),
+        "--mesh-scale",
+        "0.02",
+        "--count",
+        "1",
+        "--objects",
+        "6",
+        "--width",
+        "256",
+        "--height",
+        "192",
+        "--seed",
+        "7",
+        "--depth-png",
+        "--out",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let frame = format!("{out}/frames/000000");
+    let cell = format!("{out}/cell.toml");
+    let want = untimed(json(&[
+        "pick", "--cell", &cell, "--frame", &frame, "--json",
+    ]));
+    assert!(want["instance_id"].as_u64().is_some(), "{want}");
+    let s = Served::start_with(&cell, &[]);
+    let read = |f: &str| std::fs::read(format!("{frame}/{f}")).unwrap();
+    let (img, depth) = (read("intensity.png"), read("depth.png"));
+    // camera.json's depth_scale is millimetres per unit (BOP); the service takes metres.
+    let r = client::pick(
+        s.addr,
+        &[
+            ("intensity", &img),
+            ("depth", &depth),
+            ("depth_scale", b"0.0001"),
+        ],
+    )
+    .unwrap();
+    assert_eq!(r.status, 200, "{}", r.text());
+    let got = untimed(serde_json::from_slice(&r.body).unwrap());
+    assert_eq!(got, want);
+    // A depth image of another size than the cell's camera, and a scale that is not one.
+    let small = format!("{out}/small.png");
+    let img16 = binpick::image::image::Image::filled(10, 10, 5000.0);
+    binpick::image::image::write_gray_png(&small, &img16, 16).unwrap();
+    let small = std::fs::read(&small).unwrap();
+    for (parts, want) in [
+        (
+            vec![
+                ("intensity", img.as_slice()),
+                ("depth", &small),
+                ("depth_scale", b"0.0001"),
+            ],
+            "depth: 10x10 but the cell's camera is 256x192",
+        ),
+        (
+            vec![
+                ("intensity", img.as_slice()),
+                ("depth", &depth),
+                ("depth_scale", b"mm"),
+            ],
+            "depth_scale: `mm` is not metres per unit",
+        ),
+        (
+            vec![("intensity", img.as_slice()), ("depth", &depth)],
+            "depth_scale: missing",
+        ),
+        (
+            vec![
+                ("intensity", img.as_slice()),
+                ("depth", &img),
+                ("depth_scale", b"0.0001"),
+            ],
+            "depth: 8-bit",
+        ),
+    ] {
+        let r = client::pick(s.addr, &parts).unwrap();
+        assert_eq!(r.status, 400, "{}", r.text());
+        assert!(r.text().contains(want), "{} should say {want}", r.text());
+    }
+    s.healthy_with(&["fandisk"]);
 }

@@ -45,6 +45,9 @@ fn frame_file(name: &str) -> Vec<u8> {
     std::fs::read(p).unwrap()
 }
 
+/// A form's parts.
+type Form<'a> = Vec<(&'a str, &'a [u8])>;
+
 /// Runs `f` against a service of `picker` on a free port, then shuts it down.
 fn with_server(picker: impl Picker, config: Config, f: impl FnOnce(SocketAddr)) {
     let rt = tokio::runtime::Runtime::new().unwrap();
@@ -112,7 +115,7 @@ fn a_bad_upload_is_a_400_naming_its_part_before_any_pick_runs() {
     let calls = AtomicUsize::new(0);
     let faulty = Faulty(calls);
     with_server(faulty, Config::default(), |addr| {
-        let cases: Vec<(Vec<(&str, &[u8])>, &str)> = vec![
+        let cases: Vec<(Form, &str)> = vec![
             (vec![("cloud", &pcd)], "intensity: missing"),
             (vec![("intensity", &img)], "cloud: missing"),
             (

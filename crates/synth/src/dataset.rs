@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use binpick_cloud::camera::{BopCamera, cloud_from_depth};
 use binpick_cloud::io::mesh::{TriMesh, encode_stl_binary};
 use binpick_cloud::io::pcd::{PcdEncoding, write_pcd};
 use binpick_cloud::{Point, PointCloud};
@@ -62,6 +63,41 @@ fn write_normals(path: &Path, r: &Rendered) -> Result<()> {
     )?)
 }
 
+/// Millimetres per unit of the `depth.png` that `--depth-png` writes (BOP's `depth_scale`): 0.1 mm
+/// steps, readings up to 6.5535 m.
+pub const DEPTH_SCALE_MM: f64 = 0.1;
+
+/// `depth.png` (16-bit, [`DEPTH_SCALE_MM`] per unit, 0 where the scanner saw nothing or beyond
+/// the range) and its `camera.json` (BOP's convention), and the organized cloud they
+/// back-project to, which becomes `cloud.pcd`: the two files hold the same points.
+fn write_depth(files: &FrameFiles, cam: &Camera, r: &Rendered) -> Result<PointCloud> {
+    let (w, h) = (r.width, r.height);
+    let bop = BopCamera {
+        depth_scale: DEPTH_SCALE_MM,
+        ..BopCamera::from_intrinsics(cam, DEPTH_SCALE_MM / 1000.0)
+    };
+    // The intrinsics and scale exactly as a reader of camera.json gets them.
+    let (back, metres) = bop.intrinsics(w, h)?;
+    let depth: Vec<u16> = r
+        .points
+        .iter()
+        .map(|p| {
+            let u = (p[2] as f64 / metres).round();
+            if p[2].is_finite() && (1.0..=65535.0).contains(&u) {
+                u as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    let img = Image::new(w, h, depth.iter().map(|&d| d as f32).collect())?;
+    write_gray_png(files.depth(), &img, 16)?;
+    let text = serde_json::to_string_pretty(&bop)
+        .map_err(|e| SynthError::io(files.camera(), std::io::Error::other(e)))?;
+    std::fs::write(files.camera(), text + "\n").map_err(|e| SynthError::io(files.camera(), e))?;
+    Ok(cloud_from_depth(&depth, metres, &back)?.into_cloud())
+}
+
 /// Renders and writes one frame; returns its truth.
 pub fn write_frame(
     dir: &Path,
@@ -89,12 +125,16 @@ pub fn write_frame(
     write_gray_png(files.raw(), &clamp_img(w, h, raw)?, 8)?;
     let ids = Image::new(w, h, r.ids.iter().map(|&v| v as f32).collect())?;
     write_gray_png(files.instances(), &ids, 16)?;
-    let cloud = PointCloud::from_points(
-        r.points
-            .iter()
-            .map(|p| Point::new(p[0], p[1], p[2]))
-            .collect(),
-    );
+    let cloud = if cfg.depth_png {
+        write_depth(&files, &fs.scene.camera, &r)?
+    } else {
+        PointCloud::from_points(
+            r.points
+                .iter()
+                .map(|p| Point::new(p[0], p[1], p[2]))
+                .collect(),
+        )
+    };
     write_pcd(
         files.cloud(),
         &cloud,

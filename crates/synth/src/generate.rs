@@ -88,6 +88,10 @@ pub struct SynthConfig {
     pub pile: PileParams,
     /// The surroundings: the training kind, or a novel one for paper 1's "Env" test set.
     pub backdrop: Backdrop,
+    /// Also write each frame's `depth.png` and `camera.json`, as a depth camera gives them,
+    /// with `cloud.pcd` back-projected from that depth (0.1 mm steps) so both hold the same
+    /// points.
+    pub depth_png: bool,
 }
 
 /// What surrounds the pile.
@@ -141,6 +145,8 @@ pub struct SynthOptions {
     pub height: usize,
     /// No image noise and no scanner noise, dropouts or outliers.
     pub no_noise: bool,
+    /// Also write `depth.png` and `camera.json` ([`SynthConfig::depth_png`]).
+    pub depth_png: bool,
 }
 
 impl Default for SynthOptions {
@@ -156,6 +162,7 @@ impl Default for SynthOptions {
             width: 640,
             height: 480,
             no_noise: false,
+            depth_png: false,
         }
     }
 }
@@ -184,6 +191,7 @@ impl SynthOptions {
         cfg.seed = self.seed;
         cfg.spoofs = self.spoofs;
         cfg.backdrop = Backdrop::parse(&self.backdrop)?;
+        cfg.depth_png = self.depth_png;
         if self.no_noise {
             cfg.render.image_noise = false;
             cfg.render.scanner_noise = false;
@@ -224,6 +232,7 @@ impl SynthConfig {
             render: RenderOptions::default(),
             pile: PileParams::default(),
             backdrop: Backdrop::Standard,
+            depth_png: false,
         })
     }
 

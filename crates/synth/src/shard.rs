@@ -85,10 +85,14 @@ impl Manifest {
             "camera_height": cfg.camera_height,
             "engine": fnv(&format!("{render:?} {:?}", cfg.pile)),
         });
-        let settings = match settings {
+        let mut settings: BTreeMap<String, Value> = match settings {
             Value::Object(m) => m.into_iter().collect(),
             _ => BTreeMap::new(),
         };
+        // Only when on, so that the manifests of earlier data sets stay what they were.
+        if cfg.depth_png {
+            settings.insert("depth_png".into(), Value::Bool(true));
+        }
         Manifest {
             first_frame: first,
             count,

@@ -54,6 +54,11 @@ pub struct SynthArgs {
     /// No sensor noise on the images and no scanner noise, dropouts or outliers.
     #[arg(long)]
     no_noise: bool,
+    /// Also write each frame's depth.png (16-bit, 0.1 mm a unit) and camera.json (BOP's
+    /// convention), as a depth camera gives them; cloud.pcd is then back-projected from that
+    /// depth, so both hold the same points.
+    #[arg(long)]
+    depth_png: bool,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -76,6 +81,7 @@ impl SynthArgs {
             width: self.width,
             height: self.height,
             no_noise: self.no_noise,
+            depth_png: self.depth_png,
         };
         let preset = opts.preset()?;
         let cfg = opts.config()?;
