@@ -114,6 +114,25 @@ impl CocoDataset {
     pub fn load(path: impl AsRef<Path>) -> Result<CocoDataset> {
         read_json(path.as_ref())
     }
+
+    /// A data set from its JSON text; `path` names it in errors.
+    pub fn from_json(text: &str, path: &str) -> Result<CocoDataset> {
+        serde_json::from_str(text).map_err(|e| Seg2dError::Format {
+            path: path.to_string(),
+            msg: format!("not a COCO file: {e}"),
+        })
+    }
+}
+
+/// A results list from its JSON text, completed as [`load_results`] does; `path` names it.
+pub fn parse_results(text: &str, path: &str) -> Result<Vec<CocoAnnotation>> {
+    let mut r: Vec<CocoAnnotation> =
+        serde_json::from_str(text).map_err(|e| Seg2dError::Format {
+            path: path.to_string(),
+            msg: format!("not a COCO file: {e}"),
+        })?;
+    complete_results(&mut r, path)?;
+    Ok(r)
 }
 
 /// Reads a results list, completing it as pycocotools' `loadRes` does.

@@ -131,29 +131,20 @@ impl TriMesh {
 /// Reads a mesh by extension (`.obj`, `.ply`, `.stl`), scales it and validates it.
 pub fn read_mesh(path: impl AsRef<Path>, opts: &MeshOptions) -> Result<TriMesh> {
     let path = path.as_ref();
-    if !(opts.scale.is_finite() && opts.scale > 0.0) {
-        return Err(CloudError::param(
-            "scale",
-            opts.scale,
-            "must be a positive finite number",
-        ));
-    }
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
-    let mut mesh = match ext.as_str() {
-        "obj" => read_obj(path)?,
-        "ply" => read_ply_mesh(path)?,
-        "stl" => read_stl(path)?,
-        _ => {
-            return Err(CloudError::UnsupportedFormat {
-                path: path.into(),
-                what: "mesh",
-                expected: ".obj, .ply or .stl",
-            });
-        }
+    check_scale(opts)?;
+    mesh_format(path)?;
+    let bytes = std::fs::read(path).map_err(|e| CloudError::io(path, e))?;
+    parse_mesh(&bytes, path, opts)
+}
+
+/// [`read_mesh`] on bytes in memory: `path` names the format (by extension) and the errors.
+/// An OBJ's `mtllib` is not followed (materials do not matter here).
+pub fn parse_mesh(bytes: &[u8], path: &Path, opts: &MeshOptions) -> Result<TriMesh> {
+    check_scale(opts)?;
+    let mut mesh = match mesh_format(path)? {
+        "obj" => parse_obj(bytes, path)?,
+        "ply" => ply_mesh(bytes, path)?,
+        _ => parse_stl(bytes, path)?,
     };
     if opts.scale != 1.0 {
         for v in &mut mesh.vertices {
@@ -164,23 +155,52 @@ pub fn read_mesh(path: impl AsRef<Path>, opts: &MeshOptions) -> Result<TriMesh> 
     Ok(mesh)
 }
 
-fn read_obj(path: &Path) -> Result<TriMesh> {
+fn check_scale(opts: &MeshOptions) -> Result<()> {
+    if !(opts.scale.is_finite() && opts.scale > 0.0) {
+        return Err(CloudError::param(
+            "scale",
+            opts.scale,
+            "must be a positive finite number",
+        ));
+    }
+    Ok(())
+}
+
+/// `obj`, `ply` or `stl`, from the extension.
+fn mesh_format(path: &Path) -> Result<&'static str> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "obj" => Ok("obj"),
+        "ply" => Ok("ply"),
+        "stl" => Ok("stl"),
+        _ => Err(CloudError::UnsupportedFormat {
+            path: path.into(),
+            what: "mesh",
+            expected: ".obj, .ply or .stl",
+        }),
+    }
+}
+
+fn parse_obj(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let lo = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _) = tobj::load_obj(path, &lo).map_err(|e| match e {
-        tobj::LoadError::OpenFileFailed => CloudError::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open file"),
-        ),
-        other => CloudError::Mesh {
-            path: path.into(),
-            msg: format!("OBJ: {other}"),
-        },
-    })?;
+    let mut reader = std::io::Cursor::new(bytes);
+    // Materials are not read: a missing or unreadable .mtl is no reason to refuse the shape.
+    let (models, _) =
+        tobj::load_obj_buf(&mut reader, &lo, |_| Err(tobj::LoadError::OpenFileFailed)).map_err(
+            |e| CloudError::Mesh {
+                path: path.into(),
+                msg: format!("OBJ: {e}"),
+            },
+        )?;
     let mut mesh = TriMesh::default();
     for m in models {
         let base = mesh.vertices.len() as u64;
@@ -196,8 +216,8 @@ fn read_obj(path: &Path) -> Result<TriMesh> {
     Ok(mesh)
 }
 
-fn read_ply_mesh(path: &Path) -> Result<TriMesh> {
-    let c = super::ply::read_ply_contents(path)?;
+fn ply_mesh(bytes: &[u8], path: &Path) -> Result<TriMesh> {
+    let c = super::ply::ply_contents(bytes, path)?;
     let mut mesh = TriMesh {
         vertices: c.cloud.points,
         faces: Vec::with_capacity(c.faces.len()),
@@ -230,11 +250,6 @@ fn read_ply_mesh(path: &Path) -> Result<TriMesh> {
         }
     }
     Ok(mesh)
-}
-
-fn read_stl(path: &Path) -> Result<TriMesh> {
-    let bytes = std::fs::read(path).map_err(|e| CloudError::io(path, e))?;
-    parse_stl(&bytes, path)
 }
 
 /// Parses STL bytes (binary or ascii). Vertices are not merged: each triangle has its own three.

@@ -10,7 +10,7 @@ pub mod ply;
 
 use std::path::Path;
 
-pub use mesh::{MeshOptions, TriMesh, read_mesh};
+pub use mesh::{MeshOptions, TriMesh, parse_mesh, read_mesh};
 pub use pcd::{PcdEncoding, PcdHeader, read_pcd, write_pcd};
 pub use ply::{PlyEncoding, write_ply};
 
@@ -57,9 +57,22 @@ fn ext_of(path: &Path) -> String {
 /// Reads a `.pcd` or `.ply` cloud.
 pub fn read_cloud(path: impl AsRef<Path>) -> Result<LoadedCloud> {
     let path = path.as_ref();
+    if !matches!(ext_of(path).as_str(), "pcd" | "ply") {
+        return Err(CloudError::UnsupportedFormat {
+            path: path.into(),
+            what: "point cloud",
+            expected: ".pcd or .ply",
+        });
+    }
+    let bytes = std::fs::read(path).map_err(|e| CloudError::io(path, e))?;
+    parse_cloud(&bytes, path)
+}
+
+/// [`read_cloud`] on bytes in memory: `path` names the format (by extension) and the errors.
+pub fn parse_cloud(bytes: &[u8], path: &Path) -> Result<LoadedCloud> {
     match ext_of(path).as_str() {
         "pcd" => {
-            let (cloud, h) = read_pcd(path)?;
+            let (cloud, h) = pcd::parse_pcd(bytes, path)?;
             Ok(LoadedCloud {
                 cloud,
                 width: h.width,
@@ -68,7 +81,7 @@ pub fn read_cloud(path: impl AsRef<Path>) -> Result<LoadedCloud> {
             })
         }
         "ply" => {
-            let c = ply::read_ply_contents(path)?;
+            let c = ply::ply_contents(bytes, path)?;
             let (width, height) = c.organized.unwrap_or((c.cloud.len(), 1));
             Ok(LoadedCloud {
                 cloud: c.cloud,

@@ -6,7 +6,6 @@
 //! triangles. An organized cloud is written with a `comment binpick organized W H` line, which
 //! the reader turns back into width and height.
 
-use std::io::BufReader;
 use std::path::Path;
 
 use nalgebra::Vector3;
@@ -180,9 +179,9 @@ pub(crate) struct PlyContents {
     pub fields: Vec<String>,
 }
 
-pub(crate) fn read_ply_contents(path: &Path) -> Result<PlyContents> {
-    let file = std::fs::File::open(path).map_err(|e| CloudError::io(path, e))?;
-    let mut reader = Reader::new(BufReader::new(file));
+/// A PLY file's contents from its bytes; `path` names them in errors.
+pub(crate) fn ply_contents(bytes: &[u8], path: &Path) -> Result<PlyContents> {
+    let mut reader = Reader::new(std::io::Cursor::new(bytes));
     let ferr = |msg: String| CloudError::format(path, None, msg);
     let vp = Parser::<Vertex>::new();
     let header = vp

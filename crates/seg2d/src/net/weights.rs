@@ -145,6 +145,12 @@ pub fn read_header(path: impl AsRef<Path>) -> Result<(NetConfig, Option<Value>)>
     Ok((cfg, train))
 }
 
+/// [`read_header`] on bytes in memory; `name` names them in errors.
+pub fn parse_header(bytes: &[u8], name: &str) -> Result<(NetConfig, Option<Value>)> {
+    let (cfg, train, _) = parse(Path::new(name), bytes)?;
+    Ok((cfg, train))
+}
+
 /// What the safetensors crate's refusal means for a person.
 fn describe(e: &SafeTensorError) -> String {
     match e {

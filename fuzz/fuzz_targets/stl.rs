@@ -1,0 +1,13 @@
+//! STL reader (binary and ASCII): a mesh that reads has three vertices a face.
+#![no_main]
+use std::path::Path;
+
+use binpick::cloud::io::{MeshOptions, parse_mesh};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(m) = parse_mesh(data, Path::new("fuzz.stl"), &MeshOptions::default()) {
+        let n = m.vertices.len();
+        assert!(m.faces.iter().flatten().all(|&i| (i as usize) < n));
+    }
+});
