@@ -239,12 +239,15 @@ pub fn run_until_signal(server: Server, ready: impl FnOnce(SocketAddr)) -> Resul
         .max_blocking_threads(workers + 2)
         .enable_all()
         .build()?;
-    rt.block_on(async move {
+    let out = rt.block_on(async move {
         let bound = server.bind().await?;
         let stop = stop_signal()?;
         ready(bound.local_addr());
         bound.run(stop).await
-    })
+    });
+    // A pick still running past the drain timeout does not hold the exit.
+    rt.shutdown_timeout(Duration::from_secs(1));
+    out
 }
 
 /// SIGTERM or Ctrl-C.
@@ -329,6 +332,22 @@ impl Drop for Slot {
     }
 }
 
+/// Counts a running pick until dropped, also when the pick panics.
+struct Running<'a>(&'a AtomicUsize);
+
+impl<'a> Running<'a> {
+    fn start(n: &'a AtomicUsize) -> Running<'a> {
+        n.fetch_add(1, Ordering::SeqCst);
+        Running(n)
+    }
+}
+
+impl Drop for Running<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
 /// What a pick job ends in.
 enum Done {
     Picked(Box<PickResult>),
@@ -398,10 +417,8 @@ async fn pick(state: &Arc<State>, req: Request<Incoming>) -> Answer {
     // before the pick it started has finished.
     let job = tokio::task::spawn_blocking(move || {
         let _held = (slot, permit);
-        st.running.fetch_add(1, Ordering::SeqCst);
-        let done = run_pick(&st, &bytes, &boundary);
-        st.running.fetch_sub(1, Ordering::SeqCst);
-        done
+        let _running = Running::start(&st.running);
+        run_pick(&st, &bytes, &boundary)
     });
     match job.await {
         Ok(Done::Picked(r)) => {

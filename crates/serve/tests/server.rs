@@ -105,6 +105,8 @@ fn a_stage_that_fails_or_panics_is_a_500_and_the_service_keeps_serving() {
             "{m}"
         );
         assert!(m.contains("binpick_picks_admitted 0"), "{m}");
+        // The panicking picks were counted out too.
+        assert!(m.contains("binpick_picks_in_flight 0"), "{m}");
     });
 }
 
