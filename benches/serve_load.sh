@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Load test of `binpick serve` against 127.0.0.1 only, next to the same frames through
-# `binpick pick` processes. Renders a small data set (fandisk, 640x480, 8 objects a frame, seed 101 as in docs/pipeline.md),
-# starts the service, runs CLIENTS concurrent clients x PICKS picks each (benches/src/bin/
-# serve_load.rs: errors, p50/p90/p99, picks/s, resident memory after 100 picks and at the
-# end), then times one `binpick pick --json` process per frame. Bounded: at most
-# CLIENTS x PICKS picks and a 20-minute timeout.
+# `binpick pick` processes. Renders a small data set (fandisk, 640x480, 8 objects a frame,
+# seed 101 as in docs/pipeline.md) and starts the service. Then:
+# - CLIENTS concurrent clients x PICKS picks each (benches/src/bin/serve_load.rs: errors,
+#   p50/p90/p99, picks/s, resident memory after 100 picks and at the end);
+# - one client alone (latency without a queue);
+# - one `binpick pick --json` process per frame.
+# Bounded: CLIENTS x PICKS + 2 x FRAMES picks, under a 20-minute timeout each.
 #
 #   bash benches/serve_load.sh [CLIENTS] [PICKS] [FRAMES]     # defaults 8 100 10
 set -euo pipefail
@@ -26,6 +28,8 @@ for _ in $(seq 100); do grep -q listening "$OUT/serve.err" 2>/dev/null && break;
 ADDR=$(grep -o '127.0.0.1:[0-9]*' "$OUT/serve.err" | head -1)
 echo "service on $ADDR: $CLIENTS clients x $PICKS picks over $FRAMES frames"
 timeout 1200 target/release/serve_load "$ADDR" "$DATA" "$CLIENTS" "$PICKS" | tee "$OUT/load.json"
+echo "one client, 2 picks a frame (latency without queueing):"
+timeout 600 target/release/serve_load "$ADDR" "$DATA" 1 $((2 * FRAMES)) | tee "$OUT/load1.json"
 kill -TERM $PID
 wait $PID && echo "service exited 0 on SIGTERM"
 trap - EXIT

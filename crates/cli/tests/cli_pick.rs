@@ -173,3 +173,55 @@ fn synth_then_segment_eval_seg_and_eval_on_the_data_set() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("camera"));
 }
+
+#[test]
+fn regression_segment_frame_reads_a_depth_camera_folder() {
+    // `segment --frame` read cloud.pcd itself, so a folder with depth.png and camera.json (as
+    // `pick`, `eval` and the library read) segmented without a cloud and the depth segmenter
+    // refused it.
+    let out = tmp("segment-depth");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = run(&[
+        "synth",
+        "--mesh",
+        &fixture("meshes/fandisk.obj"),
+        "--mesh-scale",
+        "0.02",
+        "--count",
+        "1",
+        "--objects",
+        "5",
+        "--width",
+        "200",
+        "--height",
+        "150",
+        "--seed",
+        "3",
+        "--depth-png",
+        "--out",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let frame = format!("{out}/frames/000000");
+    let seg = |name: &str| {
+        json(&[
+            "segment",
+            "--segmenter",
+            "depth",
+            "--frame",
+            &frame,
+            "--out",
+            &tmp(name),
+            "--json",
+        ])
+    };
+    let with_pcd = seg("seg-pcd");
+    std::fs::remove_file(format!("{frame}/cloud.pcd")).unwrap();
+    let with_depth = seg("seg-depth");
+    assert!(with_pcd["instances"].as_u64().unwrap() > 0, "{with_pcd}");
+    assert_eq!(with_depth["instances"], with_pcd["instances"]);
+    assert_eq!(
+        std::fs::read(tmp("seg-depth") + "/instances.png").unwrap(),
+        std::fs::read(tmp("seg-pcd") + "/instances.png").unwrap()
+    );
+}

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use binpick::image::image;
 use binpick::pipeline::{Frame, load_polar, segment_frame};
 use binpick::seg2d::segment::{SegmenterConfig, SegmenterKind};
@@ -14,7 +14,7 @@ use clap::Args;
 use serde_json::json;
 
 use crate::commands::net;
-use crate::common::{ms_since, read};
+use crate::common::ms_since;
 
 /// `binpick segment`.
 #[derive(Args)]
@@ -150,20 +150,25 @@ impl SegmentArgs {
             .as_ref()
             .context("give --frame DIR or --dataset D")?;
         let files = FrameFiles::new(frame);
-        let intensity = image::read_png(files.intensity())?.image;
-        let polar = load_polar(frame)?;
-        let cloud_path = files.cloud();
-        let xyz: Option<Vec<[f32; 3]>> = if cloud_path.exists() {
-            let c = read(&cloud_path)?;
-            if !c.is_organized() {
-                bail!(
-                    "{}: the cloud is not organized (width x height)",
-                    cloud_path.display()
-                );
-            }
-            Some(c.cloud.points.iter().map(|p| [p.x, p.y, p.z]).collect())
+        // With a cloud (cloud.pcd, or a camera's depth.png with camera.json) the frame is read
+        // whole, as `pick` reads it; without one, the image alone (for the masks and network
+        // segmenters).
+        let (intensity, polar, xyz) = if files.cloud().exists() || files.depth().exists() {
+            let f = Frame::load(frame)?;
+            let xyz: Vec<[f32; 3]> = f
+                .cloud
+                .cloud()
+                .points
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect();
+            (f.intensity, f.polar, Some(xyz))
         } else {
-            None
+            (
+                image::read_png(files.intensity())?.image,
+                load_polar(frame)?,
+                None,
+            )
         };
         let (w, h) = (intensity.width, intensity.height);
         let sf = segment::Frame {
