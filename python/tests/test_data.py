@@ -30,6 +30,19 @@ def test_synth_writes_the_same_bytes_as_the_cli(cli, tmp_path):
     assert a == b
 
 
+def test_synth_depth_png_writes_the_cli_bytes_and_the_depth_files(cli, tmp_path):
+    mesh = FIX / "meshes" / "fandisk.obj"
+    cli("synth", "--mesh", mesh, "--mesh-scale", "0.02", "--count", "1", "--seed", "4",
+        "--objects", "3", "--width", "96", "--height", "72", "--depth-png", "--out",
+        tmp_path / "cli", "--json")
+    binpick.synth(meshes=[mesh], out=tmp_path / "py", count=1, seed=4, objects=3, width=96,
+                  height=72, mesh_scale=0.02, depth_png=True)
+    assert _tree(tmp_path / "cli") == _tree(tmp_path / "py")
+    frame = tmp_path / "py" / "frames" / "000000"
+    cam = json.loads((frame / "camera.json").read_text())
+    assert cam["depth_scale"] == 0.1 and cam["width"] == 96 and (frame / "depth.png").exists()
+
+
 def test_synth_procedural_without_meshes(tmp_path):
     s = binpick.synth(out=tmp_path / "d", count=1, seed=1, width=96, height=64, objects=3)
     assert s["preset"] == "procedural" and (tmp_path / "d" / "coco.json").exists()
