@@ -88,10 +88,27 @@ impl Mask {
     }
 }
 
+/// The most pixels a mask read from a file may have (16384 x 16384), so that a size in a COCO
+/// file cannot ask for more memory than any image needs.
+pub const MAX_MASK_PIXELS: usize = 1 << 28;
+
+/// `width x height` when it is at most [`MAX_MASK_PIXELS`]; an error naming the size otherwise.
+pub fn checked_pixels(width: usize, height: usize, op: &'static str) -> Result<usize> {
+    width
+        .checked_mul(height)
+        .filter(|&n| n <= MAX_MASK_PIXELS)
+        .ok_or_else(|| ImageError::BadInput {
+            op,
+            msg: format!(
+                "a {width} x {height} mask; at most {MAX_MASK_PIXELS} pixels (16384 x 16384) are supported"
+            ),
+        })
+}
+
 impl Rle {
     /// The mask it encodes; an error when the runs do not cover `height x width` exactly.
     pub fn to_mask(&self) -> Result<Mask> {
-        let n = self.height * self.width;
+        let n = checked_pixels(self.width, self.height, "RLE")?;
         let total: u64 = self.counts.iter().map(|&c| c as u64).sum();
         if total != n as u64 {
             return Err(ImageError::BadInput {
@@ -234,6 +251,20 @@ pub fn polygon_mask(xy: &[f64], h: usize, w: usize) -> Result<Mask> {
             msg: format!(
                 "{} coordinates; a polygon needs an even number, at least 6, all finite",
                 xy.len()
+            ),
+        });
+    }
+    checked_pixels(w, h, "polygon")?;
+    // pycocotools walks every edge pixel by pixel at 5x, so a vertex a million image widths
+    // away would take as long as its distance. Polygons may stray off their image (pycocotools
+    // clips them), but not by more than 16 times its size and 4096 pixels.
+    let reach = 16.0 * (w + h) as f64 + 4096.0;
+    if let Some(p) = xy.chunks_exact(2).find(|p| p[0].abs() > reach || p[1].abs() > reach) {
+        return Err(ImageError::BadInput {
+            op: "polygon",
+            msg: format!(
+                "vertex ({}, {}) lies far outside the {w} x {h} image (more than {reach} pixels from its corner)",
+                p[0], p[1]
             ),
         });
     }

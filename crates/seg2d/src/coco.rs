@@ -211,6 +211,8 @@ pub fn segmentation_mask_in(
                     a.id, a.image_id
                 )));
             };
+            binpick_image::mask::checked_pixels(w, h, "polygon")
+                .map_err(|e| fmt(format!("annotation {}: {e}", a.id)))?;
             let mut m = Mask::empty(w, h);
             for p in parts {
                 let pm = binpick_image::mask::polygon_mask(p, h, w)

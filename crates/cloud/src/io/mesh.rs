@@ -192,7 +192,19 @@ fn parse_obj(bytes: &[u8], path: &Path) -> Result<TriMesh> {
         ignore_points: true,
         ignore_lines: true,
     };
-    let mut reader = std::io::Cursor::new(bytes);
+    // Only positions and faces are kept. Texture coordinates and normals are dropped before
+    // tobj sees them: tobj 4.0.5 multiplies a face's vt and vn indices unchecked, and an
+    // absurd index overflowed there (found by the `obj` fuzz target).
+    let kept: Vec<u8> = bytes
+        .split_inclusive(|&b| b == b'\n')
+        .filter(|line| {
+            let t = line.trim_ascii_start();
+            !(t.starts_with(b"vt") || t.starts_with(b"vn") || t.starts_with(b"vp"))
+        })
+        .flatten()
+        .copied()
+        .collect();
+    let mut reader = std::io::Cursor::new(kept);
     // Materials are not read: a missing or unreadable .mtl is no reason to refuse the shape.
     let (models, _) =
         tobj::load_obj_buf(&mut reader, &lo, |_| Err(tobj::LoadError::OpenFileFailed)).map_err(
