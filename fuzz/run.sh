@@ -12,12 +12,14 @@ set -euo pipefail
 cd "$(dirname "$0")"
 SECS=${1:-20}
 JOBS=${2:-1}
-TARGETS="pcd ply obj stl coco cell bpm multipart"
+ALL="pcd ply obj stl coco cell bpm multipart"
 FEATURES=()
 if [ -n "${LIBTORCH:-}" ]; then
-  TARGETS="$TARGETS safetensors"
+  ALL="$ALL safetensors"
   FEATURES=(--features torch)
 fi
+# FUZZ_TARGETS="obj coco" runs only those.
+TARGETS=${FUZZ_TARGETS:-$ALL}
 export OMP_WAIT_POLICY=PASSIVE
 cargo fuzz build --sanitizer none "${FEATURES[@]}"
 SCRATCH=$(mktemp -d)
@@ -42,17 +44,9 @@ run_one() {
   fi
 }
 status=0
-running=0
-pids=()
 for t in $TARGETS; do
+  while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n || status=1; done
   run_one "$t" &
-  pids+=($!)
-  running=$((running + 1))
-  if [ "$running" -ge "$JOBS" ]; then
-    wait "${pids[0]}" || status=1
-    pids=("${pids[@]:1}")
-    running=$((running - 1))
-  fi
 done
-for p in "${pids[@]}"; do wait "$p" || status=1; done
+while [ "$(jobs -rp | wc -l)" -gt 0 ]; do wait -n || status=1; done
 exit $status

@@ -47,6 +47,25 @@ fn regression_obj_relative_texcoord_index_overflow() {
 }
 
 #[test]
+fn regression_obj_normal_index_overflow_behind_vertical_tab() {
+    // The same overflow through `vn`, on a line that starts with vertical tabs: the first
+    // filter trimmed ASCII whitespace only, tobj splits on Unicode whitespace.
+    let p = fixture("obj_normal_index_overflow_behind_vertical_tab.obj");
+    if let Ok(m) = read_mesh(&p, &MeshOptions::default()) {
+        let n = m.vertices.len();
+        assert!(m.faces.iter().flatten().all(|&i| (i as usize) < n));
+    }
+    let tabbed = "v 0 0 0\nv 1 0 0\nv 0 1 0\n\u{b}vn 0 0 1\nf 1//-9 2//-9 3//-9\n";
+    let m = parse_mesh(
+        tabbed.as_bytes(),
+        Path::new("t.obj"),
+        &MeshOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(m.faces.len(), 1);
+}
+
+#[test]
 fn a_cube_with_texcoords_and_normals_reads_its_positions_and_faces() {
     let obj = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\n\
                f 1/1/1 2/2/1 3/3/1\nf 1/-3/-1 3/-1/-1 4//1\n";

@@ -192,7 +192,9 @@ impl Rle {
                 k += 1;
                 if c & 0x20 == 0 {
                     if c & 0x10 != 0 {
-                        x |= -1i64 << (5 * k);
+                        // Sign extension; past 64 bits there is nothing left to extend (13
+                        // characters overflowed the shift: a fuzz finding).
+                        x |= (-1i64).checked_shl(5 * k).unwrap_or(0);
                     }
                     break;
                 }
@@ -259,7 +261,10 @@ pub fn polygon_mask(xy: &[f64], h: usize, w: usize) -> Result<Mask> {
     // away would take as long as its distance. Polygons may stray off their image (pycocotools
     // clips them), but not by more than 16 times its size and 4096 pixels.
     let reach = 16.0 * (w + h) as f64 + 4096.0;
-    if let Some(p) = xy.chunks_exact(2).find(|p| p[0].abs() > reach || p[1].abs() > reach) {
+    if let Some(p) = xy
+        .chunks_exact(2)
+        .find(|p| p[0].abs() > reach || p[1].abs() > reach)
+    {
         return Err(ImageError::BadInput {
             op: "polygon",
             msg: format!(

@@ -49,3 +49,13 @@ fn masks_beyond_16384_squared_and_polygons_far_off_the_image_are_errors() {
     .unwrap();
     assert_eq!(m.bits.iter().filter(|&&b| b).count(), 100);
 }
+
+#[test]
+fn regression_coco_rle_string_of_thirteen_characters_overflowed_the_sign_shift() {
+    // Twelve continuation characters and a negative last one: the sign extension shifted by 65
+    // bits. Now the run is decoded (and refused by the mask's size check), never a panic.
+    let r = binpick_image::mask::Rle::from_string_form("PPPPPPPPPPPP@", 1, 1);
+    if let Ok(rle) = r {
+        assert!(rle.to_mask().is_err());
+    }
+}

@@ -194,12 +194,16 @@ fn parse_obj(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     };
     // Only positions and faces are kept. Texture coordinates and normals are dropped before
     // tobj sees them: tobj 4.0.5 multiplies a face's vt and vn indices unchecked, and an
-    // absurd index overflowed there (found by the `obj` fuzz target).
+    // absurd index overflowed there (found by the `obj` fuzz target, twice: the second time
+    // behind a vertical tab, which tobj counts as whitespace).
     let kept: Vec<u8> = bytes
         .split_inclusive(|&b| b == b'\n')
         .filter(|line| {
-            let t = line.trim_ascii_start();
-            !(t.starts_with(b"vt") || t.starts_with(b"vn") || t.starts_with(b"vp"))
+            // The first word as tobj splits it (Unicode whitespace, vertical tab included).
+            let first = std::str::from_utf8(line)
+                .ok()
+                .and_then(|l| l.split_whitespace().next());
+            !matches!(first, Some("vt" | "vn" | "vp"))
         })
         .flatten()
         .copied()
