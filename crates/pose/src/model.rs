@@ -232,7 +232,9 @@ impl Model {
             )));
         }
         let stored = u64::from_le_bytes(tail.try_into().map_err(|_| err("no checksum".into()))?);
-        if stored != fnv1a(body) {
+        // Fuzzing builds (`--cfg fuzzing`, cargo-fuzz) skip the checksum so that mutations reach
+        // the parser behind it; every other build checks it.
+        if !cfg!(fuzzing) && stored != fnv1a(body) {
             return Err(err(
                 "checksum mismatch: the file is truncated or corrupt".into()
             ));
