@@ -19,6 +19,30 @@ pub enum Unit {
     Mm,
 }
 
+/// A cell's `[pipeline]` settings with `--segmenter` and `--weights` applied (`--weights`
+/// alone implies `mask-rcnn`), as `pick` and `serve` take them.
+pub fn cell_settings(
+    cell: &binpick::cell::Cell,
+    segmenter: Option<&str>,
+    weights: Option<&Path>,
+) -> Result<binpick::pipeline::PipelineSettings> {
+    use binpick::seg2d::segment::SegmenterKind;
+    let settings = cell.pipeline.clone();
+    let kind = match segmenter {
+        Some(name) => Some(name.parse::<SegmenterKind>()?),
+        None => weights.map(|_| SegmenterKind::MaskRcnn),
+    };
+    let Some(kind) = kind else {
+        return Ok(settings);
+    };
+    // Relative to the working directory, not to the cell.
+    let weights = match weights {
+        Some(w) => Some(std::env::current_dir()?.join(w)),
+        None => None,
+    };
+    Ok(settings.with_segmenter(kind, weights)?)
+}
+
 /// The scale that `--mesh-scale` or `--mesh-unit` asks for (1 when neither is given).
 pub fn mesh_scale(scale: Option<f32>, unit: Option<Unit>) -> f32 {
     match (scale, unit) {

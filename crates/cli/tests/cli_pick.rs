@@ -179,29 +179,7 @@ fn regression_segment_frame_reads_a_depth_camera_folder() {
     // `segment --frame` read cloud.pcd itself, so a folder with depth.png and camera.json (as
     // `pick`, `eval` and the library read) segmented without a cloud and the depth segmenter
     // refused it.
-    let out = tmp("segment-depth");
-    let _ = std::fs::remove_dir_all(&out);
-    let o = run(&[
-        "synth",
-        "--mesh",
-        &fixture("meshes/fandisk.obj"),
-        "--mesh-scale",
-        "0.02",
-        "--count",
-        "1",
-        "--objects",
-        "5",
-        "--width",
-        "200",
-        "--height",
-        "150",
-        "--seed",
-        "3",
-        "--depth-png",
-        "--out",
-        &out,
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = common::synth_depth("segment-depth", 5, 200, 150, 3);
     let frame = format!("{out}/frames/000000");
     let seg = |name: &str| {
         json(&[

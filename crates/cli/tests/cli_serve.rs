@@ -74,6 +74,15 @@ impl Drop for Served {
     }
 }
 
+/// Writes a `POST /v1/pick` request's head only (the body follows, or never does).
+fn post_head(c: &mut Conn, ct: &str, len: usize) {
+    write!(
+        c.stream(),
+        "POST /v1/pick HTTP/1.1\r\nHost: x\r\nContent-Type: {ct}\r\nContent-Length: {len}\r\n\r\n"
+    )
+    .unwrap();
+}
+
 fn frame() -> (Vec<u8>, Vec<u8>) {
     let d = fixture("synth/fandisk/frames/000000");
     (
@@ -152,11 +161,7 @@ fn serve_faults_each_leave_it_answering_health() {
     s.healthy();
     // Oversized, declared: 413 before the body is read.
     let mut c = Conn::open(s.addr, Duration::from_secs(30)).unwrap();
-    write!(
-        c.stream(),
-        "POST /v1/pick HTTP/1.1\r\nHost: x\r\nContent-Type: {ct}\r\nContent-Length: 5000000\r\n\r\n"
-    )
-    .unwrap();
+    post_head(&mut c, &ct, 5_000_000);
     let r = c.read_reply().unwrap();
     assert_eq!(r.status, 413, "{}", r.text());
     s.healthy();
@@ -181,12 +186,7 @@ fn serve_faults_each_leave_it_answering_health() {
     s.healthy();
     // A client that stalls mid-upload: 408 after the read timeout (1 s).
     let mut c = Conn::open(s.addr, Duration::from_secs(30)).unwrap();
-    write!(
-        c.stream(),
-        "POST /v1/pick HTTP/1.1\r\nHost: x\r\nContent-Type: {ct}\r\nContent-Length: {}\r\n\r\n",
-        body.len()
-    )
-    .unwrap();
+    post_head(&mut c, &ct, body.len());
     c.stream().write_all(&body[..1000]).unwrap();
     let t = Instant::now();
     let r = c.read_reply().unwrap();
@@ -196,12 +196,7 @@ fn serve_faults_each_leave_it_answering_health() {
     // Clients that disconnect mid-upload and mid-pick.
     for cut in [1000, body.len()] {
         let mut c = Conn::open(s.addr, Duration::from_secs(30)).unwrap();
-        write!(
-            c.stream(),
-            "POST /v1/pick HTTP/1.1\r\nHost: x\r\nContent-Type: {ct}\r\nContent-Length: {}\r\n\r\n",
-            body.len()
-        )
-        .unwrap();
+        post_head(&mut c, &ct, body.len());
         c.stream().write_all(&body[..cut]).unwrap();
         drop(c);
         s.healthy();
@@ -223,12 +218,7 @@ fn serve_answers_429_when_the_queue_is_full() {
     let (ct, body) = form(&[("intensity", &img), ("cloud", &pcd)]);
     // A holds the only slot while its upload is half sent.
     let mut a = Conn::open(s.addr, Duration::from_secs(60)).unwrap();
-    write!(
-        a.stream(),
-        "POST /v1/pick HTTP/1.1\r\nHost: x\r\nContent-Type: {ct}\r\nContent-Length: {}\r\n\r\n",
-        body.len()
-    )
-    .unwrap();
+    post_head(&mut a, &ct, body.len());
     a.stream().write_all(&body[..body.len() / 2]).unwrap();
     let t = Instant::now();
     while s.metric("binpick_picks_admitted") < 1.0 && t.elapsed() < Duration::from_secs(10) {
@@ -283,29 +273,7 @@ fn serve_finishes_the_picks_in_flight_on_sigterm_and_exits_0() {
 
 #[test]
 fn serve_pick_on_depth_equals_pick_on_the_pcd() {
-    let out = common::tmp("serve-depth");
-    let _ = std::fs::remove_dir_all(&out);
-    let o = common::run(&[
-        "synth",
-        "--mesh",
-        &fixture("meshes/fandisk.obj"),
-        "--mesh-scale",
-        "0.02",
-        "--count",
-        "1",
-        "--objects",
-        "6",
-        "--width",
-        "256",
-        "--height",
-        "192",
-        "--seed",
-        "7",
-        "--depth-png",
-        "--out",
-        &out,
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = common::synth_depth("serve-depth", 6, 256, 192, 7);
     let frame = format!("{out}/frames/000000");
     let cell = format!("{out}/cell.toml");
     let want = untimed(json(&[

@@ -6,10 +6,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use binpick::cell::Cell;
 use binpick::pipeline::{Frame, PickResult, Pipeline, aligned_cloud};
-use binpick::seg2d::segment::SegmenterKind;
 use clap::Args;
 
-use crate::common::write;
+use crate::common::{cell_settings, write};
 
 /// `binpick pick`.
 #[derive(Args)]
@@ -38,19 +37,7 @@ impl PickArgs {
     /// Runs the command.
     pub fn run(self) -> Result<()> {
         let c = Cell::load(&self.cell)?;
-        let mut settings = c.pipeline.clone();
-        let kind = match &self.segmenter {
-            Some(name) => Some(name.parse::<SegmenterKind>()?),
-            None => self.weights.as_ref().map(|_| SegmenterKind::MaskRcnn),
-        };
-        if let Some(kind) = kind {
-            // Relative to the working directory, not to the cell.
-            let weights = match &self.weights {
-                Some(w) => Some(std::env::current_dir()?.join(w)),
-                None => None,
-            };
-            settings = settings.with_segmenter(kind, weights)?;
-        }
+        let settings = cell_settings(&c, self.segmenter.as_deref(), self.weights.as_deref())?;
         let p = Pipeline::new(&c.grasp, settings)?;
         let f = Frame::load(&self.frame)?;
         let r = p.pick(&f)?;

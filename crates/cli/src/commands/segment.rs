@@ -103,13 +103,7 @@ impl SegmentArgs {
             let inst = match &cell {
                 Some(c) => segment_frame(c, seg, &f)?,
                 None => {
-                    let xyz: Vec<[f32; 3]> = f
-                        .cloud
-                        .cloud()
-                        .points
-                        .iter()
-                        .map(|p| [p.x, p.y, p.z])
-                        .collect();
+                    let xyz = xyz_of(&f);
                     seg.segment(&segment::Frame {
                         intensity: &f.intensity,
                         polar: f.polar.as_ref(),
@@ -155,13 +149,7 @@ impl SegmentArgs {
         // segmenters).
         let (intensity, polar, xyz) = if files.cloud().exists() || files.depth().exists() {
             let f = Frame::load(frame)?;
-            let xyz: Vec<[f32; 3]> = f
-                .cloud
-                .cloud()
-                .points
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect();
+            let xyz = xyz_of(&f);
             (f.intensity, f.polar, Some(xyz))
         } else {
             (
@@ -266,4 +254,14 @@ fn plugin(
         SegmenterKind::Depth => SegmenterConfig::Depth(Default::default()),
     };
     Ok(config.build()?)
+}
+
+/// A frame's organized cloud as the segmenters take it.
+fn xyz_of(f: &Frame) -> Vec<[f32; 3]> {
+    f.cloud
+        .cloud()
+        .points
+        .iter()
+        .map(|p| [p.x, p.y, p.z])
+        .collect()
 }

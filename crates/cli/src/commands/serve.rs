@@ -8,9 +8,10 @@ use std::time::Duration;
 use anyhow::{Result, bail};
 use binpick::cell::Cell;
 use binpick::pipeline::Pipeline;
-use binpick::seg2d::segment::SegmenterKind;
 use binpick_serve::{Config, Server, run_until_signal};
 use clap::Args;
+
+use crate::common::cell_settings;
 
 /// `binpick serve`.
 #[derive(Args)]
@@ -51,18 +52,7 @@ impl ServeArgs {
     /// Runs the command until SIGTERM or Ctrl-C.
     pub fn run(self) -> Result<()> {
         let c = Cell::load(&self.cell)?;
-        let mut settings = c.pipeline.clone();
-        let kind = match &self.segmenter {
-            Some(name) => Some(name.parse::<SegmenterKind>()?),
-            None => self.weights.as_ref().map(|_| SegmenterKind::MaskRcnn),
-        };
-        if let Some(kind) = kind {
-            let weights = match &self.weights {
-                Some(w) => Some(std::env::current_dir()?.join(w)),
-                None => None,
-            };
-            settings = settings.with_segmenter(kind, weights)?;
-        }
+        let settings = cell_settings(&c, self.segmenter.as_deref(), self.weights.as_deref())?;
         let config = Config {
             listen: self.listen,
             workers: self.workers,

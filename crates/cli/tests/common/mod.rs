@@ -41,3 +41,38 @@ pub fn json(args: &[&str]) -> serde_json::Value {
     );
     serde_json::from_str(s.trim()).unwrap()
 }
+
+/// A one-frame fandisk data set rendered with `synth --depth-png` into a fresh `tmp(name)`;
+/// returns the folder.
+pub fn synth_depth(name: &str, objects: usize, width: usize, height: usize, seed: u64) -> String {
+    let out = tmp(name);
+    let _ = std::fs::remove_dir_all(&out);
+    let (k, w, h, s) = (
+        objects.to_string(),
+        width.to_string(),
+        height.to_string(),
+        seed.to_string(),
+    );
+    let o = run(&[
+        "synth",
+        "--mesh",
+        &fixture("meshes/fandisk.obj"),
+        "--mesh-scale",
+        "0.02",
+        "--count",
+        "1",
+        "--objects",
+        &k,
+        "--width",
+        &w,
+        "--height",
+        &h,
+        "--seed",
+        &s,
+        "--depth-png",
+        "--out",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
