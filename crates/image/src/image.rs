@@ -78,11 +78,7 @@ pub fn decode_png(bytes: &[u8], name: &str) -> Result<Loaded> {
         path: name.to_string(),
         msg,
     };
-    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
-    dec.set_transformations(png::Transformations::IDENTITY);
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| fmt(format!("not a readable PNG: {e}")))?;
+    let mut reader = png_reader(bytes, png::Transformations::IDENTITY, &fmt)?;
     let info = reader.info();
     let (w, h) = (info.width as usize, info.height as usize);
     let (ct, bd) = (info.color_type, info.bit_depth);
@@ -112,6 +108,18 @@ pub fn decode_png(bytes: &[u8], name: &str) -> Result<Loaded> {
         image: Image::new(w, h, data).map_err(|e| fmt(e.to_string()))?,
         bit_depth: depth,
     })
+}
+
+/// A PNG's reader past its header, with `t` applied to the samples.
+fn png_reader<'a>(
+    bytes: &'a [u8],
+    t: png::Transformations,
+    fmt: &dyn Fn(String) -> ImageError,
+) -> Result<png::Reader<std::io::Cursor<&'a [u8]>>> {
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(t);
+    dec.read_info()
+        .map_err(|e| fmt(format!("not a readable PNG: {e}")))
 }
 
 /// The decoded bytes of a PNG's one frame, refusing sizes that would not fit in memory.
@@ -153,11 +161,7 @@ pub fn decode_intensity(bytes: &[u8], name: &str) -> Result<Image> {
             "neither a PNG nor a JPEG (the first bytes are not either's signature)".into(),
         ));
     }
-    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
-    dec.set_transformations(png::Transformations::EXPAND);
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| fmt(format!("not a readable PNG: {e}")))?;
+    let mut reader = png_reader(bytes, png::Transformations::EXPAND, &fmt)?;
     let info = reader.info();
     let (w, h) = (info.width as usize, info.height as usize);
     let (ct, bd) = reader.output_color_type();

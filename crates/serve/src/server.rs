@@ -217,9 +217,10 @@ impl Bound {
         }
         state.closing.store(true, Ordering::SeqCst);
         drop(listener);
-        let drained = tokio::time::timeout(state.config.drain_timeout, graceful.shutdown()).await;
-        // Picks whose clients left still run on their worker thread; wait for them too.
+        // One deadline for the whole drain, as --drain-timeout promises.
         let deadline = Instant::now() + state.config.drain_timeout;
+        let drained = tokio::time::timeout_at(deadline.into(), graceful.shutdown()).await;
+        // Picks whose clients left still run on their worker thread; wait for them too.
         while state.admitted.load(Ordering::SeqCst) > 0 && Instant::now() < deadline {
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
