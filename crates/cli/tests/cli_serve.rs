@@ -164,6 +164,7 @@ fn serve_faults_each_leave_it_answering_health() {
     post_head(&mut c, &ct, 5_000_000);
     let r = c.read_reply().unwrap();
     assert_eq!(r.status, 413, "{}", r.text());
+    assert!(r.closes);
     s.healthy();
     // Oversized, chunked (no length given): 413 once the limit is passed.
     let mut c = Conn::open(s.addr, Duration::from_secs(30)).unwrap();
@@ -227,6 +228,7 @@ fn serve_answers_429_when_the_queue_is_full() {
     let r = client::pick(s.addr, &[("intensity", &img), ("cloud", &pcd)]).unwrap();
     assert_eq!(r.status, 429, "{}", r.text());
     assert!(r.text().contains("queue is full"));
+    assert!(r.closes, "a 429 leaves its body unread: Connection: close");
     s.healthy();
     a.stream().write_all(&body[body.len() / 2..]).unwrap();
     let r = a.read_reply().unwrap();

@@ -13,6 +13,9 @@ pub struct Reply {
     pub status: u16,
     /// The body.
     pub body: Vec<u8>,
+    /// The server said `Connection: close`: it reads nothing more on this connection (it answers
+    /// so when it did not read the whole request body, e.g. a 400, 408, 413 or 429 on an upload).
+    pub closes: bool,
 }
 
 impl Reply {
@@ -113,6 +116,7 @@ impl Conn {
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| bad("not an HTTP status line"))?;
         let mut len = 0usize;
+        let mut closes = false;
         loop {
             line.clear();
             if self.reader.read_line(&mut line)? == 0 {
@@ -122,15 +126,22 @@ impl Conn {
             if l.is_empty() {
                 break;
             }
-            if let Some((k, v)) = l.split_once(':')
-                && k.trim().eq_ignore_ascii_case("content-length")
-            {
-                len = v.trim().parse().map_err(|_| bad("bad Content-Length"))?;
+            if let Some((k, v)) = l.split_once(':') {
+                let (k, v) = (k.trim(), v.trim());
+                if k.eq_ignore_ascii_case("content-length") {
+                    len = v.parse().map_err(|_| bad("bad Content-Length"))?;
+                } else if k.eq_ignore_ascii_case("connection") {
+                    closes = v.split(',').any(|t| t.trim().eq_ignore_ascii_case("close"));
+                }
             }
         }
         let mut body = vec![0u8; len];
         self.reader.read_exact(&mut body)?;
-        Ok(Reply { status, body })
+        Ok(Reply {
+            status,
+            body,
+            closes,
+        })
     }
 
     /// The stream, to write partial requests in fault tests.

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use binpick::cloud::camera::CameraIntrinsics;
 use binpick::pipeline::{Frame, PickResult, Pipeline, PipelineError};
-use http_body_util::{BodyExt, Full, Limited};
-use hyper::body::{Bytes, Incoming};
+use http_body_util::{BodyExt, Full};
+use hyper::body::{Body, Bytes, Incoming};
 use hyper::header::{CONTENT_LENGTH, CONTENT_TYPE, HeaderValue};
 use hyper::server::conn::http1;
 use hyper::service::service_fn;
@@ -280,8 +280,14 @@ async fn handle(
     req: Request<Incoming>,
 ) -> std::result::Result<Answer, Infallible> {
     let t0 = Instant::now();
+    if req.method() == Method::POST && req.uri().path() == "/v1/pick" {
+        let answer = pick(&state, req).await;
+        state
+            .metrics
+            .request("/v1/pick", answer.status().as_u16(), t0.elapsed());
+        return Ok(answer);
+    }
     let (route, answer) = match (req.method(), req.uri().path()) {
-        (&Method::POST, "/v1/pick") => ("/v1/pick", pick(&state, req).await),
         (&Method::GET, "/v1/health") => ("/v1/health", health(&state)),
         (&Method::GET, "/metrics") => ("/metrics", metrics(&state)),
         (_, p @ ("/v1/pick" | "/v1/health" | "/metrics")) => {
@@ -304,6 +310,11 @@ async fn handle(
                 ),
             ),
         ),
+    };
+    let answer = if req.body().is_end_stream() {
+        answer
+    } else {
+        unread(answer, req.into_body())
     };
     state
         .metrics
@@ -357,22 +368,35 @@ enum Done {
 }
 
 async fn pick(state: &Arc<State>, req: Request<Incoming>) -> Answer {
+    // Answers given before the body is read close the connection (see `unread`).
+    match admit(state, &req) {
+        Ok(slot) => read_and_pick(state, req, slot).await,
+        Err(a) if !req.body().is_end_stream() => unread(a, req.into_body()),
+        Err(a) => a,
+    }
+}
+
+/// The checks made on the head alone: draining, a free slot, a multipart content type and a
+/// declared length within the limit.
+fn admit(
+    state: &Arc<State>,
+    req: &Request<Incoming>,
+) -> std::result::Result<(Slot, String), Answer> {
     if state.closing.load(Ordering::SeqCst) {
-        return error(
+        return Err(error(
             StatusCode::SERVICE_UNAVAILABLE,
             "shutting down; not taking new picks",
-        );
+        ));
     }
     let Some(slot) = Slot::take(state) else {
-        return error(
+        return Err(error(
             StatusCode::TOO_MANY_REQUESTS,
             &format!(
                 "the queue is full ({} running, {} waiting); retry later",
                 state.config.workers, state.config.queue
             ),
-        );
+        ));
     };
-    let limit = state.config.body_limit;
     let ctype = req
         .headers()
         .get(CONTENT_TYPE)
@@ -380,36 +404,59 @@ async fn pick(state: &Arc<State>, req: Request<Incoming>) -> Answer {
         .unwrap_or("");
     let boundary = match multipart::boundary(ctype) {
         Ok(b) => b,
-        Err(e) => return error(StatusCode::BAD_REQUEST, &e.to_string()),
+        Err(e) => return Err(error(StatusCode::BAD_REQUEST, &e.to_string())),
     };
     let declared = req
         .headers()
         .get(CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<u64>().ok());
+    let limit = state.config.body_limit;
     if declared.is_some_and(|n| n > limit as u64) {
-        return too_large(limit);
+        return Err(too_large(limit));
     }
-    let body = Limited::new(req.into_body(), limit).collect();
-    let bytes = match tokio::time::timeout(state.config.read_timeout, body).await {
-        Err(_) => {
-            return error(
-                StatusCode::REQUEST_TIMEOUT,
-                &format!(
-                    "body: not received within {} s",
-                    state.config.read_timeout.as_secs_f64()
-                ),
-            );
+    Ok((slot, boundary.to_string()))
+}
+
+/// Reads the body of an admitted pick and runs it.
+async fn read_and_pick(
+    state: &Arc<State>,
+    req: Request<Incoming>,
+    (slot, boundary): (Slot, String),
+) -> Answer {
+    let limit = state.config.body_limit;
+    let mut body = req.into_body();
+    let mut bytes = Vec::new();
+    let deadline = tokio::time::Instant::now() + state.config.read_timeout;
+    loop {
+        match tokio::time::timeout_at(deadline, body.frame()).await {
+            Ok(None) => break,
+            Ok(Some(Ok(frame))) => {
+                if let Ok(data) = frame.into_data() {
+                    if bytes.len() + data.len() > limit {
+                        return unread(too_large(limit), body);
+                    }
+                    bytes.extend_from_slice(&data);
+                }
+            }
+            // A stalled client gets its answer and the connection closes: nothing to linger on.
+            Err(_) => {
+                return close(error(
+                    StatusCode::REQUEST_TIMEOUT,
+                    &format!(
+                        "body: not received within {} s",
+                        state.config.read_timeout.as_secs_f64()
+                    ),
+                ));
+            }
+            Ok(Some(Err(e))) => {
+                return close(error(
+                    StatusCode::BAD_REQUEST,
+                    &format!("body: the upload broke off ({e})"),
+                ));
+            }
         }
-        Ok(Err(e)) if e.is::<http_body_util::LengthLimitError>() => return too_large(limit),
-        Ok(Err(e)) => {
-            return error(
-                StatusCode::BAD_REQUEST,
-                &format!("body: the upload broke off ({e})"),
-            );
-        }
-        Ok(Ok(c)) => c.to_bytes(),
-    };
+    }
     let Ok(permit) = state.workers.clone().acquire_owned().await else {
         return error(StatusCode::SERVICE_UNAVAILABLE, "shutting down");
     };
@@ -502,6 +549,41 @@ fn metrics(state: &State) -> Answer {
         CONTENT_TYPE,
         HeaderValue::from_static("text/plain; version=0.0.4"),
     );
+    a
+}
+
+/// How much of a body the service reads and discards after answering without it, and for how
+/// long, before it closes the connection.
+const LINGER_BYTES: usize = 16 << 20;
+const LINGER_TIME: Duration = Duration::from_secs(2);
+
+/// An answer given while the request's body is still (partly) unread: it says
+/// `Connection: close`, and the rest of the body is read and discarded for a while (a
+/// "lingering close", as nginx does). Otherwise hyper keeps the connection only when the unread
+/// bytes happen to have arrived already, and closing a socket with unread bytes resets it, so a
+/// client still sending its body (a 429 or 413 on an upload) would meet a broken pipe instead of
+/// the answer.
+fn unread(a: Answer, mut body: Incoming) -> Answer {
+    tokio::spawn(async move {
+        let mut left = LINGER_BYTES;
+        let drain = async {
+            while let Some(Ok(frame)) = body.frame().await {
+                let n = frame.data_ref().map_or(0, |d| d.len());
+                if n >= left {
+                    break;
+                }
+                left -= n;
+            }
+        };
+        let _ = tokio::time::timeout(LINGER_TIME, drain).await;
+    });
+    close(a)
+}
+
+/// `Connection: close`: the service reads nothing more on this connection.
+fn close(mut a: Answer) -> Answer {
+    a.headers_mut()
+        .insert(hyper::header::CONNECTION, HeaderValue::from_static("close"));
     a
 }
 

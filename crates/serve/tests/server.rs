@@ -169,11 +169,53 @@ fn a_bad_upload_is_a_400_naming_its_part_before_any_pick_runs() {
             .unwrap();
         assert_eq!(r.status, 400, "{}", r.text());
         assert!(r.text().contains("content-type"));
+        assert!(
+            r.closes,
+            "answered before its body was read: Connection: close"
+        );
+        let mut c = Conn::open(addr, Duration::from_secs(10)).unwrap();
         let r = c.send("GET", "/v1/pick", None, b"").unwrap();
         assert_eq!(r.status, 405);
+        assert!(!r.closes, "a bodiless request keeps its connection");
         let r = c.send("GET", "/nowhere", None, b"").unwrap();
         assert_eq!(r.status, 404);
         assert_eq!(c.send("GET", "/v1/health", None, b"").unwrap().status, 200);
+    });
+}
+
+/// CI failed on a 400 answered before its two-byte body was read: hyper kept the connection only
+/// when those bytes had already arrived, so the next request on it sometimes met a closed socket.
+/// Bodies of a few hundred KB broke the other way: the server closed with bytes unread, the
+/// socket was reset, and the client's upload ended in a broken pipe instead of the answer. Every
+/// answer given with the body unread now says `Connection: close`, the rest of the body is read
+/// and discarded for a while (a lingering close), and then the server really closes.
+#[test]
+fn regression_an_answer_before_the_body_is_read_closes_the_connection_every_time() {
+    with_server(Faulty(AtomicUsize::new(0)), Config::default(), |addr| {
+        for round in 0..20 {
+            let mut c = Conn::open(addr, Duration::from_secs(10)).unwrap();
+            let body = vec![b'x'; round * 997 * 150];
+            let r = c
+                .send("POST", "/v1/pick", Some("application/json"), &body)
+                .unwrap();
+            assert_eq!(r.status, 400);
+            // An empty body is all read: that connection stays open.
+            assert_eq!(r.closes, round > 0, "round {round}");
+            let next = c.send("GET", "/v1/health", None, b"");
+            if round > 0 {
+                assert!(
+                    next.is_err(),
+                    "round {round}: the server read on after Connection: close"
+                );
+            } else {
+                assert_eq!(next.unwrap().status, 200);
+            }
+            let mut c = Conn::open(addr, Duration::from_secs(10)).unwrap();
+            let r = c.send("POST", "/nowhere", None, &body).unwrap();
+            assert_eq!(r.status, 404);
+            assert_eq!(r.closes, round > 0, "round {round}");
+        }
+        assert_eq!(client::get(addr, "/v1/health").unwrap().status, 200);
     });
 }
 
