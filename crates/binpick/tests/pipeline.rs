@@ -255,3 +255,75 @@ fn frame_new_checks_that_its_parts_fit() {
     let e = Frame::new(lying, grid, None, None).unwrap_err();
     assert!(e.to_string().contains("holds 5 values"), "{e}");
 }
+
+#[test]
+fn pick_traced_returns_the_same_pick_and_keeps_what_each_try_saw() {
+    use binpick::pipeline::Trace;
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk");
+    let cell = Cell::load(fixtures.join("cell.toml")).unwrap();
+    let pipe = Pipeline::from_cell(&cell).unwrap();
+    let frame = Frame::load(fixtures.join("frames/000000")).unwrap();
+    let untimed = |mut r: binpick::pipeline::PickResult| {
+        r.stages_ms.clear();
+        r.compute_ms = 0.0;
+        serde_json::to_string(&r).unwrap()
+    };
+    let plain = pipe.pick(&frame).unwrap();
+    let mut trace = Trace::default();
+    // A trace left from another pick is cleared.
+    trace.tries.push(binpick::pipeline::TracedTry {
+        instance_id: 99,
+        crop: vec![],
+        aligned: None,
+        candidates: vec![],
+    });
+    let traced = pipe.pick_traced(&frame, &mut trace).unwrap();
+    let ids: Vec<u32> = traced.attempts.iter().map(|a| a.instance_id).collect();
+    let tried: Vec<u32> = trace.tries.iter().map(|t| t.instance_id).collect();
+    assert_eq!(ids, tried, "one try per attempt, in order");
+    let picked = traced
+        .picked
+        .as_ref()
+        .expect("the bundled frame has a pick");
+    let t = trace.of(picked.instance_id).unwrap();
+    // The crop is the instance's own points: inside its mask, in front of the camera.
+    assert!(t.crop.len() >= pipe.settings.min_points, "{}", t.crop.len());
+    assert!(
+        t.crop
+            .iter()
+            .all(|p| p.z > 0.0 && p.coords.iter().all(|v| v.is_finite()))
+    );
+    // The aligned model is the picked pose applied to the model, and lies on the crop.
+    let a = t.aligned.as_ref().unwrap();
+    assert_eq!(a.model, picked.model);
+    assert!(
+        (a.pose.to_homogeneous() - picked.pose.to_homogeneous())
+            .abs()
+            .max()
+            < 1e-12
+    );
+    let near = t
+        .crop
+        .iter()
+        .filter(|c| a.points.iter().any(|m| (m - *c).norm() < 0.004))
+        .count();
+    assert!(
+        near * 10 >= t.crop.len() * 9,
+        "{near} of {} crop points on the model",
+        t.crop.len()
+    );
+    // Every candidate is kept, the chosen grasp among them, rejected ones with their reasons.
+    assert!(t.candidates.len() > picked.alternatives.len());
+    let chosen = t
+        .candidates
+        .iter()
+        .find(|c| c.name == picked.grasp.name)
+        .unwrap();
+    assert!(chosen.feasible);
+    assert!(
+        t.candidates
+            .iter()
+            .all(|c| c.feasible == c.reasons.is_empty())
+    );
+    assert_eq!(untimed(plain), untimed(traced));
+}

@@ -17,6 +17,7 @@ use serde::{Serialize, Serializer};
 
 use super::frame::Frame;
 use super::result::{GraspOut, Picked};
+use super::trace::{Aligned, TracedTry};
 use super::{Pipeline, Result};
 
 /// One step of trying an instance, in the order it happened.
@@ -124,7 +125,9 @@ struct Posed {
 
 impl Pipeline {
     /// Tries one ranked instance; pushes what happened to `attempts` and returns the pick it
-    /// would make (the caller keeps the best).
+    /// would make (the caller keeps the best). With `traced`, also keeps the crop, the aligned
+    /// model and the grasp candidates there.
+    #[allow(clippy::too_many_arguments)] // one pick's context, from one caller
     pub(super) fn attempt(
         &self,
         frame: &Frame,
@@ -133,6 +136,7 @@ impl Pipeline {
         scene: &[Point],
         stages: &mut StageTimes,
         attempts: &mut Vec<Attempt>,
+        traced: &mut Option<TracedTry>,
     ) -> Result<Option<Picked>> {
         let s = &self.settings;
         let mut log = |outcome: Outcome| {
@@ -143,6 +147,9 @@ impl Pipeline {
             })
         };
         let crop = self.crop(frame, ids, cand.id, stages)?;
+        if let Some(t) = traced.as_mut() {
+            t.crop.clone_from(&crop.points);
+        }
         if crop.len() < s.min_points {
             log(Outcome::TooFewPoints {
                 points: crop.len(),
@@ -162,6 +169,15 @@ impl Pipeline {
         else {
             return Ok(None);
         };
+        if let Some(t) = traced.as_mut() {
+            let m = &self.models[model];
+            let pose = reg.transform.cast::<f32>();
+            t.aligned = Some(Aligned {
+                model: m.name.clone(),
+                pose: reg.transform,
+                points: m.points.iter().map(|p| pose * p).collect(),
+            });
+        }
         if reg.icp.fitness < s.min_fitness || violation > s.max_violation {
             log(Outcome::PoseRejected {
                 fitness: reg.icp.fitness,
@@ -191,6 +207,9 @@ impl Pipeline {
             s.alternatives + 1,
         );
         stages.add_since("grasp", t);
+        if let Some(t) = traced.as_mut() {
+            t.candidates.clone_from(&cands);
+        }
         let Some(g) = top.first().filter(|c| c.feasible) else {
             let best = cands.first().map(|c| {
                 c.reasons

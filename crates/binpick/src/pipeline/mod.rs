@@ -36,12 +36,14 @@ pub mod frame;
 pub mod models;
 pub mod result;
 pub mod settings;
+pub mod trace;
 
 pub use attempt::{Attempt, Outcome};
 pub use frame::{Frame, load_polar, segment_frame};
 pub use models::PreparedModel;
 pub use result::{Detection, GraspOut, PickResult, Picked, Status, aligned_cloud};
 pub use settings::{PipelineSettings, RankBy};
+pub use trace::{Aligned, Trace, TracedTry};
 
 /// What can go wrong building or running the pipeline.
 #[derive(Debug, thiserror::Error)]
@@ -165,6 +167,17 @@ impl Pipeline {
 
     /// One frame to one pick.
     pub fn pick(&self, frame: &Frame) -> Result<PickResult> {
+        self.pick_inner(frame, None)
+    }
+
+    /// [`Pipeline::pick`], also filling `trace` (cleared first) with each tried instance's crop,
+    /// aligned model and grasp candidates. The result is the same as `pick`'s.
+    pub fn pick_traced(&self, frame: &Frame, trace: &mut Trace) -> Result<PickResult> {
+        trace.tries.clear();
+        self.pick_inner(frame, Some(trace))
+    }
+
+    fn pick_inner(&self, frame: &Frame, mut trace: Option<&mut Trace>) -> Result<PickResult> {
         let t0 = Instant::now();
         let s = &self.settings;
         let mut stages = StageTimes::zeroed(&["crop", "filter", "pose", "grasp"]);
@@ -198,8 +211,20 @@ impl Pipeline {
         let mut attempts = Vec::new();
         let mut picked: Option<Picked> = None;
         for cand in ranked.iter().take(s.max_attempts) {
-            let Some(p) = self.attempt(frame, &ids, cand, &scene, &mut stages, &mut attempts)?
-            else {
+            let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
+            let tried = self.attempt(
+                frame,
+                &ids,
+                cand,
+                &scene,
+                &mut stages,
+                &mut attempts,
+                &mut traced,
+            );
+            if let (Some(t), Some(tr)) = (traced, trace.as_deref_mut()) {
+                tr.tries.push(t);
+            }
+            let Some(p) = tried? else {
                 continue;
             };
             let done = p.fitness >= s.accept_fitness;
