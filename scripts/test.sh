@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Everything CI checks, on a fresh clone: formatting, clippy with warnings as errors (without
 # and with the `torch` feature), rustdoc's links, and every test (unit, integration, doc) with
-# the networks on, then every cargo-fuzz target for 20 s (fuzz/run.sh; cargo-fuzz is installed
-# from crates.io when missing).
+# the networks on, then the recordings of the `rerun` feature (scripts/rerun-test.sh, which
+# loads them with rerun-sdk from PyPI), then every cargo-fuzz target for 20 s (fuzz/run.sh;
+# cargo-fuzz is installed from crates.io when missing).
 # Needs the Rust toolchain and Python 3 with pip: libtorch 2.13 (CPU) comes from PyPI's torch
 # wheel through scripts/setup-libtorch.sh (idempotent; ~540 MB download the first time).
 # BINPICK_NO_TORCH=1 skips libtorch and tests the default build only. Both end with the Python
@@ -30,6 +31,8 @@ if [[ -n "${BINPICK_NO_TORCH:-}" ]]; then
   cargo test --workspace --exclude binpick-python --locked --no-fail-fast
   echo "== Python package"
   bash scripts/python-test.sh
+  echo "== recordings (--features rerun), loaded by rerun-sdk"
+  bash scripts/rerun-test.sh
   exit 0
 fi
 echo "== libtorch"
@@ -42,6 +45,8 @@ echo "== cargo test (--features torch)"
 cargo test --workspace --exclude binpick-python --locked --no-fail-fast "${TORCH[@]}"
 echo "== Python package (default build, then with torch)"
 BINPICK_PYTHON_TORCH=1 bash scripts/python-test.sh
+echo "== recordings (--features rerun), loaded by rerun-sdk"
+bash scripts/rerun-test.sh
 echo "== fuzz targets, 20 s each (cargo-fuzz on stable, --sanitizer none)"
 cargo fuzz --version >/dev/null 2>&1 || cargo install cargo-fuzz --locked --quiet
 bash fuzz/run.sh 20 1

@@ -166,6 +166,7 @@ impl Classify for PipelineError {
             PipelineError::Grasp(e) => e.kind(),
             PipelineError::Seg2d(e) => e.kind(),
             PipelineError::Image(e) => e.kind(),
+            PipelineError::Recording { .. } => Kind::File,
             _ => Kind::Input,
         }
     }

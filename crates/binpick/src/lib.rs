@@ -25,6 +25,8 @@
 pub mod cell;
 pub mod eval;
 pub mod pipeline;
+#[cfg(feature = "rerun")]
+pub mod record;
 
 pub use binpick_cloud as cloud;
 pub use binpick_grasp as grasp;

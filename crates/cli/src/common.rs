@@ -207,3 +207,56 @@ pub fn progress_line(tty: bool, line: &str, done: usize, total: usize, every: us
         eprintln!("{line}");
     }
 }
+
+/// A `--rerun OUT.rrd` recording (`pick`, `serve`). Without the `rerun` feature, creating one
+/// is an error saying how to build a binpick that has it.
+pub struct Recording {
+    #[cfg(feature = "rerun")]
+    rec: binpick::record::Recorder,
+}
+
+impl Recording {
+    /// Creates the `.rrd` file.
+    pub fn create(path: &Path) -> Result<Recording> {
+        #[cfg(feature = "rerun")]
+        {
+            Ok(Recording {
+                rec: binpick::record::Recorder::create(path)?,
+            })
+        }
+        #[cfg(not(feature = "rerun"))]
+        bail!(
+            "--rerun {}: this binpick was built without recordings; build it with \
+             `cargo build --release -p binpick-cli --features rerun`",
+            path.display()
+        )
+    }
+
+    /// One traced pick, appended to the recording and flushed to the file. The pick's result
+    /// comes first; a recording that fails is the second value.
+    pub fn pick(
+        &self,
+        p: &binpick::pipeline::Pipeline,
+        f: &binpick::pipeline::Frame,
+    ) -> (
+        std::result::Result<binpick::pipeline::PickResult, binpick::pipeline::PipelineError>,
+        Option<binpick::pipeline::PipelineError>,
+    ) {
+        #[cfg(feature = "rerun")]
+        {
+            let mut trace = binpick::pipeline::Trace::default();
+            let r = p.pick_traced(f, &mut trace);
+            let logged = match &r {
+                Ok(r) => self
+                    .rec
+                    .log_pick(p, f, r, &trace)
+                    .and_then(|_| self.rec.flush())
+                    .err(),
+                Err(_) => None,
+            };
+            (r, logged)
+        }
+        #[cfg(not(feature = "rerun"))]
+        (p.pick(f), None)
+    }
+}

@@ -339,3 +339,55 @@ fn serve_pick_on_depth_equals_pick_on_the_pcd() {
     }
     s.healthy_with(&["fandisk"]);
 }
+
+/// `serve --rerun`: every pick is appended, each under its own index, and the file is whole
+/// after SIGTERM.
+#[cfg(feature = "rerun")]
+#[test]
+fn serve_rerun_appends_every_pick_to_one_recording() {
+    let out = common::tmp("serve.rrd");
+    let mut s = Served::start(&["--workers", "2", "--rerun", &out]);
+    let (img, pcd) = frame();
+    let addr = s.addr;
+    std::thread::scope(|sc| {
+        let hs: Vec<_> = (0..3)
+            .map(|_| {
+                sc.spawn(|| client::pick(addr, &[("intensity", &img), ("cloud", &pcd)]).unwrap())
+            })
+            .collect();
+        for h in hs {
+            let r = h.join().unwrap();
+            assert_eq!(r.status, 200, "{}", r.text());
+        }
+    });
+    let pid = s.child.id().to_string();
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert!(s.child.wait().unwrap().success());
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..3], b"RRF");
+    let Ok(py) = std::env::var("BINPICK_RERUN_PYTHON") else {
+        eprintln!("BINPICK_RERUN_PYTHON unset: {out} not loaded with rerun-sdk");
+        return;
+    };
+    let o = std::process::Command::new(py)
+        .args([
+            &fixture("../scripts/check_recording.py"),
+            &out,
+            "--picks",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

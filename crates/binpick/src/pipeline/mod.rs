@@ -93,6 +93,14 @@ pub enum PipelineError {
     /// From the image crate (image files).
     #[error(transparent)]
     Image(#[from] binpick_image::ImageError),
+    /// A recording (`binpick::record`, feature `rerun`) could not be written.
+    #[error("recording {}: {msg}", path.display())]
+    Recording {
+        /// The `.rrd` file.
+        path: PathBuf,
+        /// What went wrong.
+        msg: String,
+    },
 }
 
 type Result<T> = std::result::Result<T, PipelineError>;

@@ -8,7 +8,7 @@ use binpick::cell::Cell;
 use binpick::pipeline::{Frame, PickResult, Pipeline, aligned_cloud};
 use clap::Args;
 
-use crate::common::{cell_settings, write};
+use crate::common::{Recording, cell_settings, write};
 
 /// `binpick pick`.
 #[derive(Args)]
@@ -31,16 +31,31 @@ pub struct PickArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Also write a recording for the Rerun viewer: the scene, the image with its instances,
+    /// each try's crop and aligned model, every grasp candidate and the stage timings (needs
+    /// the `rerun` feature).
+    #[arg(long, value_name = "OUT.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 impl PickArgs {
     /// Runs the command.
     pub fn run(self) -> Result<()> {
+        let recording = self.rerun.as_deref().map(Recording::create).transpose()?;
         let c = Cell::load(&self.cell)?;
         let settings = cell_settings(&c, self.segmenter.as_deref(), self.weights.as_deref())?;
         let p = Pipeline::new(&c.grasp, settings)?;
         let f = Frame::load(&self.frame)?;
-        let r = p.pick(&f)?;
+        let r = match &recording {
+            None => p.pick(&f)?,
+            Some(rec) => {
+                let (r, logged) = rec.pick(&p, &f);
+                if let Some(e) = logged {
+                    return Err(e.into());
+                }
+                r?
+            }
+        };
         if let Some(dir) = &self.out {
             write_outputs(dir, &p, &f, &r)?;
         }

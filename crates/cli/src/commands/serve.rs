@@ -7,11 +7,12 @@ use std::time::Duration;
 
 use anyhow::{Result, bail};
 use binpick::cell::Cell;
-use binpick::pipeline::Pipeline;
-use binpick_serve::{Config, Server, run_until_signal};
+use binpick::cloud::camera::CameraIntrinsics;
+use binpick::pipeline::{Frame, PickResult, Pipeline, PipelineError};
+use binpick_serve::{Config, Picker, Server, run_until_signal};
 use clap::Args;
 
-use crate::common::cell_settings;
+use crate::common::{Recording, cell_settings};
 
 /// `binpick serve`.
 #[derive(Args)]
@@ -46,11 +47,16 @@ pub struct ServeArgs {
     /// mask-rcnn: the weights file (implies --segmenter mask-rcnn; needs the torch feature).
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Append every pick to a recording for the Rerun viewer (needs the `rerun` feature). A
+    /// pick whose recording fails is still answered; the failure is printed.
+    #[arg(long, value_name = "OUT.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 impl ServeArgs {
     /// Runs the command until SIGTERM or Ctrl-C.
     pub fn run(self) -> Result<()> {
+        let recording = self.rerun.as_deref().map(Recording::create).transpose()?;
         let c = Cell::load(&self.cell)?;
         let settings = cell_settings(&c, self.segmenter.as_deref(), self.weights.as_deref())?;
         let config = Config {
@@ -64,7 +70,10 @@ impl ServeArgs {
         };
         let p = Pipeline::new(&c.grasp, settings)?;
         let models: Vec<String> = p.models.iter().map(|m| m.name.clone()).collect();
-        let server = Server::new(p, config.clone())?;
+        let server = match recording {
+            None => Server::new(p, config.clone())?,
+            Some(rec) => Server::new(Recorded { p, rec }, config.clone())?,
+        };
         let left = run_until_signal(server, |addr| {
             eprintln!(
                 "binpick serve: listening on http://{addr} (models: {}; {} workers, queue {})",
@@ -81,6 +90,28 @@ impl ServeArgs {
         }
         eprintln!("binpick serve: stopped");
         Ok(())
+    }
+}
+
+/// The pipeline, each pick also appended to a recording.
+struct Recorded {
+    p: Pipeline,
+    rec: Recording,
+}
+
+impl Picker for Recorded {
+    fn pick(&self, frame: &Frame) -> std::result::Result<PickResult, PipelineError> {
+        let (r, logged) = self.rec.pick(&self.p, frame);
+        if let Some(e) = logged {
+            eprintln!("binpick serve: {e}");
+        }
+        r
+    }
+    fn models(&self) -> Vec<String> {
+        Picker::models(&self.p)
+    }
+    fn camera(&self) -> Option<CameraIntrinsics> {
+        Picker::camera(&self.p)
     }
 }
 
