@@ -6,13 +6,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RERUN_SDK=0.36.3
-FEATURES=(--features binpick/rerun,binpick-cli/rerun)
-cargo clippy -p binpick -p binpick-cli --all-targets --locked "${FEATURES[@]}" -- -D warnings
+cargo clippy -p binpick -p binpick-cli --all-targets --locked --features binpick/rerun,binpick-cli/rerun -- -D warnings
 VENV=.venv-rerun
 if ! "$VENV/bin/python" -c "import sys, rerun; sys.exit(rerun.__version__ != '$RERUN_SDK')" 2>/dev/null; then
   python3 -m venv "$VENV"
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check "rerun-sdk==$RERUN_SDK"
 fi
 export BINPICK_RERUN_PYTHON="$PWD/$VENV/bin/python"
-cargo test -p binpick --locked "${FEATURES[@]}" --test record
-cargo test -p binpick-cli --locked "${FEATURES[@]}" --test cli_rerun --test cli_serve
+cargo test -p binpick --locked --features rerun --test record
+cargo test -p binpick-cli --locked --features rerun --test cli_rerun --test cli_serve
