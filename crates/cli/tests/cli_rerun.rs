@@ -27,30 +27,10 @@ fn pick_rerun_without_the_feature_says_how_to_build_it() {
     assert!(!std::path::Path::new(&out).exists());
 }
 
-/// Runs the SDK's check on a recording when a Python with rerun-sdk is given.
-#[cfg(feature = "rerun")]
-pub fn sdk_check(rrd: &str, picks: usize) {
-    let Ok(py) = std::env::var("BINPICK_RERUN_PYTHON") else {
-        eprintln!("BINPICK_RERUN_PYTHON unset: {rrd} not loaded with rerun-sdk");
-        return;
-    };
-    let script = fixture("../scripts/check_recording.py");
-    let o = std::process::Command::new(py)
-        .args([&script, rrd, "--picks", &picks.to_string()])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
 #[cfg(feature = "rerun")]
 #[test]
 fn pick_rerun_writes_a_recording_the_sdk_loads_and_the_same_json() {
-    use common::json;
+    use common::{json, sdk_check};
     let untimed = |mut v: serde_json::Value| {
         let o = v.as_object_mut().unwrap();
         o.remove("compute_ms");

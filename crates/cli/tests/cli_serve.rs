@@ -250,14 +250,7 @@ fn serve_finishes_the_picks_in_flight_on_sigterm_and_exits_0() {
         while s.metric("binpick_picks_admitted") < 3.0 && t.elapsed() < Duration::from_secs(30) {
             std::thread::sleep(Duration::from_millis(5));
         }
-        let pid = s.child.id().to_string();
-        assert!(
-            std::process::Command::new("kill")
-                .args(["-TERM", &pid])
-                .status()
-                .unwrap()
-                .success()
-        );
+        common::sigterm(&s.child);
         hs.into_iter()
             .map(|h| h.join().unwrap())
             .collect::<Vec<_>>()
@@ -360,34 +353,9 @@ fn serve_rerun_appends_every_pick_to_one_recording() {
             assert_eq!(r.status, 200, "{}", r.text());
         }
     });
-    let pid = s.child.id().to_string();
-    assert!(
-        std::process::Command::new("kill")
-            .args(["-TERM", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    common::sigterm(&s.child);
     assert!(s.child.wait().unwrap().success());
     let bytes = std::fs::read(&out).unwrap();
     assert_eq!(&bytes[..3], b"RRF");
-    let Ok(py) = std::env::var("BINPICK_RERUN_PYTHON") else {
-        eprintln!("BINPICK_RERUN_PYTHON unset: {out} not loaded with rerun-sdk");
-        return;
-    };
-    let o = std::process::Command::new(py)
-        .args([
-            &fixture("../scripts/check_recording.py"),
-            &out,
-            "--picks",
-            "3",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::sdk_check(&out, 3);
 }

@@ -76,3 +76,40 @@ pub fn synth_depth(name: &str, objects: usize, width: usize, height: usize, seed
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
 }
+
+/// Loads a recording with the Rerun viewer's own SDK (`scripts/check_recording.py`) and checks
+/// it holds `picks` picks, when `BINPICK_RERUN_PYTHON` names a Python with rerun-sdk 0.36.3
+/// (CI sets it); says so and returns otherwise.
+pub fn sdk_check(rrd: &str, picks: usize) {
+    let Ok(py) = std::env::var("BINPICK_RERUN_PYTHON") else {
+        eprintln!("BINPICK_RERUN_PYTHON unset: {rrd} not loaded with rerun-sdk");
+        return;
+    };
+    let o = Command::new(py)
+        .args([
+            &fixture("../scripts/check_recording.py"),
+            rrd,
+            "--picks",
+            &picks.to_string(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Sends SIGTERM to a child process.
+pub fn sigterm(child: &std::process::Child) {
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+}
