@@ -5,11 +5,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{fixture, run, tmp};
+use common::{run, tmp};
 
 #[cfg(not(feature = "rerun"))]
 #[test]
 fn pick_rerun_without_the_feature_says_how_to_build_it() {
+    use common::fixture;
     let out = tmp("no-feature.rrd");
     let o = run(&[
         "pick",
@@ -30,24 +31,12 @@ fn pick_rerun_without_the_feature_says_how_to_build_it() {
 #[cfg(feature = "rerun")]
 #[test]
 fn pick_rerun_writes_a_recording_the_sdk_loads_and_the_same_json() {
-    use common::{json, sdk_check};
-    let untimed = |mut v: serde_json::Value| {
-        let o = v.as_object_mut().unwrap();
-        o.remove("compute_ms");
-        o.remove("stages_ms");
-        v
-    };
+    use common::{bundled_pick_args, json, sdk_check, untimed};
     let out = tmp("pick.rrd");
-    let args = [
-        "pick",
-        "--cell",
-        &fixture("synth/fandisk/cell.toml"),
-        "--frame",
-        &fixture("synth/fandisk/frames/000000"),
-        "--json",
-    ];
+    let owned = bundled_pick_args();
+    let args: Vec<&str> = owned.iter().map(String::as_str).collect();
     let plain = json(&args);
-    let mut with = args.to_vec();
+    let mut with = args.clone();
     with.extend(["--rerun", &out]);
     let recorded = json(&with);
     assert_eq!(untimed(plain), untimed(recorded));
@@ -56,7 +45,7 @@ fn pick_rerun_writes_a_recording_the_sdk_loads_and_the_same_json() {
     sdk_check(&out, 1);
     // A recording that cannot be written fails the command before any pick, naming the file.
     let bad = tmp("no-such-folder/x/pick.rrd");
-    let mut with = args.to_vec();
+    let mut with = args.clone();
     with.extend(["--rerun", &bad]);
     let o = run(&with);
     assert!(!o.status.success());

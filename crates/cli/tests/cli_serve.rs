@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{bin, fixture, json};
+use common::{bin, bundled_pick_args, fixture, json, untimed};
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::SocketAddr;
@@ -91,23 +91,10 @@ fn frame() -> (Vec<u8>, Vec<u8>) {
     )
 }
 
-/// The result without its timings (the only keys two runs may differ in).
-fn untimed(mut v: serde_json::Value) -> serde_json::Value {
-    let o = v.as_object_mut().unwrap();
-    assert!(o.remove("compute_ms").is_some() && o.remove("stages_ms").is_some());
-    v
-}
-
 #[test]
 fn serve_answers_pick_json_exactly_and_the_same_to_concurrent_clients() {
-    let want = untimed(json(&[
-        "pick",
-        "--cell",
-        &fixture("synth/fandisk/cell.toml"),
-        "--frame",
-        &fixture("synth/fandisk/frames/000000"),
-        "--json",
-    ]));
+    let args = bundled_pick_args();
+    let want = untimed(json(&args.iter().map(String::as_str).collect::<Vec<_>>()));
     assert!(want["instance_id"].as_u64().is_some(), "{want}");
     let s = Served::start(&["--workers", "2", "--queue", "8"]);
     s.healthy();

@@ -113,3 +113,22 @@ pub fn sigterm(child: &std::process::Child) {
             .success()
     );
 }
+
+/// `pick --json` on the bundled fandisk frame, as arguments (append more).
+pub fn bundled_pick_args() -> Vec<String> {
+    vec![
+        "pick".into(),
+        "--cell".into(),
+        fixture("synth/fandisk/cell.toml"),
+        "--frame".into(),
+        fixture("synth/fandisk/frames/000000"),
+        "--json".into(),
+    ]
+}
+
+/// A pick's JSON without its timings (the only keys two runs may differ in).
+pub fn untimed(mut v: serde_json::Value) -> serde_json::Value {
+    let o = v.as_object_mut().unwrap();
+    assert!(o.remove("compute_ms").is_some() && o.remove("stages_ms").is_some());
+    v
+}
