@@ -50,6 +50,67 @@ impl CameraIntrinsics {
         Ok(())
     }
 
+    /// The pinhole an organized cloud was taken with, recovered from its points: the least
+    /// squares fit of `u + 0.5 = fx x/z + cx` over columns and `v + 0.5 = fy y/z + cy` over rows
+    /// (every finite point, up to 20 000 evenly spread). `None` when fewer than 100 points are
+    /// finite, the fit is degenerate or its RMS residual exceeds `max_rms_px` pixels: the cloud
+    /// is not one camera's projection (a merged scan, a cloud from elsewhere).
+    pub fn fit_organized(
+        cloud: &crate::OrganizedCloud,
+        max_rms_px: f64,
+    ) -> Option<CameraIntrinsics> {
+        let (w, h) = (cloud.width(), cloud.height());
+        let pts = &cloud.cloud().points;
+        let finite: Vec<usize> = (0..pts.len())
+            .filter(|&i| crate::is_finite(&pts[i]) && pts[i].z > 1e-6)
+            .collect();
+        if finite.len() < 100 {
+            return None;
+        }
+        let stride = finite.len().div_ceil(20_000);
+        let fit = |coord: &dyn Fn(usize) -> (f64, f64)| -> Option<(f64, f64, f64)> {
+            // Simple linear regression of pixel on ratio.
+            let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for &i in finite.iter().step_by(stride) {
+                let (r, px) = coord(i);
+                n += 1.0;
+                sx += r;
+                sy += px;
+                sxx += r * r;
+                sxy += r * px;
+            }
+            let den = n * sxx - sx * sx;
+            if den.abs() < 1e-12 {
+                return None;
+            }
+            let f = (n * sxy - sx * sy) / den;
+            let c = (sy - f * sx) / n;
+            let mut ss = 0.0;
+            for &i in finite.iter().step_by(stride) {
+                let (r, px) = coord(i);
+                ss += (f * r + c - px).powi(2);
+            }
+            Some((f, c, (ss / n).sqrt()))
+        };
+        let (fx, cx, ex) = fit(&|i| {
+            let p = pts[i];
+            ((p.x / p.z) as f64, (i % w) as f64 + 0.5)
+        })?;
+        let (fy, cy, ey) = fit(&|i| {
+            let p = pts[i];
+            ((p.y / p.z) as f64, (i / w) as f64 + 0.5)
+        })?;
+        let cam = CameraIntrinsics {
+            fx,
+            fy,
+            cx,
+            cy,
+            width: w,
+            height: h,
+        };
+        (ex <= max_rms_px && ey <= max_rms_px && cam.validate().is_ok()).then_some(cam)
+    }
+
     /// The (unnormalised, z = 1) camera-frame direction through the centre of pixel `(x, y)`.
     pub fn ray_dir(&self, x: usize, y: usize) -> Vector3<f64> {
         Vector3::new(
