@@ -7,11 +7,15 @@
 //! normals are flipped to agree with them, so they face the same way as a scan's normals (which
 //! face the sensor). A bare cloud without normals gets normals facing its origin, as a scan's.
 //!
-//! # File format (version 1, little endian)
+//! # File format (version 2, little endian; version 1 is read too)
 //! `BPMODEL\0`, `u32` version, `u64` length + JSON of [`ModelParams`], then the dense points
 //! with normals (`u64` n, 6n `f32`: x y z nx ny nz), the voxel points with normals (the same), the keypoints
 //! (`u64` n, n `u32`) and their features (33n `f32`), the symmetries (`u64` n, 7n `f64`:
-//! translation, then quaternion `i j k w`), and a `u64` FNV-1a checksum of all that precedes it.
+//! translation, then quaternion `i j k w`); version 2 then has a `u8` (1 when a point-pair
+//! feature table follows) and the table: `u64` length + JSON of [`PpfParams`], `f32` diameter
+//! and step, its points with normals (as above), its row offsets (`u64` n, n `u32`), and its
+//! pairs (`u64` n, n `u32` first points, n `u16` angles). Last, a `u64` FNV-1a checksum of all
+//! that precedes it.
 
 use std::path::Path;
 
@@ -27,9 +31,10 @@ use crate::error::{PoseError, Result};
 use crate::features::fpfh::BINS;
 use crate::features::{Fpfh, FpfhParams, compute_fpfh_at};
 use crate::keypoints::KeypointMethod;
+use crate::register::ppf::{PpfModel, PpfParams};
 
 const MAGIC: &[u8; 8] = b"BPMODEL\0";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 /// How a [`Model`] is built.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -66,6 +71,8 @@ pub struct Model {
     pub features: Vec<Fpfh>,
     /// The object's symmetries in the model frame (see [`crate::symmetry`]).
     pub symmetries: Vec<Isometry3<f64>>,
+    /// The point-pair feature table ([`Model::with_ppf`]), when built.
+    pub ppf: Option<PpfModel>,
 }
 
 fn bad_voxel(v: f32) -> PoseError {
@@ -147,6 +154,7 @@ impl Model {
             keypoints,
             features,
             symmetries: Vec::new(),
+            ppf: None,
         })
     }
 
@@ -163,6 +171,12 @@ impl Model {
     pub fn with_symmetries(mut self, symmetries: Vec<Isometry3<f64>>) -> Model {
         self.symmetries = symmetries;
         self
+    }
+
+    /// The same model with its point-pair feature table, built from the dense points.
+    pub fn with_ppf(mut self, params: &PpfParams) -> Result<Model> {
+        self.ppf = Some(PpfModel::build(&self.dense, params)?);
+        Ok(self)
     }
 
     /// The keypoints as a cloud (points and normals), in feature order.
@@ -200,12 +214,37 @@ impl Model {
                 w.extend_from_slice(&v.to_le_bytes());
             }
         }
+        match &self.ppf {
+            None => w.push(0),
+            Some(p) => {
+                w.push(1);
+                let json = serde_json::to_string(&p.params).unwrap_or_default();
+                put_u64(&mut w, json.len());
+                w.extend_from_slice(json.as_bytes());
+                put_f32s(&mut w, [p.diameter, p.step].into_iter());
+                put_u64(&mut w, p.points.len());
+                for (q, n) in p.points.iter().zip(&p.normals) {
+                    put_f32s(&mut w, q.coords.iter().chain(n.iter()).copied());
+                }
+                put_u64(&mut w, p.offsets.len());
+                for o in &p.offsets {
+                    w.extend_from_slice(&o.to_le_bytes());
+                }
+                put_u64(&mut w, p.refs.len());
+                for r in &p.refs {
+                    w.extend_from_slice(&r.to_le_bytes());
+                }
+                for a in &p.alphas {
+                    w.extend_from_slice(&a.to_le_bytes());
+                }
+            }
+        }
         let sum = fnv1a(&w);
         w.extend_from_slice(&sum.to_le_bytes());
         w
     }
 
-    /// Parses the version-1 format; `path` names the source in errors.
+    /// Parses the version-2 or version-1 format; `path` names the source in errors.
     pub fn from_bytes(bytes: &[u8], path: &str) -> Result<Model> {
         let err = |msg: String| PoseError::ModelFormat {
             path: path.to_string(),
@@ -226,7 +265,7 @@ impl Model {
             err: &err,
         };
         let version = u32::from_le_bytes(r.array::<4>("version")?);
-        if version != VERSION {
+        if version != VERSION && version != 1 {
             return Err(err(format!(
                 "format version {version}, this build reads version {VERSION}: rebuild the model"
             )));
@@ -244,23 +283,8 @@ impl Model {
             .map_err(|_| err("parameters are not UTF-8".into()))?;
         let params: ModelParams =
             serde_json::from_str(json).map_err(|e| err(format!("parameters: {e}")))?;
-        let mut with_normals = |what: &str| -> Result<PointCloud> {
-            let n = r.count(24, what)?;
-            let raw = r.f32s(6 * n, what)?;
-            let mut c = PointCloud::from_points(
-                raw.chunks_exact(6)
-                    .map(|c| Point::new(c[0], c[1], c[2]))
-                    .collect(),
-            );
-            c.normals = Some(
-                raw.chunks_exact(6)
-                    .map(|c| Vector3::new(c[3], c[4], c[5]))
-                    .collect(),
-            );
-            Ok(c)
-        };
-        let dense = with_normals("dense points")?;
-        let sparse = with_normals("voxel points")?;
+        let dense = r.with_normals("dense points")?;
+        let sparse = r.with_normals("voxel points")?;
         let n = r.count(4 + 4 * 3 * BINS, "keypoints")?;
         let keypoints: Vec<usize> = r
             .take(4 * n, "keypoints")?
@@ -295,6 +319,46 @@ impl Model {
                 q,
             ));
         }
+        let ppf = if version >= 2 && r.array::<1>("PPF flag")?[0] == 1 {
+            let n = r.count(1, "PPF parameters")?;
+            let json = std::str::from_utf8(r.take(n, "PPF parameters")?)
+                .map_err(|_| err("PPF parameters are not UTF-8".into()))?;
+            let params: PpfParams =
+                serde_json::from_str(json).map_err(|e| err(format!("PPF parameters: {e}")))?;
+            let ds = r.f32s(2, "PPF diameter")?;
+            let pts = r.with_normals("PPF points")?;
+            let n = r.count(4, "PPF rows")?;
+            let offsets: Vec<u32> = r
+                .take(4 * n, "PPF rows")?
+                .chunks_exact(4)
+                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            let n = r.count(6, "PPF pairs")?;
+            let refs: Vec<u32> = r
+                .take(4 * n, "PPF pairs")?
+                .chunks_exact(4)
+                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            let alphas: Vec<u16> = r
+                .take(2 * n, "PPF angles")?
+                .chunks_exact(2)
+                .map(|c| u16::from_le_bytes([c[0], c[1]]))
+                .collect();
+            let table = PpfModel {
+                params,
+                diameter: ds[0],
+                step: ds[1],
+                normals: pts.normals.clone().unwrap_or_default(),
+                points: pts.points,
+                offsets,
+                refs,
+                alphas,
+            };
+            table.validate().map_err(err)?;
+            Some(table)
+        } else {
+            None
+        };
         if r.at != body.len() {
             return Err(err(format!(
                 "{} unexpected bytes after the symmetries",
@@ -308,6 +372,7 @@ impl Model {
             keypoints,
             features,
             symmetries,
+            ppf,
         })
     }
 
@@ -388,6 +453,22 @@ impl<E: Fn(String) -> PoseError> Reader<'_, E> {
             )));
         }
         Ok(n as usize)
+    }
+    /// Points with normals: `u64` n, then 6n `f32`.
+    fn with_normals(&mut self, what: &str) -> Result<PointCloud> {
+        let n = self.count(24, what)?;
+        let raw = self.f32s(6 * n, what)?;
+        let mut c = PointCloud::from_points(
+            raw.chunks_exact(6)
+                .map(|c| Point::new(c[0], c[1], c[2]))
+                .collect(),
+        );
+        c.normals = Some(
+            raw.chunks_exact(6)
+                .map(|c| Vector3::new(c[3], c[4], c[5]))
+                .collect(),
+        );
+        Ok(c)
     }
     fn f32s(&mut self, n: usize, what: &str) -> Result<Vec<f32>> {
         Ok(self

@@ -4,7 +4,10 @@
 //! A symmetry `S` is a rigid motion of the model frame that maps the object onto itself; poses
 //! `T` and `T·S` look the same. [`pose_error`] reports the error against the closest equivalent.
 
-use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use binpick_cloud::{KdTree, Point};
+use nalgebra::{
+    Isometry3, Matrix3, Point3, SymmetricEigen, Translation3, Unit, UnitQuaternion, Vector3,
+};
 use serde::Serialize;
 
 use crate::error::{PoseError, Result};
@@ -44,6 +47,72 @@ pub fn rotational_symmetry(
         .collect())
 }
 
+/// Orders tried by [`detect_rotational_symmetries`], largest first; 36 stands for a continuous
+/// symmetry (a lathe part), sampled every 10 degrees.
+const ORDERS: [usize; 8] = [36, 12, 8, 6, 5, 4, 3, 2];
+
+/// The rotational symmetries a model's points have about the principal axes through their
+/// centroid: for each axis, the largest order in 36 (continuous), 12, 8, 6, 5, 4, 3, 2 whose
+/// rotations map the points onto themselves (mean distance from each of 500 rotated points to
+/// the nearest point under `tol` metres, at every multiple); empty for fewer than 10 finite
+/// points. A shape whose principal axes are not unique (equal extents) may keep symmetries
+/// about other axes unfound.
+pub fn detect_rotational_symmetries(points: &[Point], tol: f32) -> Vec<Isometry3<f64>> {
+    let pts: Vec<Point> = points
+        .iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .copied()
+        .collect();
+    if pts.len() < 10 || !(tol.is_finite() && tol > 0.0) {
+        return vec![];
+    }
+    let Ok(tree) = KdTree::build(&pts) else {
+        return vec![];
+    };
+    let n = pts.len() as f64;
+    let c = pts
+        .iter()
+        .map(|p| p.coords.cast::<f64>())
+        .sum::<Vector3<f64>>()
+        / n;
+    let cov = pts
+        .iter()
+        .map(|p| {
+            let d = p.coords.cast::<f64>() - c;
+            d * d.transpose()
+        })
+        .sum::<Matrix3<f64>>()
+        / n;
+    let eig = SymmetricEigen::new(cov);
+    let probe: Vec<Point> = pts
+        .iter()
+        .step_by((pts.len() / 500).max(1))
+        .copied()
+        .collect();
+    let maps_onto = |r: &Isometry3<f64>| {
+        let r = r.cast::<f32>();
+        let sum: f32 = probe
+            .iter()
+            .map(|p| tree.nearest_one(&(r * p)).dist2.sqrt())
+            .sum();
+        sum / (probe.len() as f32) < tol
+    };
+    let mut out = Vec::new();
+    for i in 0..3 {
+        let axis = eig.eigenvectors.column(i).into_owned();
+        for order in ORDERS {
+            let Ok(rots) = rotational_symmetry(&axis, &Point3::from(c), order) else {
+                continue;
+            };
+            if rots.iter().all(&maps_onto) {
+                out.extend(rots);
+                break;
+            }
+        }
+    }
+    out
+}
+
 /// How far an estimated pose is from the ground truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PoseDifference {
@@ -78,4 +147,64 @@ pub fn pose_error(
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// Points on the surface of a box of half extents `h`, a grid on each face.
+    fn box_points(h: [f32; 3]) -> Vec<Point> {
+        let mut out = Vec::new();
+        let k = 20;
+        for axis in 0..3 {
+            for sign in [-1.0f32, 1.0] {
+                for i in 0..=k {
+                    for j in 0..=k {
+                        let (a, b) = (
+                            i as f32 / k as f32 * 2.0 - 1.0,
+                            j as f32 / k as f32 * 2.0 - 1.0,
+                        );
+                        let mut p = [0.0f32; 3];
+                        p[axis] = sign * h[axis];
+                        p[(axis + 1) % 3] = a * h[(axis + 1) % 3];
+                        p[(axis + 2) % 3] = b * h[(axis + 2) % 3];
+                        out.push(Point::new(p[0], p[1], p[2]));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_box_has_three_half_turns_and_a_cylinder_a_continuous_symmetry() {
+        let b = detect_rotational_symmetries(&box_points([0.09, 0.05, 0.02]), 0.001);
+        assert_eq!(b.len(), 3, "{b:?}");
+        for s in &b {
+            assert!((s.rotation.angle() - std::f64::consts::PI).abs() < 1e-6);
+        }
+        // A tube: rings of points about z.
+        let tube: Vec<Point> = (0..3600)
+            .map(|i| {
+                let a = (i % 360) as f32 * std::f32::consts::TAU / 360.0;
+                Point::new(0.02 * a.cos(), 0.02 * a.sin(), (i / 360) as f32 * 0.01)
+            })
+            .collect();
+        let t = detect_rotational_symmetries(&tube, 0.0005);
+        assert!(t.len() >= 35, "{}", t.len());
+        for s in &t {
+            let axis = s.rotation.axis().unwrap();
+            assert!(axis.z.abs() > 0.999 || s.rotation.angle() > 3.1, "{axis:?}");
+        }
+        // An L: nothing.
+        let mut l = box_points([0.04, 0.02, 0.002]);
+        l.extend(
+            box_points([0.002, 0.02, 0.012])
+                .into_iter()
+                .map(|p| Point::new(p.x - 0.038, p.y, p.z + 0.014)),
+        );
+        assert!(detect_rotational_symmetries(&l, 0.001).is_empty());
+    }
 }

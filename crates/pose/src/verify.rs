@@ -4,11 +4,14 @@
 //! the model, so posed, may stand where the camera sees through to something farther away.
 //! [`free_space_violation`] measures that (the fraction of the posed model in front of the
 //! observed surface), and [`half_turns`] gives the flipped hypotheses a one-face crop admits
-//! (a flange or a lid fits upside down as well).
+//! (a flange or a lid fits upside down as well). [`visibility_score`] is the one score a pose
+//! hypothesis is ranked by: the crop's points the rendered model explains, less the model's
+//! surface in front of what the camera sees and where it sees nothing.
 
 use binpick_cloud::camera::CameraIntrinsics;
 use binpick_cloud::{OrganizedCloud, Point, PointCloud, is_finite};
 use nalgebra::{Isometry3, Matrix3, SymmetricEigen, Translation3, Unit, UnitQuaternion, Vector3};
+use serde::Serialize;
 
 /// The fraction of the posed model's points (every 10th of `model_points`, model frame) that
 /// project into the image onto a pixel whose observed point lies more than `tol` metres farther
@@ -46,9 +49,158 @@ pub fn free_space_violation(
     }
 }
 
-/// Half turns about the two largest principal axes of a crop, through its centroid: left-
-/// multiplied onto a pose, each turns the posed model over within the crop's plane. Empty for
-/// fewer than 3 finite points.
+/// How well a posed model agrees with what the camera sees: the one score every pose
+/// hypothesis is ranked by ([`visibility_score`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Visibility {
+    /// `explained · (1 - in_front - unseen / 4)`, clamped to `[0, 1]`.
+    pub score: f64,
+    /// The fraction of the crop's points whose depth the rendered model matches (within the
+    /// tolerance, on their pixel or a neighbour).
+    pub explained: f64,
+    /// The fraction of the model's rendered pixels where the camera sees farther than the
+    /// model's surface: free space the model would fill.
+    pub in_front: f64,
+    /// The fraction of the model's rendered pixels where the camera has no reading.
+    pub unseen: f64,
+    /// The model's rendered pixels that were not occluded by something nearer (the
+    /// denominator of `in_front` and `unseen`).
+    pub visible_pixels: usize,
+}
+
+/// Renders the posed model's depth with a point z-buffer (its points whose normals face the
+/// camera, each splatted over the pixels half its `spacing`, the mean distance between
+/// neighbouring model points in metres, covers) and compares it with the observed depth: which of the `crop`'s
+/// points it explains (camera frame, within `tol` metres), and where its surface would stand in
+/// front of the observed surface or where the camera sees nothing. Pixels where the scene is
+/// nearer than the model (occluders) count neither way; each rendered pixel is compared with
+/// the observed 3 x 3 around it. Missing readings weigh a quarter of free space: a
+/// structured-light scanner loses the projector's shadows and grazing surfaces of true poses
+/// too. `model` needs normals (model frame).
+pub fn visibility_score(
+    scene: &OrganizedCloud,
+    camera: &CameraIntrinsics,
+    model: &PointCloud,
+    model_to_camera: &Isometry3<f64>,
+    crop: &[Point],
+    spacing: f32,
+    tol: f32,
+) -> Visibility {
+    let (w, h) = (scene.width(), scene.height());
+    let pose = model_to_camera.cast::<f32>();
+    let normals = model.normals.as_deref();
+    // Project the camera-facing points, each a square splat of half the model's point spacing
+    // there (at most 9 x 9 pixels: bleeding past the silhouette stays within the 3 x 3 the
+    // observed depth is compared over); the window is their pixel bounds.
+    let focal = camera.fx.max(camera.fy) as f32;
+    let mut hits: Vec<(usize, usize, f32, usize)> = Vec::with_capacity(model.len() / 2);
+    for (k, p) in model.points.iter().enumerate() {
+        let q = pose * p;
+        if let Some(n) = normals.and_then(|n| n.get(k))
+            && (pose.rotation * n).dot(&q.coords) >= 0.0
+        {
+            continue;
+        }
+        if let Some((u, v)) = camera.pixel(&q, w, h) {
+            let k = (0.5 * spacing.max(0.0) * focal / q.z)
+                .round()
+                .clamp(0.0, 4.0) as usize;
+            hits.push((u, v, q.z, k));
+        }
+    }
+    if hits.is_empty() {
+        return Visibility::default();
+    }
+    let (mut u0, mut v0, mut u1, mut v1) = (usize::MAX, usize::MAX, 0, 0);
+    for &(u, v, _, k) in &hits {
+        u0 = u0.min(u.saturating_sub(k));
+        v0 = v0.min(v.saturating_sub(k));
+        u1 = u1.max((u + k).min(w - 1));
+        v1 = v1.max((v + k).min(h - 1));
+    }
+    let ww = u1 - u0 + 1;
+    let mut zbuf = vec![f32::INFINITY; ww * (v1 - v0 + 1)];
+    for &(u, v, z, k) in &hits {
+        for y in v.saturating_sub(k)..=(v + k).min(h - 1) {
+            for x in u.saturating_sub(k)..=(u + k).min(w - 1) {
+                let c = &mut zbuf[(y - v0) * ww + (x - u0)];
+                *c = c.min(z);
+            }
+        }
+    }
+    let obs = &scene.cloud().points;
+    // Each rendered pixel against the observed 3 x 3 around it, so that a pose a pixel off at
+    // a thin part's silhouette is not judged by the background beside it: matched if any
+    // reading there matches, occluded if any is nearer, in front if the centre sees farther,
+    // unseen if the centre has no reading.
+    let (mut matched, mut front, mut none) = (0usize, 0usize, 0usize);
+    for (i, &zm) in zbuf.iter().enumerate() {
+        if !zm.is_finite() {
+            continue;
+        }
+        let (u, v) = (u0 + i % ww, v0 + i / ww);
+        let (mut hit, mut nearer) = (false, false);
+        for y in v.saturating_sub(1)..(v + 2).min(h) {
+            for x in u.saturating_sub(1)..(u + 2).min(w) {
+                let o = obs[y * w + x];
+                if is_finite(&o) {
+                    hit |= (o.z - zm).abs() <= tol;
+                    nearer |= o.z < zm - tol;
+                }
+            }
+        }
+        let o = obs[v * w + u];
+        if hit {
+            matched += 1;
+        } else if nearer {
+            continue;
+        } else if !is_finite(&o) {
+            none += 1;
+        } else if o.z > zm + tol {
+            front += 1;
+        }
+    }
+    let visible = matched + front + none;
+    // A crop point is explained when the model's depth on its pixel or a neighbour matches.
+    let zat = |u: isize, v: isize| -> f32 {
+        if u < u0 as isize || v < v0 as isize || u > u1 as isize || v > v1 as isize {
+            return f32::INFINITY;
+        }
+        zbuf[(v as usize - v0) * ww + (u as usize - u0)]
+    };
+    let mut explained = 0usize;
+    let mut counted = 0usize;
+    // At most about 4000 of the crop's points: the fraction, not the count, is the score.
+    for c in crop.iter().step_by(crop.len().div_ceil(4000).max(1)) {
+        let Some((u, v)) = camera.pixel(c, w, h) else {
+            continue;
+        };
+        counted += 1;
+        let (u, v) = (u as isize, v as isize);
+        let ok = (-1..=1).any(|dv| (-1..=1).any(|du| (zat(u + du, v + dv) - c.z).abs() <= tol));
+        if ok {
+            explained += 1;
+        }
+    }
+    let frac = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    let (explained, in_front, unseen) = (
+        frac(explained, counted),
+        frac(front, visible),
+        frac(none, visible),
+    );
+    Visibility {
+        score: (explained * (1.0 - in_front - 0.25 * unseen)).clamp(0.0, 1.0),
+        explained,
+        in_front,
+        unseen,
+        visible_pixels: visible,
+    }
+}
+
+/// Half turns about the principal axes of a crop, through its centroid, largest first: left-
+/// multiplied onto a pose, the first two turn the posed model over within the crop's plane (a
+/// flange or a lid upside down), the third turns it end for end about the crop's normal (a
+/// tube seen from the side, its flange at the other end). Empty for fewer than 3 finite points.
 pub fn half_turns(crop: &PointCloud) -> Vec<Isometry3<f64>> {
     let pts: Vec<Vector3<f64>> = crop
         .points
@@ -67,7 +219,7 @@ pub fn half_turns(crop: &PointCloud) -> Vec<Isometry3<f64>> {
     let eig = SymmetricEigen::new(cov);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-    order[..2]
+    order
         .iter()
         .filter_map(|&i| {
             let axis = Unit::try_new(eig.eigenvectors.column(i).into_owned(), 1e-9)?;
@@ -158,6 +310,95 @@ mod tests {
         );
     }
 
+    /// The square as a model cloud, normals towards -z (facing a camera on the -z side).
+    fn square_model() -> PointCloud {
+        let mut c = PointCloud::from_points(square());
+        c.normals = Some(vec![Vector3::new(0.0, 0.0, -1.0); 400]);
+        c
+    }
+
+    /// The wall's points that lie within the square's footprint at depth `z`.
+    fn crop_of(scene: &OrganizedCloud, z: f32) -> Vec<Point> {
+        scene
+            .cloud()
+            .points
+            .iter()
+            .filter(|p| {
+                is_finite(p) && p.x >= 0.0 && p.x <= 0.019 * z && p.y >= 0.0 && p.y <= 0.019 * z
+            })
+            .copied()
+            .collect()
+    }
+
+    #[test]
+    fn a_model_on_the_seen_surface_explains_it_and_one_in_front_scores_nothing() {
+        let scene = wall(1.0, |_, _| false);
+        let crop = crop_of(&scene, 1.0);
+        assert!(crop.len() >= 4);
+        let m = square_model();
+        let on = visibility_score(
+            &scene,
+            &CAM,
+            &m,
+            &Isometry3::translation(0.0, 0.0, 1.0),
+            &crop,
+            0.001,
+            0.003,
+        );
+        assert!(
+            on.explained > 0.99 && on.in_front == 0.0 && on.unseen == 0.0,
+            "{on:?}"
+        );
+        assert!(on.score > 0.99 && on.visible_pixels > 0);
+        let before = visibility_score(
+            &scene,
+            &CAM,
+            &m,
+            &Isometry3::translation(0.0, 0.0, 0.9),
+            &crop,
+            0.001,
+            0.003,
+        );
+        assert_eq!(
+            (before.explained, before.in_front, before.score),
+            (0.0, 1.0, 0.0),
+            "{before:?}"
+        );
+        // Behind the wall: hidden, so nothing is explained and nothing contradicts.
+        let behind = visibility_score(
+            &scene,
+            &CAM,
+            &m,
+            &Isometry3::translation(0.0, 0.0, 1.1),
+            &crop,
+            0.001,
+            0.003,
+        );
+        assert_eq!(
+            (behind.explained, behind.in_front, behind.visible_pixels),
+            (0.0, 0.0, 0)
+        );
+    }
+
+    #[test]
+    fn a_model_facing_away_renders_nothing_and_holes_count_as_unseen() {
+        let scene = wall(1.0, |u, _| (19..22).contains(&u));
+        let crop = crop_of(&scene, 1.0);
+        let mut m = square_model();
+        let on = Isometry3::translation(0.0, 0.0, 1.0);
+        let v = visibility_score(&scene, &CAM, &m, &on, &crop, 0.001, 0.003);
+        assert!(
+            v.unseen > 0.0 && v.unseen < 1.0 && v.in_front == 0.0,
+            "{v:?}"
+        );
+        assert!(v.score < 1.0);
+        m.normals = Some(vec![Vector3::new(0.0, 0.0, 1.0); 400]);
+        assert_eq!(
+            visibility_score(&scene, &CAM, &m, &on, &crop, 0.001, 0.003),
+            Visibility::default()
+        );
+    }
+
     #[test]
     fn half_turns_keep_the_centroid_and_flip_the_plane_normal() {
         // A 4 x 2 cm plate in z = 0.5, longest along x.
@@ -166,7 +407,7 @@ mod tests {
             .collect();
         let crop = PointCloud::from_points(pts.clone());
         let turns = half_turns(&crop);
-        assert_eq!(turns.len(), 2);
+        assert_eq!(turns.len(), 3);
         let c = pts
             .iter()
             .map(|p| p.coords.cast::<f64>())
@@ -175,6 +416,11 @@ mod tests {
         for t in &turns {
             let moved = t * nalgebra::Point3::from(c);
             assert!((moved.coords - c).norm() < 1e-9);
+            assert!((t.rotation.angle() - std::f64::consts::PI).abs() < 1e-9);
+        }
+        // The third turns the plate end for end within its plane: its normal stays.
+        assert!(((turns[2].rotation * Vector3::z()).z - 1.0).abs() < 1e-9);
+        for t in &turns[..2] {
             // The plate's normal (z) is reversed; the turn is a half turn.
             let n = t.rotation * Vector3::z();
             assert!((n.z + 1.0).abs() < 1e-9, "{n}");

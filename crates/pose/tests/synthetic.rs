@@ -8,7 +8,9 @@ use common::{Rng, fandisk, view, with_outliers};
 
 use binpick_cloud::PointCloud;
 use binpick_cloud::sample::MeshSampling;
-use binpick_pose::register::{Icp, IcpMethod, RegisterParams, RobustKernel, icp, register_model};
+use binpick_pose::register::{
+    GlobalMethod, Icp, IcpMethod, RegisterParams, RobustKernel, icp, register_model,
+};
 use binpick_pose::{Model, ModelParams, pose_error};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -343,4 +345,64 @@ fn truncated_or_corrupt_model_files_are_refused() {
     assert!(e.to_string().contains("BPMODEL"), "{e}");
     let e = Model::load("/nonexistent/model.bpm").unwrap_err();
     assert!(e.to_string().contains("/nonexistent/model.bpm"), "{e}");
+}
+
+#[test]
+fn point_pair_features_recover_noisy_views_within_1_deg_and_1_mm() {
+    let m = model()
+        .with_ppf(&binpick_pose::register::PpfParams::default())
+        .unwrap();
+    let mut r = Rng(23);
+    let mut worst = (0.0f64, 0.0f64);
+    for k in 0..6 {
+        let gt = r.pose();
+        let scene = view(&fandisk(), &gt, 40_000, 300 + k, 0.0005);
+        let p = RegisterParams {
+            method: GlobalMethod::Ppf,
+            ..params(k)
+        };
+        let reg = register_model(&m, &scene, &p, None).unwrap();
+        assert!(reg.ransac.is_none());
+        let e = pose_error(&reg.transform, &gt, &[]);
+        eprintln!(
+            "ppf pose {k}: {:.3} deg {:.3} mm, fitness {:.3}, {:?}",
+            e.rotation_deg,
+            e.translation_m * 1e3,
+            reg.icp.fitness,
+            reg.stages_ms
+        );
+        worst = (worst.0.max(e.rotation_deg), worst.1.max(e.translation_m));
+    }
+    assert!(worst.0 < 1.0 && worst.1 < 1e-3, "worst {worst:?}");
+}
+
+#[test]
+fn a_model_saved_with_its_ppf_table_loads_identically_and_one_without_says_how_to_build_it() {
+    let plain = model();
+    let m = plain
+        .clone()
+        .with_ppf(&binpick_pose::register::PpfParams::default())
+        .unwrap();
+    let bytes = m.to_bytes();
+    let back = Model::from_bytes(&bytes, "m.bpm").unwrap();
+    assert!(back.to_bytes() == bytes, "the round trip changed the bytes");
+    assert!(back.ppf == m.ppf, "the table changed");
+    assert!(back.ppf.as_ref().is_some_and(|p| p.validate().is_ok()));
+    // Truncations inside the table are refused like any other.
+    for cut in [bytes.len() - 100, bytes.len() - 5000] {
+        let e = Model::from_bytes(&bytes[..cut], "m.bpm").unwrap_err();
+        assert!(
+            e.to_string().contains("not a usable binpick model file"),
+            "{e}"
+        );
+    }
+    let scene = view(&fandisk(), &Rng(5).pose(), 20_000, 9, 0.0);
+    let p = RegisterParams {
+        method: GlobalMethod::Ppf,
+        ..params(1)
+    };
+    let e = register_model(&plain, &scene, &p, None).unwrap_err();
+    assert!(e.to_string().contains("binpick model --ppf"), "{e}");
+    // With an initial pose, PPF is not needed: ICP starts there.
+    assert!(register_model(&plain, &scene, &p, Some(Rng(5).pose())).is_ok());
 }

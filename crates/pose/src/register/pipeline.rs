@@ -19,7 +19,37 @@ use crate::error::{PoseError, Result};
 use crate::features::{FpfhParams, compute_fpfh_at};
 use crate::keypoints::KeypointMethod;
 use crate::model::{Model, ModelParams, voxel_with_normals};
+use crate::register::icp::{IcpTarget, icp_to};
+use crate::register::ppf::{PpfMatch, PpfParams};
 use crate::timing::{StageTimes, ms_since as ms};
+
+/// How the initial pose is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum GlobalMethod {
+    /// FPFH correspondences and RANSAC.
+    #[default]
+    FpfhRansac,
+    /// Point-pair features with voting ([`crate::register::ppf`]); the model needs its table
+    /// ([`Model::with_ppf`]). Each hypothesis gets a coarse ICP; the best fitting are finished.
+    Ppf,
+}
+
+impl std::str::FromStr for GlobalMethod {
+    type Err = PoseError;
+
+    fn from_str(s: &str) -> Result<GlobalMethod> {
+        match s {
+            "fpfh-ransac" => Ok(GlobalMethod::FpfhRansac),
+            "ppf" => Ok(GlobalMethod::Ppf),
+            _ => Err(PoseError::InvalidParameter {
+                name: "method",
+                value: s.to_string(),
+                reason: "expected ppf or fpfh-ransac".into(),
+            }),
+        }
+    }
+}
 
 /// Parameters of [`register`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -41,6 +71,8 @@ pub struct RegisterParams {
     pub keypoints: KeypointMethod,
     /// How features are matched.
     pub matching: Matching,
+    /// How the initial pose is found.
+    pub method: GlobalMethod,
 }
 
 impl Default for RegisterParams {
@@ -54,6 +86,7 @@ impl Default for RegisterParams {
             confidence: 0.999,
             keypoints: KeypointMethod::All,
             matching: Matching::default(),
+            method: GlobalMethod::FpfhRansac,
         }
     }
 }
@@ -81,13 +114,16 @@ pub fn register(
     init: Option<Isometry3<f64>>,
 ) -> Result<Registration> {
     let t = Instant::now();
-    let m = Model::from_cloud(
+    let mut m = Model::from_cloud(
         model,
         &ModelParams {
             voxel: params.voxel,
             keypoints: params.keypoints,
         },
     )?;
+    if params.method == GlobalMethod::Ppf {
+        m = m.with_ppf(&PpfParams::default())?;
+    }
     let built = ms(t);
     let mut r = register_model(&m, scene, params, init)?;
     r.stages_ms.add("preprocess", built);
@@ -129,6 +165,9 @@ pub fn register_model(
                 scene.len()
             ),
         });
+    }
+    if init.is_none() && params.method == GlobalMethod::Ppf {
+        return register_ppf(model, &scene, params);
     }
     let mut stages = StageTimes::zeroed(&["preprocess", "features", "ransac", "icp"]);
     let t = Instant::now();
@@ -181,6 +220,100 @@ pub fn register_model(
     Ok(Registration {
         transform: fine.transform,
         ransac: ransac_result,
+        icp: fine,
+        stages_ms: stages,
+    })
+}
+
+/// [`register_model`] by point-pair features: every hypothesis of the model's table gets a
+/// coarse ICP (gate 3v, 10 iterations) on the scene at the voxel, the two that explain most of
+/// it get another (gate 1.5v), and the better one is finished on the whole scene (gate v), as
+/// [`register_model`]'s ICP. Stages: `preprocess`
+/// (preparing the model's ICP target), `features` (the voting), `icp`.
+fn register_ppf(
+    model: &Model,
+    scene: &PointCloud,
+    params: &RegisterParams,
+) -> Result<Registration> {
+    let Some(ppf) = &model.ppf else {
+        return Err(PoseError::BadInput {
+            op: "register",
+            msg: "the model has no point-pair feature table: build it with `binpick model --ppf` \
+                  (or register from the mesh or cloud)"
+                .into(),
+        });
+    };
+    let v = params.voxel as f64;
+    let mut stages = StageTimes::zeroed(&["preprocess", "features", "ransac", "icp"]);
+    let t = Instant::now();
+    let base = Icp {
+        method: params.icp,
+        kernel: params.kernel,
+        ..Default::default()
+    };
+    let target = IcpTarget::new(&model.dense, &base)?;
+    stages.add("preprocess", ms(t));
+    let t = Instant::now();
+    let hyps = ppf.match_scene(scene, &PpfMatch::default(), &model.symmetries)?;
+    stages.add("features", ms(t));
+    let t = Instant::now();
+    // Hypotheses are sorted out on the scene at the voxel; the winner finishes on all of it.
+    let small = binpick_cloud::filter::voxel_grid(
+        scene,
+        &binpick_cloud::filter::VoxelGrid {
+            leaf: params.voxel,
+            min_points: 1,
+        },
+    )?;
+    let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
+        icp_to(
+            cloud,
+            &target,
+            init,
+            &Icp {
+                max_correspondence_distance: gate * v,
+                max_iterations: iterations,
+                ..base
+            },
+        )
+    };
+    // Scene to model throughout, as `register_model`'s ICP.
+    let mut coarse: Vec<IcpResult> = hyps
+        .iter()
+        .filter_map(|h| run(&small, &h.pose.inverse(), 3.0, 10).ok())
+        .collect();
+    coarse.sort_by(|a, b| b.fitness.total_cmp(&a.fitness));
+    let mut best: Option<IcpResult> = None;
+    for c in coarse.iter().take(2) {
+        let Ok(mid) = run(&small, &c.transform, 1.5, 20) else {
+            continue;
+        };
+        if best.as_ref().is_none_or(|b| mid.fitness > b.fitness) {
+            best = Some(mid);
+        }
+    }
+    let best = match best {
+        Some(b) => run(scene, &b.transform, 1.0, 100).ok().or(Some(b)),
+        None => None,
+    };
+    stages.add("icp", ms(t));
+    let Some(back) = best else {
+        return Err(PoseError::BadInput {
+            op: "register",
+            msg: format!(
+                "point-pair features gave {} hypotheses and none refined (a scene of {} points)",
+                hyps.len(),
+                scene.len()
+            ),
+        });
+    };
+    let fine = IcpResult {
+        transform: back.transform.inverse(),
+        ..back
+    };
+    Ok(Registration {
+        transform: fine.transform,
+        ransac: None,
         icp: fine,
         stages_ms: stages,
     })

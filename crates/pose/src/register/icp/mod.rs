@@ -269,6 +269,73 @@ pub(crate) fn disc_covariances(
     })
 }
 
+/// An ICP target prepared once: its finite points, kd-tree, normals (point-to-plane) and
+/// covariances (generalized), so that many sources or initial poses refine against it without
+/// rebuilding them ([`icp_to`]).
+#[derive(Debug)]
+pub struct IcpTarget {
+    method: IcpMethod,
+    tp: Vec<Point3<f64>>,
+    normals: Option<Vec<Vector3<f64>>>,
+    covs: Option<Vec<Matrix3<f64>>>,
+    tree: KdTree,
+}
+
+impl IcpTarget {
+    /// Prepares `target` for `params`' metric (point-to-plane needs its normals).
+    pub fn new(target: &PointCloud, params: &Icp) -> Result<IcpTarget> {
+        check(params)?;
+        let (tgt, tidx) = target.without_non_finite();
+        if tgt.len() < 3 {
+            return Err(PoseError::BadInput {
+                op: "ICP",
+                msg: format!(
+                    "needs at least 3 finite points in the target, got {}",
+                    tgt.len()
+                ),
+            });
+        }
+        let normals: Option<Vec<Vector3<f64>>> = match params.method {
+            IcpMethod::PointToPoint | IcpMethod::Generalized => None,
+            IcpMethod::PointToPlane => {
+                let Some(n) = target.normals.as_ref() else {
+                    return Err(PoseError::BadInput {
+                        op: "point-to-plane ICP",
+                        msg: "the target has no normals; estimate them first".into(),
+                    });
+                };
+                Some(tidx.iter().map(|&i| n[i].cast::<f64>()).collect())
+            }
+        };
+        let tree = KdTree::build(&tgt.points)?;
+        let covs = (params.method == IcpMethod::Generalized).then(|| {
+            disc_covariances(
+                &tgt.points,
+                &tree,
+                params.covariance_neighbours,
+                params.covariance_epsilon,
+            )
+        });
+        Ok(IcpTarget {
+            method: params.method,
+            tp: tgt.points.iter().map(|p| p.cast::<f64>()).collect(),
+            normals,
+            covs,
+            tree,
+        })
+    }
+
+    /// Its finite points.
+    pub fn len(&self) -> usize {
+        self.tp.len()
+    }
+
+    /// Never: a target has at least 3 points.
+    pub fn is_empty(&self) -> bool {
+        self.tp.is_empty()
+    }
+}
+
 /// Refines `init` (source to target) by ICP. `target` needs normals for point-to-plane.
 /// Fewer than 3 correspondences at any iteration stops with `converged: false`.
 pub fn icp(
@@ -278,6 +345,35 @@ pub fn icp(
     params: &Icp,
 ) -> Result<IcpResult> {
     check(params)?;
+    let (src, _) = source.without_non_finite();
+    if src.len() < 3 {
+        let tgt = target.without_non_finite().0.len();
+        return Err(PoseError::BadInput {
+            op: "ICP",
+            msg: format!(
+                "needs at least 3 finite points in each cloud (source {}, target {tgt})",
+                src.len(),
+            ),
+        });
+    }
+    icp_to(&src, &IcpTarget::new(target, params)?, init, params)
+}
+
+/// [`icp`] against a prepared target (its metric must be `params.method`'s).
+pub fn icp_to(
+    source: &PointCloud,
+    target: &IcpTarget,
+    init: &Isometry3<f64>,
+    params: &Icp,
+) -> Result<IcpResult> {
+    check(params)?;
+    if target.method != params.method {
+        return Err(PoseError::InvalidParameter {
+            name: "method",
+            value: format!("{:?}", params.method),
+            reason: format!("the target was prepared for {:?}", target.method),
+        });
+    }
     if !init.to_homogeneous().iter().all(|v| v.is_finite()) {
         return Err(PoseError::BadInput {
             op: "ICP",
@@ -285,44 +381,30 @@ pub fn icp(
         });
     }
     let (src, _) = source.without_non_finite();
-    let (tgt, tidx) = target.without_non_finite();
-    if src.len() < 3 || tgt.len() < 3 {
+    if src.len() < 3 {
         return Err(PoseError::BadInput {
             op: "ICP",
             msg: format!(
                 "needs at least 3 finite points in each cloud (source {}, target {})",
                 src.len(),
-                tgt.len()
+                target.len()
             ),
         });
     }
-    let normals: Option<Vec<Vector3<f64>>> = match params.method {
-        IcpMethod::PointToPoint | IcpMethod::Generalized => None,
-        IcpMethod::PointToPlane => {
-            let Some(n) = target.normals.as_ref() else {
-                return Err(PoseError::BadInput {
-                    op: "point-to-plane ICP",
-                    msg: "the target has no normals; estimate them first".into(),
-                });
-            };
-            Some(tidx.iter().map(|&i| n[i].cast::<f64>()).collect())
-        }
-    };
-    let tree = KdTree::build(&tgt.points)?;
+    let (tree, tp, normals) = (&target.tree, &target.tp, &target.normals);
     let covs = match params.method {
         IcpMethod::Generalized => {
             let k = params.covariance_neighbours;
             let e = params.covariance_epsilon;
             let stree = KdTree::build(&src.points)?;
-            Some((
-                disc_covariances(&src.points, &stree, k, e),
-                disc_covariances(&tgt.points, &tree, k, e),
-            ))
+            match &target.covs {
+                Some(ct) => Some((disc_covariances(&src.points, &stree, k, e), ct)),
+                None => None,
+            }
         }
         _ => None,
     };
     let sp: Vec<Point3<f64>> = src.points.iter().map(|p| p.cast::<f64>()).collect();
-    let tp: Vec<Point3<f64>> = tgt.points.iter().map(|p| p.cast::<f64>()).collect();
     let maxd2 = params.max_correspondence_distance.powi(2);
     let pairs = |t: &Isometry3<f64>| -> Vec<Pair> {
         sp.par_iter()
@@ -364,9 +446,9 @@ pub fn icp(
         prev = Some((fit, rmse));
         iterations += 1;
         let step = match (&normals, &covs) {
-            (Some(n), _) => point_to_plane::step(&sp, &tp, n, &c, &t, k),
-            (None, Some((cs, ct))) => generalized::step(&sp, &tp, cs, ct, &c, &t, k),
-            (None, None) => point_to_point::step(&sp, &tp, &c, &t, k),
+            (Some(n), _) => point_to_plane::step(&sp, tp, n, &c, &t, k),
+            (None, Some((cs, ct))) => generalized::step(&sp, tp, cs, ct, &c, &t, k),
+            (None, None) => point_to_point::step(&sp, tp, &c, &t, k),
         };
         let Some(step) = step else { break };
         t = step * t;
