@@ -33,6 +33,14 @@ pub struct FrameEval {
     pub picked: bool,
     /// The picked object's id in `instances.png` (by mask overlap).
     pub object: Option<u16>,
+    /// The picked object's rank by closeness among the objects the camera sees (more than 50
+    /// pixels with a reading; closeness is the 10th percentile of an object's depths): 0 is the
+    /// closest.
+    #[serde(default)]
+    pub depth_rank: Option<usize>,
+    /// The picked pose's visibility score.
+    #[serde(default)]
+    pub score: Option<f64>,
     /// ADD-S of the estimated pose, metres.
     pub add_s: Option<f64>,
     /// ADD-S under 10 % of the diameter.
@@ -101,6 +109,9 @@ pub struct Report {
     pub pose_success: f64,
     /// Fraction of frames whose chosen grasp is feasible against the truth.
     pub pick_success: f64,
+    /// Fraction of frames whose picked object is among the 3 closest the camera sees.
+    #[serde(default)]
+    pub closest3: f64,
     /// Per-stage timing.
     pub stages_ms: BTreeMap<String, StageTiming>,
     /// Per frame.
@@ -182,6 +193,8 @@ pub fn evaluate(
             image_id: img.id,
             picked: r.picked.is_some(),
             object: None,
+            depth_rank: None,
+            score: r.picked.as_ref().map(|p| p.score.score),
             add_s: None,
             pose_ok: false,
             rotation_deg: None,
@@ -445,6 +458,7 @@ fn score_pick(
         return Ok(());
     };
     fe.object = obj;
+    fe.depth_rank = obj.and_then(|o| depth_rank(frame, truth_ids, o));
     let e = add_s(&pm.points, &pose, &gp);
     fe.add_s = Some(e);
     fe.pose_ok = e < 0.1 * pm.diameter;
@@ -460,6 +474,29 @@ fn score_pick(
     let tool: Option<Isometry3<f64>> = iso(&g.pose);
     fe.pick_ok = tool.is_some_and(|t| planner.evaluate(&g.name, &t).feasible);
     Ok(())
+}
+
+/// The rank of object `id` by closeness among the objects with more than 50 pixels with a
+/// reading (closeness: the 10th percentile of its depths).
+fn depth_rank(frame: &Frame, truth_ids: &Image, id: u16) -> Option<usize> {
+    let pts = &frame.cloud.cloud().points;
+    let mut zs: BTreeMap<u16, Vec<f32>> = BTreeMap::new();
+    for (i, p) in pts.iter().enumerate() {
+        let t = truth_ids.data.get(i).map_or(0, |&v| v as u16);
+        if t > 0 && p.z.is_finite() {
+            zs.entry(t).or_default().push(p.z);
+        }
+    }
+    let mut tops: Vec<(f32, u16)> = zs
+        .into_iter()
+        .filter(|(_, z)| z.len() > 50)
+        .map(|(t, mut z)| {
+            z.sort_by(f32::total_cmp);
+            (z[z.len() / 10], t)
+        })
+        .collect();
+    tops.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    tops.iter().position(|t| t.1 == id)
 }
 
 /// The report of the frames' rows (in frame order): COCO mask AP over all their detections,
@@ -523,6 +560,7 @@ fn summarize(coco: &CocoDataset, per_frame: Vec<FrameEval>, diameter: f64) -> Re
         picked: rate(|f| f.picked),
         pose_success: rate(|f| f.pose_ok) as f64 / n.max(1) as f64,
         pick_success: rate(|f| f.pick_ok) as f64 / n.max(1) as f64,
+        closest3: rate(|f| f.depth_rank.is_some_and(|r| r < 3)) as f64 / n.max(1) as f64,
         stages_ms,
         per_frame,
     })
@@ -552,11 +590,12 @@ pub fn write_report(dir: &Path, r: &Report, diameter: f64) -> Result<()> {
         md.push_str(&format!("| {k} | {v:.3} |\n"));
     }
     md.push_str(&format!(
-        "\n## Pose and pick\n\n| metric | value |\n|---|---|\n| frames with a pick | {} / {} |\n| pose success (ADD-S < 10 % of the diameter) | {:.0} % |\n| pick success (grasp feasible against the truth) | {:.0} % |\n",
+        "\n## Pose and pick\n\n| metric | value |\n|---|---|\n| frames with a pick | {} / {} |\n| pose success (ADD-S < 10 % of the diameter) | {:.0} % |\n| pick success (grasp feasible against the truth) | {:.0} % |\n| picked among the 3 closest | {:.0} % |\n",
         r.picked,
         r.frames,
         100.0 * r.pose_success,
-        100.0 * r.pick_success
+        100.0 * r.pick_success,
+        100.0 * r.closest3
     ));
     md.push_str(
         "\n## Timing per stage (ms)\n\n| stage | mean | median | p95 |\n|---|---|---|---|\n",

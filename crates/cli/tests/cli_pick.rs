@@ -47,11 +47,12 @@ fn pick_on_the_bundled_frame_prints_the_contract_and_writes_its_files() {
     let base = rows(&g["in_base"]["grasp"]);
     for key in ["pre_grasp", "retreat"] {
         let p = rows(&g["in_base"][key]);
-        // 5 cm back along the approach (the tool's z, third column).
+        // 5 cm back along the approach (the tool's z, third column), to 10 nm: the cell's
+        // distances are f32.
         for r in 0..3 {
             let want = base[r][3] - 0.05 * base[r][2];
             assert!(
-                (p[r][3] - want).abs() < 1e-9,
+                (p[r][3] - want).abs() < 1e-8,
                 "{key} row {r}: {} vs {want}",
                 p[r][3]
             );

@@ -4,21 +4,23 @@
 
 use std::time::Instant;
 
-use binpick_cloud::filter::{StatisticalOutlier, statistical_outlier};
+use binpick_cloud::camera::CameraIntrinsics;
+use binpick_cloud::filter::{StatisticalOutlier, VoxelGrid, statistical_outlier, voxel_grid};
 use binpick_cloud::instance::{InstanceDepth, InstanceImage, crop_instance};
 use binpick_cloud::{Point, PointCloud};
 use binpick_grasp::{Planner, non_maximum_suppression, target_mask};
 use binpick_pose::register::icp::IcpMethod;
-use binpick_pose::register::pipeline::{RegisterParams, Registration, register_model};
+use binpick_pose::register::pipeline::{RegisterParams, register_model};
+use binpick_pose::register::{Icp, IcpResult, PpfMatch, icp_to};
 use binpick_pose::timing::StageTimes;
-use binpick_pose::verify::{free_space_violation, half_turns};
+use binpick_pose::verify::{Visibility, half_turns, visibility_score};
 use nalgebra::Isometry3;
 use serde::{Serialize, Serializer};
 
 use super::frame::Frame;
 use super::result::{GraspOut, Picked};
 use super::trace::{Aligned, TracedTry};
-use super::{Pipeline, Result};
+use super::{Pipeline, PoseMethod, Result};
 
 /// One step of trying an instance, in the order it happened.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -48,16 +50,12 @@ pub enum Outcome {
         /// The error's message.
         error: String,
     },
-    /// The best registration fits too little, or the camera contradicts it.
+    /// The best pose scores too little against what the camera sees.
     PoseRejected {
-        /// Its fitness.
-        fitness: f64,
-        /// The least accepted.
-        min_fitness: f64,
-        /// The fraction of the posed model in front of what the camera sees.
-        violation: f64,
-        /// The most accepted.
-        max_violation: f64,
+        /// Its visibility score and the score's parts.
+        score: Visibility,
+        /// The least accepted (`min_pose_score`).
+        min_score: f64,
     },
     /// Registered, but no grasp passes the checks.
     NoFeasibleGrasp {
@@ -68,11 +66,15 @@ pub enum Outcome {
     },
     /// Registered with a feasible grasp (another instance was picked, or more are tried).
     Registered {
+        /// The pose's visibility score.
+        score: f64,
         /// Registration fitness.
         fitness: f64,
     },
     /// This instance was picked.
     Picked {
+        /// The pose's visibility score.
+        score: f64,
         /// Registration fitness.
         fitness: f64,
     },
@@ -87,24 +89,24 @@ impl std::fmt::Display for Outcome {
             Outcome::RegistrationFailed { model, error } => {
                 write!(f, "{model}: registration failed: {error}")
             }
-            Outcome::PoseRejected {
-                fitness,
-                min_fitness,
-                violation,
-                max_violation,
-            } => write!(
+            Outcome::PoseRejected { score, min_score } => write!(
                 f,
-                "registration fitness {fitness:.3} (at least {min_fitness}), {:.0} % of the posed model in front of what the camera sees (at most {:.0} %)",
-                100.0 * violation,
-                100.0 * max_violation
+                "pose score {:.3} (at least {min_score}): {:.0} % of the crop explained, {:.0} % of the posed model in front of what the camera sees, {:.0} % where it sees nothing",
+                score.score,
+                100.0 * score.explained,
+                100.0 * score.in_front,
+                100.0 * score.unseen
             ),
             Outcome::NoFeasibleGrasp { candidates, best } => {
                 write!(f, "no feasible grasp of {candidates} (best: {best})")
             }
-            Outcome::Registered { fitness } => {
-                write!(f, "registered (fitness {fitness:.3}) with a feasible grasp")
+            Outcome::Registered { score, fitness } => write!(
+                f,
+                "registered (score {score:.3}, fitness {fitness:.3}) with a feasible grasp"
+            ),
+            Outcome::Picked { score, fitness } => {
+                write!(f, "picked (score {score:.3}, fitness {fitness:.3})")
             }
-            Outcome::Picked { fitness } => write!(f, "picked (fitness {fitness:.3})"),
         }
     }
 }
@@ -115,22 +117,25 @@ impl Serialize for Outcome {
     }
 }
 
-/// The best registration of a crop: which model, the result, its score and violation.
+/// The best pose of a crop: which model, the pose, ICP's fitness and RMSE, and its score.
 struct Posed {
     model: usize,
-    reg: Registration,
-    score: f64,
-    violation: f64,
+    pose: Isometry3<f64>,
+    fitness: f64,
+    rmse: f64,
+    score: Visibility,
 }
 
 impl Pipeline {
     /// Tries one ranked instance; pushes what happened to `attempts` and returns the pick it
     /// would make (the caller keeps the best). With `traced`, also keeps the crop, the aligned
-    /// model and the grasp candidates there.
+    /// model and the grasp candidates there. `camera` scores the poses (the cell's, or the one
+    /// the organized cloud was taken with).
     #[allow(clippy::too_many_arguments)] // one pick's context, from one caller
     pub(super) fn attempt(
         &self,
         frame: &Frame,
+        camera: Option<&CameraIntrinsics>,
         ids: &InstanceImage,
         cand: &InstanceDepth,
         scene: &[Point],
@@ -158,38 +163,36 @@ impl Pipeline {
             return Ok(None);
         }
         let t = Instant::now();
-        let posed = self.estimate_pose(frame, &crop, &mut log);
+        let posed = self.estimate_pose(frame, camera, &crop, stages, &mut log);
         stages.add_since("pose", t);
         let Some(Posed {
             model,
-            reg,
-            violation,
-            ..
+            pose,
+            fitness,
+            rmse,
+            score,
         }) = posed
         else {
             return Ok(None);
         };
         if let Some(t) = traced.as_mut() {
             let m = &self.models[model];
-            let pose = reg.transform.cast::<f32>();
+            let p = pose.cast::<f32>();
             t.aligned = Some(Aligned {
                 model: m.name.clone(),
-                pose: reg.transform,
-                points: m.points.iter().map(|p| pose * p).collect(),
+                pose,
+                points: m.points.iter().map(|x| p * x).collect(),
             });
         }
-        if reg.icp.fitness < s.min_fitness || violation > s.max_violation {
+        if score.score < s.min_pose_score {
             log(Outcome::PoseRejected {
-                fitness: reg.icp.fitness,
-                min_fitness: s.min_fitness,
-                violation,
-                max_violation: s.max_violation,
+                score,
+                min_score: s.min_pose_score,
             });
             return Ok(None);
         }
         let t = Instant::now();
         let m = &self.models[model];
-        let pose = reg.transform;
         let posed: Vec<Point> = m.points.iter().map(|p| pose.cast::<f32>() * p).collect();
         // Only scene points the gripper can reach matter (the bin's walls are checked
         // analytically): those within the object's radius plus the gripper's reach and the
@@ -224,14 +227,17 @@ impl Pipeline {
             });
             return Ok(None);
         };
-        let fitness = reg.icp.fitness;
-        log(Outcome::Registered { fitness });
+        log(Outcome::Registered {
+            score: score.score,
+            fitness,
+        });
         Ok(Some(Picked {
             instance_id: cand.id,
             model: m.name.clone(),
             pose,
             fitness,
-            inlier_rmse: reg.icp.inlier_rmse,
+            inlier_rmse: rmse,
+            score,
             grasp: g.into(),
             alternatives: top.iter().skip(1).map(GraspOut::from).collect(),
         }))
@@ -266,60 +272,183 @@ impl Pipeline {
         Ok(crop)
     }
 
-    /// Every model against the crop, best score (fitness less violation) kept: coarse then
-    /// fine voxel, then another RANSAC seed, until a registration fits and the camera does not
-    /// contradict it; then, if the camera still contradicts the best, the half-turn hypotheses.
+    /// Every model against the crop; the best-scoring pose is kept. With PPF, each model's best
+    /// hypotheses (clusters of votes, symmetric ones merged), each refined by ICP, and when none
+    /// reaches `accept_pose_score`, FPFH and RANSAC's best as one more; with
+    /// FPFH-RANSAC, coarse then fine voxel and further seeds. Either stops as soon as a pose
+    /// scores `accept_pose_score`. If the best still scores below it, it is tried
+    /// turned half a turn about each principal axis of the crop's plane (a one-face crop fits
+    /// a flange or a lid upside down as well).
     fn estimate_pose(
         &self,
         frame: &Frame,
+        camera: Option<&CameraIntrinsics>,
         crop: &PointCloud,
+        stages: &mut StageTimes,
         log: &mut dyn FnMut(Outcome),
     ) -> Option<Posed> {
         let s = &self.settings;
         let mut best: Option<Posed> = None;
         let keep = |p: Posed, best: &mut Option<Posed>| {
-            if best.as_ref().is_none_or(|b| p.score > b.score) {
+            if best.as_ref().is_none_or(|b| p.score.score > b.score.score) {
                 *best = Some(p);
             }
         };
-        for (k, m) in self.models.iter().enumerate() {
-            let tries = (0..4u64).flat_map(|i| {
-                [
-                    (&m.model, m.voxel, s.seed.wrapping_add(i)),
-                    (&m.fine, 0.6 * m.voxel, s.seed.wrapping_add(i)),
-                ]
-            });
-            for (model, voxel, seed) in tries {
-                let tol = (2.0 * voxel).max(0.003);
-                match self.register(frame, k, model, crop, voxel, seed, None, tol) {
-                    Ok(p) => {
-                        let ok =
-                            p.reg.icp.fitness >= s.min_fitness && p.violation <= s.max_violation;
-                        keep(p, &mut best);
-                        if ok {
-                            break;
+        let mut fail = |k: usize, e: binpick_pose::PoseError| {
+            log(Outcome::RegistrationFailed {
+                model: self.models[k].name.clone(),
+                error: e.to_string(),
+            })
+        };
+        'models: for (k, m) in self.models.iter().enumerate() {
+            match (s.method, &m.ppf) {
+                (PoseMethod::Ppf, Some(ppf)) => {
+                    let small = match subsample(crop, m.voxel) {
+                        Ok(c) => c,
+                        Err(e) => {
+                            fail(k, e);
+                            continue;
+                        }
+                    };
+                    let t = Instant::now();
+                    let found = ppf.match_scene(crop, &PpfMatch::default(), &m.model.symmetries);
+                    stages.add_since("pose_hypotheses", t);
+                    let hyps = match found {
+                        Ok(h) => h,
+                        Err(e) => {
+                            fail(k, e);
+                            continue;
+                        }
+                    };
+                    // Every hypothesis gets a coarse ICP and a score; the two best are refined
+                    // to the voxel and scored again.
+                    // One that scores `accept_pose_score` already is finished at once.
+                    let mut coarse: Vec<Posed> = Vec::new();
+                    for h in hyps {
+                        let t = Instant::now();
+                        let refined = self.refine(k, &small, &h.pose, COARSE);
+                        stages.add_since("pose_refine", t);
+                        match refined {
+                            Ok(r) => {
+                                // ICP on a crop that pins down few directions (a patch of a
+                                // tube or a ring) can slide a right hypothesis away: the
+                                // hypothesis as voted competes with its refinement.
+                                let t = Instant::now();
+                                let raw = self.posed(
+                                    frame,
+                                    camera,
+                                    k,
+                                    IcpResult {
+                                        transform: h.pose,
+                                        ..r
+                                    },
+                                    crop,
+                                );
+                                let p = self.posed(frame, camera, k, r, crop);
+                                let p = if raw.score.score > p.score.score {
+                                    raw
+                                } else {
+                                    p
+                                };
+                                stages.add_since("pose_score", t);
+                                if p.score.score >= s.accept_pose_score {
+                                    coarse = vec![p];
+                                    break;
+                                }
+                                coarse.push(p);
+                            }
+                            Err(e) => fail(k, e),
                         }
                     }
-                    Err(e) => log(Outcome::RegistrationFailed {
-                        model: m.name.clone(),
-                        error: e.to_string(),
-                    }),
+                    coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
+                    for c in coarse.into_iter().take(2) {
+                        let t = Instant::now();
+                        let refined = self.refine(k, &small, &c.pose, FINE);
+                        stages.add_since("pose_refine", t);
+                        let t = Instant::now();
+                        let p = match refined {
+                            Ok(r) => {
+                                let p = self.posed(frame, camera, k, r, crop);
+                                if p.score.score >= c.score.score { p } else { c }
+                            }
+                            Err(_) => c,
+                        };
+                        stages.add_since("pose_score", t);
+                        let done = p.score.score >= s.accept_pose_score;
+                        keep(p, &mut best);
+                        if done {
+                            break 'models;
+                        }
+                    }
+                    // No PPF hypothesis verified: FPFH and RANSAC's best competes, ranked by
+                    // the same score (on the bushing of the acceptance test this brings 7 of
+                    // 10 frames to 8; called only below `min_pose_score`, it does not).
+                    let t = Instant::now();
+                    let params = RegisterParams {
+                        voxel: m.voxel,
+                        seed: s.seed,
+                        icp: IcpMethod::PointToPlane,
+                        ..Default::default()
+                    };
+                    let reg = register_model(&m.model, crop, &params, None);
+                    stages.add_since("pose_hypotheses", t);
+                    match reg {
+                        Ok(reg) => {
+                            let p = self.posed(frame, camera, k, reg.icp, crop);
+                            let done = p.score.score >= s.accept_pose_score;
+                            keep(p, &mut best);
+                            if done {
+                                break 'models;
+                            }
+                        }
+                        Err(e) => fail(k, e),
+                    }
+                }
+                _ => {
+                    let tries = (0..4u64).flat_map(|i| {
+                        [
+                            (&m.model, m.voxel, s.seed.wrapping_add(i)),
+                            (&m.fine, 0.6 * m.voxel, s.seed.wrapping_add(i)),
+                        ]
+                    });
+                    for (model, voxel, seed) in tries {
+                        let params = RegisterParams {
+                            voxel,
+                            seed,
+                            icp: IcpMethod::PointToPlane,
+                            ..Default::default()
+                        };
+                        match register_model(model, crop, &params, None) {
+                            Ok(reg) => {
+                                let p = self.posed(frame, camera, k, reg.icp, crop);
+                                let (ok, done) = (
+                                    p.score.score >= s.min_pose_score,
+                                    p.score.score >= s.accept_pose_score,
+                                );
+                                keep(p, &mut best);
+                                if done {
+                                    break 'models;
+                                }
+                                if ok {
+                                    break;
+                                }
+                            }
+                            Err(e) => fail(k, e),
+                        }
+                    }
                 }
             }
         }
-        // A crop that shows one face of a part (a flange, a lid) fits the model flipped over as
-        // well: when the camera contradicts the pose, try it turned half a turn about each
-        // principal axis of the crop's plane, refined by ICP alone.
         let flip_from = best
             .as_ref()
-            .filter(|b| b.violation > s.max_violation)
-            .map(|b| (b.model, b.reg.transform));
-        if let Some((k, pose)) = flip_from {
-            let m = &self.models[k];
-            let (voxel, tol) = (0.6 * m.voxel, (1.2 * m.voxel).max(0.003));
+            .filter(|b| b.score.score < s.accept_pose_score)
+            .map(|b| (b.model, b.pose));
+        if let Some((k, pose)) = flip_from
+            && let Ok(small) = subsample(crop, self.models[k].voxel)
+        {
             for flip in half_turns(crop) {
-                let init = Some(flip * pose);
-                if let Ok(p) = self.register(frame, k, &m.fine, crop, voxel, s.seed, init, tol) {
+                if let Ok(r) = self.refine(k, &small, &(flip * pose), FULL) {
+                    let p = self.posed(frame, camera, k, r, crop);
                     keep(p, &mut best);
                 }
             }
@@ -327,43 +456,109 @@ impl Pipeline {
         best
     }
 
-    /// One point-to-plane registration of model `k` (its `model` at `voxel`) to the crop, from
-    /// RANSAC or from `init`, scored by fitness less its free-space violation (tolerance `tol`).
-    #[allow(clippy::too_many_arguments)] // the pose stage's whole context, from one caller
-    fn register(
+    /// ICP of the (subsampled) crop against model `k`'s prepared dense points from `init`
+    /// (model to camera), through `schedule`: correspondence gates in voxels, with their
+    /// iteration caps.
+    fn refine(
         &self,
-        frame: &Frame,
         k: usize,
-        model: &binpick_pose::Model,
         crop: &PointCloud,
-        voxel: f32,
-        seed: u64,
-        init: Option<Isometry3<f64>>,
-        tol: f32,
-    ) -> std::result::Result<Posed, binpick_pose::PoseError> {
-        let params = RegisterParams {
-            voxel,
-            seed,
-            icp: IcpMethod::PointToPlane,
-            ..Default::default()
-        };
-        let reg = register_model(model, crop, &params, init)?;
-        let violation = self.violation(frame, k, &reg.transform, tol);
-        Ok(Posed {
-            model: k,
-            score: reg.icp.fitness - violation,
-            reg,
-            violation,
+        init: &Isometry3<f64>,
+        schedule: &[(f64, usize)],
+    ) -> std::result::Result<IcpResult, binpick_pose::PoseError> {
+        let m = &self.models[k];
+        let v = m.voxel as f64;
+        let mut back = init.inverse();
+        let mut last = None;
+        for &(gate, iterations) in schedule {
+            let r = icp_to(
+                crop,
+                &m.target,
+                &back,
+                &Icp {
+                    method: IcpMethod::PointToPlane,
+                    max_correspondence_distance: gate * v,
+                    max_iterations: iterations,
+                    // A micrometre and a thousandth of a degree: far below what the score or a
+                    // gripper can tell.
+                    translation_epsilon: 1e-6,
+                    rotation_epsilon: 2e-5,
+                    fitness_change: 1e-4,
+                    rmse_change: 1e-6,
+                    ..Default::default()
+                },
+            )?;
+            back = r.transform;
+            last = Some(r);
+        }
+        let r = last.ok_or_else(|| binpick_pose::PoseError::BadInput {
+            op: "refine",
+            msg: "no ICP stage ran".into(),
+        })?;
+        Ok(IcpResult {
+            transform: r.transform.inverse(),
+            ..r
         })
     }
 
-    /// Model `k` posed by `pose` against the frame ([`free_space_violation`]); 0 without a
-    /// camera in the cell.
-    fn violation(&self, frame: &Frame, k: usize, pose: &Isometry3<f64>, tol: f32) -> f64 {
-        self.cell.file.camera.as_ref().map_or(0.0, |cam| {
-            free_space_violation(&frame.cloud, cam, &self.models[k].points, pose, tol)
-        })
+    /// A refined pose of model `k`, scored against what the camera sees (without a camera,
+    /// the fraction of the crop ICP explains).
+    fn posed(
+        &self,
+        frame: &Frame,
+        camera: Option<&CameraIntrinsics>,
+        k: usize,
+        r: IcpResult,
+        crop: &PointCloud,
+    ) -> Posed {
+        let m = &self.models[k];
+        let tol = m.voxel.max(0.003);
+        let score = match camera {
+            Some(cam) => visibility_score(
+                &frame.cloud,
+                cam,
+                &m.model.dense,
+                &r.transform,
+                &crop.points,
+                m.spacing,
+                tol,
+            ),
+            None => Visibility {
+                score: r.fitness,
+                explained: r.fitness,
+                ..Default::default()
+            },
+        };
+        Posed {
+            model: k,
+            pose: r.transform,
+            fitness: r.fitness,
+            rmse: r.inlier_rmse,
+            score,
+        }
     }
+}
+
+/// ICP schedules (gate in voxels, iterations): a PPF hypothesis's first alignment (its
+/// rotation is within an angle bin, 12 degrees), the finish of the best ones, and both at once.
+const COARSE: &[(f64, usize)] = &[(3.0, 8)];
+const FINE: &[(f64, usize)] = &[(1.5, 10), (1.0, 30)];
+const FULL: &[(f64, usize)] = &[(3.0, 10), (1.5, 10), (1.0, 30)];
+
+/// The crop on a voxel grid of `leaf` metres (ICP's source: the model's resolution, whatever
+/// the camera's).
+fn subsample(
+    crop: &PointCloud,
+    leaf: f32,
+) -> std::result::Result<PointCloud, binpick_pose::PoseError> {
+    let bare = PointCloud::from_points(crop.points.clone());
+    Ok(voxel_grid(
+        &bare,
+        &VoxelGrid {
+            leaf,
+            min_points: 1,
+        },
+    )?)
 }
 
 /// The points within `radius` of the centroid of `object`.

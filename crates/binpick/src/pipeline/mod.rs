@@ -8,7 +8,7 @@
 //! | closeness ranking | [`binpick_cloud::instance::DepthRule`] |
 //! | crop, SOR | [`binpick_cloud::instance::crop_instance`], [`binpick_cloud::filter`] |
 //! | registration | [`binpick_pose::register`] |
-//! | free-space check, half turns | [`binpick_pose::verify`] |
+//! | visibility score, half turns | [`binpick_pose::verify`] |
 //! | grasp checks and cost | [`binpick_grasp::Planner`] |
 //!
 //! The files here: [`settings`] (the cell's `[pipeline]` table), [`frame`] (one frame's files),
@@ -17,15 +17,16 @@
 //!
 //! [`Pipeline::from_cell`] reads the models' meshes and precomputes their features once;
 //! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. The closest instances are
-//! tried nearest first (up to `max_attempts`): one that registers with fitness `accept_fitness`
-//! or more and has a feasible grasp is picked at once; otherwise the best-registered feasible one
-//! of those tried. An instance fails on too few points, a fitness below `min_fitness`, a pose the
-//! camera contradicts, or no feasible grasp. An empty bin is a result ([`Status::NoInstances`]),
+//! tried nearest first (up to `max_attempts`): one whose pose scores `accept_pose_score` or more
+//! against what the camera sees ([`binpick_pose::verify::visibility_score`]) and has a feasible
+//! grasp is picked at once; otherwise the best-scoring feasible one of those tried. An instance
+//! fails on too few points, a pose scoring below `min_pose_score`, or no feasible grasp. An empty bin is a result ([`Status::NoInstances`]),
 //! not an error.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use binpick_cloud::camera::CameraIntrinsics;
 use binpick_cloud::instance::{InstanceImage, instance_depths_by, rank_by_depth};
 use binpick_grasp::Cell;
 use binpick_pose::timing::{StageTimes, ms_since};
@@ -42,7 +43,7 @@ pub use attempt::{Attempt, Outcome};
 pub use frame::{Frame, load_polar, segment_frame};
 pub use models::PreparedModel;
 pub use result::{Detection, GraspOut, PickResult, Picked, Status, aligned_cloud};
-pub use settings::{PipelineSettings, RankBy};
+pub use settings::{PipelineSettings, PoseMethod, RankBy};
 pub use trace::{Aligned, Trace, TracedTry};
 
 /// What can go wrong building or running the pipeline.
@@ -216,12 +217,20 @@ impl Pipeline {
         let ranked = rank_by_depth(instance_depths_by(&frame.cloud, &ids, &s.depth_rule())?);
         stages.add_since("choose", t);
         let scene = frame.finite_points();
+        // Poses are scored against what the camera sees: the cell's camera, else the pinhole
+        // the organized cloud itself was taken with (none for a cloud from elsewhere).
+        let camera = self
+            .cell
+            .file
+            .camera
+            .or_else(|| CameraIntrinsics::fit_organized(&frame.cloud, 0.5));
         let mut attempts = Vec::new();
         let mut picked: Option<Picked> = None;
         for cand in ranked.iter().take(s.max_attempts) {
             let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
             let tried = self.attempt(
                 frame,
+                camera.as_ref(),
                 &ids,
                 cand,
                 &scene,
@@ -235,8 +244,11 @@ impl Pipeline {
             let Some(p) = tried? else {
                 continue;
             };
-            let done = p.fitness >= s.accept_fitness;
-            if picked.as_ref().is_none_or(|c| p.fitness > c.fitness) {
+            let done = p.score.score >= s.accept_pose_score;
+            if picked
+                .as_ref()
+                .is_none_or(|c| p.score.score > c.score.score)
+            {
                 picked = Some(p);
             }
             if done {
@@ -248,8 +260,8 @@ impl Pipeline {
                 .iter_mut()
                 .filter(|a| a.instance_id == c.instance_id)
             {
-                if let Outcome::Registered { fitness } = a.outcome {
-                    a.outcome = Outcome::Picked { fitness };
+                if let Outcome::Registered { score, fitness } = a.outcome {
+                    a.outcome = Outcome::Picked { score, fitness };
                 }
             }
         }

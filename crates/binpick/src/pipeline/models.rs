@@ -1,5 +1,6 @@
 //! The cell's models, ready to register: sampled from their meshes once, with features at the
-//! registration voxel and at 0.6 of it.
+//! registration voxel and at 0.6 of it, their rotational symmetries (found from the points),
+//! the point-pair feature table and the ICP target.
 
 use std::path::Path;
 
@@ -7,9 +8,13 @@ use binpick_cloud::Point;
 use binpick_cloud::io::mesh::MeshOptions;
 use binpick_cloud::sample::{MeshSampling, SampleMethod, sample_mesh};
 use binpick_grasp::cell::ModelEntry;
-use binpick_pose::model::{Model, ModelParams};
+use std::sync::Arc;
 
-use super::{PipelineError, PipelineSettings, Result};
+use binpick_pose::model::{Model, ModelParams};
+use binpick_pose::register::{Icp, IcpMethod, IcpTarget, PpfModel, PpfParams};
+use binpick_pose::symmetry::detect_rotational_symmetries;
+
+use super::{PipelineError, PipelineSettings, PoseMethod, Result};
 
 /// A model ready to register.
 #[derive(Debug, Clone)]
@@ -22,11 +27,18 @@ pub struct PreparedModel {
     pub points: Vec<Point>,
     /// Bounding-box diagonal, metres.
     pub diameter: f64,
+    /// The mean distance between neighbouring sampled points, metres (`sqrt(area / points)`):
+    /// how wide each point is splatted when the posed model is rendered.
+    pub spacing: f32,
     /// The registration voxel used.
     pub voxel: f32,
     /// The same model at 0.6 x the voxel, tried when the first registration is poor (small or
     /// featureless crops).
     pub fine: Model,
+    /// The point-pair feature table (`method = "ppf"` only).
+    pub ppf: Option<Arc<PpfModel>>,
+    /// The dense points with normals, prepared once as every refinement's ICP target.
+    pub target: Arc<IcpTarget>,
 }
 
 impl PreparedModel {
@@ -58,6 +70,14 @@ impl PreparedModel {
             .bounds()
             .ok_or_else(|| bad(format!("model `{name}`: the mesh has no vertices")))?;
         let diameter = (hi - lo).norm() as f64;
+        let area: f64 = m
+            .faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| m.vertices[i as usize].coords.cast::<f64>());
+                0.5 * (b - a).cross(&(c - a)).norm()
+            })
+            .sum();
         let voxel = if settings.voxel > 0.0 {
             settings.voxel
         } else {
@@ -81,8 +101,36 @@ impl PreparedModel {
                 },
             )
         };
-        let (model, fine) = (at(voxel)?, at(0.6 * voxel)?);
+        let spacing = (area / samples.len().max(1) as f64).sqrt() as f32;
+        // The part's rotational symmetries, found from its points, so that equivalent pose
+        // hypotheses merge instead of competing.
+        let symmetries =
+            detect_rotational_symmetries(&samples.points, spacing.max(0.005 * diameter as f32));
+        let (model, fine) = (
+            at(voxel)?.with_symmetries(symmetries.clone()),
+            at(0.6 * voxel)?.with_symmetries(symmetries),
+        );
+        let ppf = match settings.method {
+            PoseMethod::Ppf => Some(Arc::new(PpfModel::build(
+                &samples,
+                &PpfParams {
+                    distance_step: settings.ppf_step,
+                    ..Default::default()
+                },
+            )?)),
+            PoseMethod::FpfhRansac => None,
+        };
+        let target = Arc::new(IcpTarget::new(
+            &model.dense,
+            &Icp {
+                method: IcpMethod::PointToPlane,
+                ..Default::default()
+            },
+        )?);
         Ok(PreparedModel {
+            spacing,
+            ppf,
+            target,
             name: name.to_string(),
             model,
             points: samples.points,

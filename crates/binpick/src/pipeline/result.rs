@@ -6,6 +6,7 @@ use binpick_cloud::PointCloud;
 use binpick_grasp::{Candidate, Motion, Rejection, Terms};
 use binpick_pose::se3::to_rows;
 use binpick_pose::timing::StageTimes;
+use binpick_pose::verify::Visibility;
 use nalgebra::Isometry3;
 use serde::{Serialize, Serializer};
 
@@ -44,6 +45,8 @@ pub struct Picked {
     pub fitness: f64,
     /// Registration RMSE, metres.
     pub inlier_rmse: f64,
+    /// The pose's visibility score and its parts (what the pick was judged by).
+    pub score: Visibility,
     /// The chosen grasp.
     pub grasp: GraspOut,
     /// The next best (feasible first), after suppression.
@@ -147,6 +150,7 @@ struct PickJson<'a> {
     pose: Option<[[f64; 4]; 4]>,
     fitness: Option<f64>,
     inlier_rmse: Option<f64>,
+    score: Option<&'a Visibility>,
     grasp: Option<&'a GraspOut>,
     alternatives: &'a [GraspOut],
     instances: usize,
@@ -165,6 +169,7 @@ impl Serialize for PickResult {
             pose: p.map(|p| to_rows(&p.pose)),
             fitness: p.map(|p| p.fitness),
             inlier_rmse: p.map(|p| p.inlier_rmse),
+            score: p.map(|p| &p.score),
             grasp: p.map(|p| &p.grasp),
             alternatives: p.map_or(&[], |p| &p.alternatives),
             instances: self.detections.len(),

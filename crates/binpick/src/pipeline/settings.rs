@@ -20,6 +20,29 @@ pub enum RankBy {
     Mean,
 }
 
+/// How a crop's initial poses are found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseMethod {
+    /// Point-pair features with voting ([`binpick_pose::register::ppf`]): the hash table is
+    /// built once per model, the crop sampled at its step; the best clusters are hypotheses.
+    Ppf,
+    /// FPFH correspondences and RANSAC (paper 2), coarse and fine voxels, several seeds.
+    FpfhRansac,
+}
+
+impl std::str::FromStr for PoseMethod {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<PoseMethod, String> {
+        match s {
+            "ppf" => Ok(PoseMethod::Ppf),
+            "fpfh-ransac" => Ok(PoseMethod::FpfhRansac),
+            _ => Err(format!("pose method `{s}`: expected ppf or fpfh-ransac")),
+        }
+    }
+}
+
 /// The pipeline's settings (the cell's `[pipeline]` table), validated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "PipelineFile", into = "PipelineFile")]
@@ -29,22 +52,25 @@ pub struct PipelineSettings {
     /// `"mask-rcnn"` with `weights = FILE` (relative to the cell file; needs the `torch`
     /// feature).
     pub segmenter: SegmenterConfig,
-    /// Registration voxel, metres; 0 picks the model's diameter / 40. A registration below
-    /// `min_fitness` is retried at 0.6 x the voxel.
+    /// How initial poses are found (`method = "ppf" | "fpfh-ransac"`).
+    pub method: PoseMethod,
+    /// PPF's sampling and distance step, a fraction of each model's diameter (Drost: 0.05;
+    /// smaller finds small or partly seen parts better and votes longer).
+    pub ppf_step: f32,
+    /// Registration voxel, metres; 0 picks the model's diameter / 40. ICP refines at it;
+    /// FPFH-RANSAC retries at 0.6 x the voxel.
     pub voxel: f32,
     /// RANSAC seed.
     pub seed: u64,
-    /// Registrations below this fitness are rejected (the next instance is tried).
-    pub min_fitness: f64,
-    /// The closest instances tried, nearest first (at least 1). The first whose registration
-    /// reaches `accept_fitness` with a feasible grasp is picked at once; otherwise the best
-    /// fitness among those that registered with a feasible grasp.
+    /// Poses whose visibility score ([`binpick_pose::verify::visibility_score`]: the crop
+    /// explained, less the model in front of what the camera sees) is below this are rejected.
+    pub min_pose_score: f64,
+    /// The closest instances tried, nearest first (at least 1). The first whose pose scores
+    /// `accept_pose_score` with a feasible grasp is picked at once; otherwise the best score
+    /// among those that registered with a feasible grasp.
     pub max_attempts: usize,
-    /// See `max_attempts`.
-    pub accept_fitness: f64,
-    /// A pose is rejected when more than this fraction of the posed model's points that fall
-    /// inside the image lie in front of the surface the camera sees there (free space).
-    pub max_violation: f64,
+    /// See `max_attempts`; a hypothesis scoring this ends the search for an instance's pose.
+    pub accept_pose_score: f64,
     /// Crops with fewer points are skipped.
     pub min_points: usize,
     /// Statistical outlier removal on the crop: neighbours (0 = off).
@@ -68,12 +94,13 @@ impl Default for PipelineSettings {
     fn default() -> Self {
         PipelineSettings {
             segmenter: SegmenterConfig::Depth(DepthParams::default()),
+            method: PoseMethod::Ppf,
+            ppf_step: 0.05,
             voxel: 0.0,
             seed: 1,
-            min_fitness: 0.3,
+            min_pose_score: 0.4,
             max_attempts: 3,
-            accept_fitness: 0.9,
-            max_violation: 0.05,
+            accept_pose_score: 0.8,
             min_points: 60,
             sor_k: 20,
             sor_std: 2.0,
@@ -153,12 +180,22 @@ struct PipelineFile {
     weights: Option<PathBuf>,
     #[serde(skip_serializing_if = "Option::is_none")]
     depth: Option<DepthParams>,
+    method: PoseMethod,
+    ppf_step: f32,
     voxel: f32,
     seed: u64,
-    min_fitness: f64,
+    min_pose_score: f64,
     max_attempts: usize,
-    accept_fitness: f64,
-    max_violation: f64,
+    accept_pose_score: f64,
+    /// Replaced by `min_pose_score` (refused with a message that says so).
+    #[serde(skip_serializing)]
+    min_fitness: Option<f64>,
+    /// Replaced by `accept_pose_score`.
+    #[serde(skip_serializing)]
+    accept_fitness: Option<f64>,
+    /// Replaced by the visibility score's `in_front` part.
+    #[serde(skip_serializing)]
+    max_violation: Option<f64>,
     min_points: usize,
     sor_k: usize,
     sor_std: f32,
@@ -179,10 +216,30 @@ impl TryFrom<PipelineFile> for PipelineSettings {
     type Error = String;
 
     fn try_from(f: PipelineFile) -> std::result::Result<Self, String> {
-        if f.max_attempts == 0 || !(0.0..=1.0).contains(&f.min_fitness) {
+        for (old, v, new) in [
+            ("min_fitness", f.min_fitness, "min_pose_score"),
+            ("accept_fitness", f.accept_fitness, "accept_pose_score"),
+            ("max_violation", f.max_violation, "min_pose_score"),
+        ] {
+            if v.is_some() {
+                return Err(format!(
+                    "`{old}` is gone: every pose is now judged by one visibility score \
+                     (the crop explained, less the model in front of what the camera sees); \
+                     set `{new}` instead (docs/pipeline.md)"
+                ));
+            }
+        }
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        if f.max_attempts == 0 || !unit(f.min_pose_score) || !unit(f.accept_pose_score) {
             return Err(format!(
-                "max_attempts {} must be at least 1 and min_fitness {} in [0, 1]",
-                f.max_attempts, f.min_fitness
+                "max_attempts {} must be at least 1, min_pose_score {} and accept_pose_score {} in [0, 1]",
+                f.max_attempts, f.min_pose_score, f.accept_pose_score
+            ));
+        }
+        if !(f.ppf_step.is_finite() && (0.01..=0.2).contains(&f.ppf_step)) {
+            return Err(format!(
+                "ppf_step {} must be a fraction of the diameter in [0.01, 0.2]",
+                f.ppf_step
             ));
         }
         if !(f.voxel.is_finite() && f.voxel >= 0.0) {
@@ -190,12 +247,13 @@ impl TryFrom<PipelineFile> for PipelineSettings {
         }
         Ok(PipelineSettings {
             segmenter: segmenter(f.segmenter, f.weights, f.depth.unwrap_or_default())?,
+            method: f.method,
+            ppf_step: f.ppf_step,
             voxel: f.voxel,
             seed: f.seed,
-            min_fitness: f.min_fitness,
+            min_pose_score: f.min_pose_score,
             max_attempts: f.max_attempts,
-            accept_fitness: f.accept_fitness,
-            max_violation: f.max_violation,
+            accept_pose_score: f.accept_pose_score,
             min_points: f.min_points,
             sor_k: f.sor_k,
             sor_std: f.sor_std,
@@ -219,12 +277,16 @@ impl From<PipelineSettings> for PipelineFile {
             segmenter: s.segmenter.kind(),
             weights,
             depth,
+            method: s.method,
+            ppf_step: s.ppf_step,
             voxel: s.voxel,
             seed: s.seed,
-            min_fitness: s.min_fitness,
+            min_pose_score: s.min_pose_score,
             max_attempts: s.max_attempts,
-            accept_fitness: s.accept_fitness,
-            max_violation: s.max_violation,
+            accept_pose_score: s.accept_pose_score,
+            min_fitness: None,
+            accept_fitness: None,
+            max_violation: None,
             min_points: s.min_points,
             sor_k: s.sor_k,
             sor_std: s.sor_std,
@@ -254,12 +316,15 @@ mod tests {
                 weights: "models/net.safetensors".into(),
             },
             rank_by: RankBy::Window,
+            method: PoseMethod::FpfhRansac,
             max_attempts: 5,
             ..Default::default()
         };
         let text = toml::to_string(&s)?;
         assert!(
-            text.contains("segmenter = \"mask-rcnn\"") && text.contains("rank_by = \"window\""),
+            text.contains("segmenter = \"mask-rcnn\"")
+                && text.contains("rank_by = \"window\"")
+                && text.contains("method = \"fpfh-ransac\""),
             "{text}"
         );
         assert_eq!(parse(&text)?, s);
@@ -284,6 +349,11 @@ mod tests {
             ("segmenter = \"mask-rcnn\"", "needs a weights file"),
             ("rank_by = \"median\"", "median"),
             ("max_attempts = 0", "max_attempts 0"),
+            ("min_pose_score = 1.5", "min_pose_score 1.5"),
+            ("ppf_step = 0.0", "ppf_step 0"),
+            ("method = \"icp\"", "icp"),
+            ("min_fitness = 0.3", "set `min_pose_score` instead"),
+            ("max_violation = 0.1", "`max_violation` is gone"),
             ("voxel = -1.0", "voxel -1"),
             ("vox = 0.1", "vox"),
         ] {

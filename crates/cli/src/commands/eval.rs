@@ -168,9 +168,10 @@ fn finish(r: &Report, report: Option<&Path>, json: bool) -> Result<()> {
         r.precision, r.recall, r.f1, r.mask_iou, r.mask_map_50_70, r.mask_map_75_90, r.mask_ap
     );
     println!(
-        "pose success {:.0} %, pick success {:.0} % ({} of {} frames picked)",
+        "pose success {:.0} %, pick success {:.0} %, among the 3 closest {:.0} % ({} of {} frames picked)",
         100.0 * r.pose_success,
         100.0 * r.pick_success,
+        100.0 * r.closest3,
         r.picked,
         r.frames
     );

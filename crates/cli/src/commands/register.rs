@@ -1,5 +1,5 @@
 //! `binpick register` and `binpick model`: a model (cloud, mesh or saved `.bpm`) to a scene by
-//! FPFH, RANSAC and ICP; a model's features built once and saved.
+//! FPFH and RANSAC or by point-pair features, then ICP; a model's features built once and saved.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -85,6 +85,10 @@ pub struct RegisterArgs {
     /// RANSAC iteration cap.
     #[arg(long, default_value_t = 100_000)]
     max_iterations: usize,
+    /// The initial pose: fpfh-ransac, or ppf (point-pair features with voting; a .bpm model
+    /// needs its table, `binpick model --ppf`).
+    #[arg(long, default_value = "fpfh-ransac")]
+    method: String,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -103,6 +107,7 @@ impl RegisterArgs {
             icp: self.icp.into(),
             kernel: parse_kernel(&self.kernel)?,
             max_iterations: self.max_iterations,
+            method: self.method.parse()?,
             keypoints: parse_keypoints(&self.model_opts.keypoints)?,
             matching: Matching {
                 mutual: self.mutual,
@@ -163,6 +168,10 @@ pub struct ModelArgs {
     /// 0,0,1:4 for a square box seen along z); repeatable.
     #[arg(long = "symmetry")]
     symmetries: Vec<String>,
+    /// Also build the point-pair feature table (`register --method ppf`), sampled at 5 % of
+    /// the model's diameter.
+    #[arg(long)]
+    ppf: bool,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -186,6 +195,14 @@ impl ModelArgs {
         )
         .with_context(|| format!("{}", self.input.display()))?
         .with_symmetries(syms);
+        let m = if self.ppf {
+            m.with_ppf(&binpick::pose::register::PpfParams::default())
+                .with_context(|| {
+                    format!("{}: the point-pair feature table", self.input.display())
+                })?
+        } else {
+            m
+        };
         let ms = ms_since(t);
         m.save(&self.out)?;
         report(
@@ -195,7 +212,8 @@ impl ModelArgs {
             m.keypoints.len(),
             ms,
             json!({"dense_points": m.dense.len(), "voxel_points": m.sparse.len(),
-                   "keypoints": m.keypoints.len(), "symmetries": m.symmetries.len(), "voxel": self.voxel}),
+                   "keypoints": m.keypoints.len(), "symmetries": m.symmetries.len(), "voxel": self.voxel,
+                   "ppf_points": m.ppf.as_ref().map(|p| p.points.len()), "ppf_pairs": m.ppf.as_ref().map(|p| p.refs.len())}),
         );
         Ok(())
     }
