@@ -1,7 +1,8 @@
 //! Criterion benchmarks of the pose stage: FPFH on a voxelized 100 k-point synthetic scene
 //! (radius 5 x voxel), building a model from the fandisk mesh, correspondences, RANSAC, each ICP
 //! metric (scene -> model, from a 5 deg / 1 cm perturbation) and the whole registration of a
-//! fandisk view against the prebuilt model and of PCL's bun0 -> bun4.
+//! fandisk view against the prebuilt model and of PCL's bun0 -> bun4; point-pair features (the
+//! table, the voting, the registration by them) and ICP against a target prepared once.
 //! Run: `cargo bench -p binpick-benches --bench pose`.
 #![allow(clippy::unwrap_used, missing_docs)]
 
@@ -13,8 +14,8 @@ use binpick_cloud::sample::{MeshSampling, sample_mesh};
 use binpick_cloud::{Point, PointCloud};
 use binpick_pose::features::{FpfhParams, compute_fpfh};
 use binpick_pose::register::{
-    Icp, IcpMethod, Matching, Ransac, RegisterParams, icp, match_features, ransac, register,
-    register_model,
+    GlobalMethod, Icp, IcpMethod, IcpTarget, Matching, PpfMatch, PpfModel, PpfParams, Ransac,
+    RegisterParams, icp, icp_to, match_features, ransac, register, register_model,
 };
 use binpick_pose::{Model, ModelParams};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -189,6 +190,38 @@ fn registration(c: &mut Criterion) {
     };
     g.bench_function("register_bun0_bun4_v1cm", |b| {
         b.iter(|| register(&b0, &b4, &rp, None).unwrap())
+    });
+    // Point-pair features: the table once per model, then per view the voting and the whole
+    // registration by them.
+    g.bench_function("ppf_table_fandisk_20k", |b| {
+        b.iter(|| PpfModel::build(&model.dense, &PpfParams::default()).unwrap())
+    });
+    let with_ppf = model.clone().with_ppf(&PpfParams::default()).unwrap();
+    let table = with_ppf.ppf.as_ref().unwrap();
+    g.bench_function(format!("ppf_vote_{}pts", scene.len()), |b| {
+        b.iter(|| {
+            table
+                .match_scene(&scene, &PpfMatch::default(), &[])
+                .unwrap()
+        })
+    });
+    let rp = RegisterParams {
+        voxel: v,
+        method: GlobalMethod::Ppf,
+        ..Default::default()
+    };
+    g.bench_function("register_model_ppf_fandisk_view", |b| {
+        b.iter(|| register_model(&with_ppf, &scene, &rp, None).unwrap())
+    });
+    // ICP against a target prepared once (the pipeline's way) against building it per call.
+    let p = Icp {
+        max_correspondence_distance: 0.02,
+        max_iterations: 100,
+        ..Default::default()
+    };
+    let target = IcpTarget::new(&model.dense, &p).unwrap();
+    g.bench_function(format!("icp_to_prepared_target_{}pts", scene.len()), |b| {
+        b.iter(|| icp_to(&scene, &target, &start, &p).unwrap())
     });
     g.finish();
 }
