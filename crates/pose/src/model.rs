@@ -287,9 +287,9 @@ impl Model {
         let sparse = r.with_normals("voxel points")?;
         let n = r.count(4 + 4 * 3 * BINS, "keypoints")?;
         let keypoints: Vec<usize> = r
-            .take(4 * n, "keypoints")?
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]) as usize)
+            .u32s(n, "keypoints")?
+            .into_iter()
+            .map(|k| k as usize)
             .collect();
         if let Some(k) = keypoints.iter().find(|&&k| k >= sparse.len()) {
             return Err(err(format!(
@@ -328,17 +328,9 @@ impl Model {
             let ds = r.f32s(2, "PPF diameter")?;
             let pts = r.with_normals("PPF points")?;
             let n = r.count(4, "PPF rows")?;
-            let offsets: Vec<u32> = r
-                .take(4 * n, "PPF rows")?
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
+            let offsets = r.u32s(n, "PPF rows")?;
             let n = r.count(6, "PPF pairs")?;
-            let refs: Vec<u32> = r
-                .take(4 * n, "PPF pairs")?
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
+            let refs = r.u32s(n, "PPF pairs")?;
             let alphas: Vec<u16> = r
                 .take(2 * n, "PPF angles")?
                 .chunks_exact(2)
@@ -453,6 +445,13 @@ impl<E: Fn(String) -> PoseError> Reader<'_, E> {
             )));
         }
         Ok(n as usize)
+    }
+    fn u32s(&mut self, n: usize, what: &str) -> Result<Vec<u32>> {
+        Ok(self
+            .take(4 * n, what)?
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     }
     /// Points with normals: `u64` n, then 6n `f32`.
     fn with_normals(&mut self, what: &str) -> Result<PointCloud> {

@@ -151,7 +151,6 @@ pub fn pose_error(
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
     use super::*;
 
     /// Points on the surface of a box of half extents `h`, a grid on each face.
@@ -179,7 +178,8 @@ mod tests {
     }
 
     #[test]
-    fn a_box_has_three_half_turns_and_a_cylinder_a_continuous_symmetry() {
+    fn a_box_has_three_half_turns_and_a_cylinder_a_continuous_symmetry()
+    -> std::result::Result<(), Box<dyn std::error::Error>> {
         let b = detect_rotational_symmetries(&box_points([0.09, 0.05, 0.02]), 0.001);
         assert_eq!(b.len(), 3, "{b:?}");
         for s in &b {
@@ -195,7 +195,7 @@ mod tests {
         let t = detect_rotational_symmetries(&tube, 0.0005);
         assert!(t.len() >= 35, "{}", t.len());
         for s in &t {
-            let axis = s.rotation.axis().unwrap();
+            let axis = s.rotation.axis().ok_or("a symmetry with no axis")?;
             assert!(axis.z.abs() > 0.999 || s.rotation.angle() > 3.1, "{axis:?}");
         }
         // An L: nothing.
@@ -206,5 +206,6 @@ mod tests {
                 .map(|p| Point::new(p.x - 0.038, p.y, p.z + 0.014)),
         );
         assert!(detect_rotational_symmetries(&l, 0.001).is_empty());
+        Ok(())
     }
 }

@@ -578,8 +578,9 @@ fn diameter_of(points: &[Point]) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
     use super::*;
+
+    type R<T = ()> = std::result::Result<T, Box<dyn std::error::Error>>;
     use crate::symmetry::pose_error;
     use binpick_cloud::io::TriMesh;
     use binpick_cloud::sample::{MeshSampling, sample_mesh};
@@ -587,7 +588,7 @@ mod tests {
 
     /// An L-shaped bracket, 8 x 4 x 2.5 cm: two plates, 4 mm thick, as one closed mesh of
     /// boxes (the shared face's interior points do not matter to the test).
-    fn bracket() -> PointCloud {
+    fn bracket() -> R<PointCloud> {
         let mut mesh = TriMesh {
             vertices: vec![],
             faces: vec![],
@@ -606,21 +607,23 @@ mod tests {
             mesh.faces
                 .extend(b.faces.iter().map(|f| f.map(|i| i + off)));
         }
-        sample_mesh(
+        Ok(sample_mesh(
             &mesh,
             &MeshSampling {
                 points: 20_000,
                 ..Default::default()
             },
-        )
-        .unwrap()
+        )?)
     }
 
     /// What a camera at the origin sees of `model` posed by `pose`: the points whose normals
     /// face it, so a partial view.
-    fn view(model: &PointCloud, pose: &Isometry3<f64>) -> PointCloud {
+    fn view(model: &PointCloud, pose: &Isometry3<f64>) -> R<PointCloud> {
         let p = pose.cast::<f32>();
-        let n = model.normals.as_ref().unwrap();
+        let n = model
+            .normals
+            .as_ref()
+            .ok_or("the sampled model has no normals")?;
         let pts = model
             .points
             .iter()
@@ -629,13 +632,13 @@ mod tests {
             .filter(|(x, n)| n.dot(&x.coords) < -0.2 * x.coords.norm())
             .map(|(x, _)| x)
             .collect();
-        PointCloud::from_points(pts)
+        Ok(PointCloud::from_points(pts))
     }
 
     #[test]
-    fn a_partial_view_of_a_flat_bracket_is_found_among_the_first_hypotheses() {
-        let model = bracket();
-        let ppf = PpfModel::build(&model, &PpfParams::default()).unwrap();
+    fn a_partial_view_of_a_flat_bracket_is_found_among_the_first_hypotheses() -> R {
+        let model = bracket()?;
+        let ppf = PpfModel::build(&model, &PpfParams::default())?;
         assert!(ppf.validate().is_ok());
         assert!(
             (100..3000).contains(&ppf.points.len()),
@@ -649,8 +652,8 @@ mod tests {
         .iter()
         .enumerate()
         {
-            let scene = view(&model, truth);
-            let hyps = ppf.match_scene(&scene, &PpfMatch::default(), &[]).unwrap();
+            let scene = view(&model, truth)?;
+            let hyps = ppf.match_scene(&scene, &PpfMatch::default(), &[])?;
             assert!(!hyps.is_empty());
             let best = hyps
                 .iter()
@@ -661,22 +664,21 @@ mod tests {
                 "pose {k}: the truth is hypothesis {best:?}"
             );
         }
+        Ok(())
     }
 
     #[test]
-    fn hypotheses_are_identical_on_one_and_two_threads() {
-        let model = bracket();
-        let ppf = PpfModel::build(&model, &PpfParams::default()).unwrap();
+    fn hypotheses_are_identical_on_one_and_two_threads() -> R {
+        let model = bracket()?;
+        let ppf = PpfModel::build(&model, &PpfParams::default())?;
         let truth = Isometry3::new(Vector3::new(0.0, 0.0, 0.7), Vector3::new(1.0, 1.0, 0.0));
-        let scene = view(&model, &truth);
-        let run = |t| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(t)
-                .build()
-                .unwrap()
-                .install(|| ppf.match_scene(&scene, &PpfMatch::default(), &[]).unwrap())
+        let scene = view(&model, &truth)?;
+        let run = |t| -> R<Vec<Hypothesis>> {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build()?;
+            Ok(pool.install(|| ppf.match_scene(&scene, &PpfMatch::default(), &[]))?)
         };
-        assert_eq!(run(1), run(2));
+        assert_eq!(run(1)?, run(2)?);
+        Ok(())
     }
 
     #[test]
@@ -692,8 +694,8 @@ mod tests {
     }
 
     #[test]
-    fn bad_input_is_a_clear_error() {
-        let model = bracket();
+    fn bad_input_is_a_clear_error() -> R {
+        let model = bracket()?;
         let e = PpfModel::build(
             &model,
             &PpfParams {
@@ -701,7 +703,7 @@ mod tests {
                 ..Default::default()
             },
         );
-        assert!(e.unwrap_err().to_string().contains("distance_step"));
+        assert!(e.is_err_and(|e| e.to_string().contains("distance_step")));
         let e = PpfModel::build(
             &model,
             &PpfParams {
@@ -709,15 +711,17 @@ mod tests {
                 ..Default::default()
             },
         );
-        assert!(e.unwrap_err().to_string().contains("angle_bins"));
+        assert!(e.is_err_and(|e| e.to_string().contains("angle_bins")));
         let one = PointCloud::from_points(vec![Point::new(0.0, 0.0, 0.0); 5]);
         assert!(PpfModel::build(&one, &PpfParams::default()).is_err());
-        let ppf = PpfModel::build(&model, &PpfParams::default()).unwrap();
+        let ppf = PpfModel::build(&model, &PpfParams::default())?;
         let nan = PointCloud::from_points(vec![Point::new(f32::NAN, 0.0, 0.0); 50]);
-        let e = ppf
-            .match_scene(&nan, &PpfMatch::default(), &[])
-            .unwrap_err();
-        assert!(e.to_string().contains("finite points"), "{e}");
+        let e = ppf.match_scene(&nan, &PpfMatch::default(), &[]);
+        assert!(
+            e.as_ref()
+                .is_err_and(|e| e.to_string().contains("finite points")),
+            "{e:?}"
+        );
         let e = ppf.match_scene(
             &model,
             &PpfMatch {
@@ -727,5 +731,6 @@ mod tests {
             &[],
         );
         assert!(e.is_err());
+        Ok(())
     }
 }
