@@ -3,7 +3,9 @@
 # PPF and with FPFH + RANSAC on the same frames, one run. Usage:
 #   bash benches/poses/run.sh OUT [FRAMES] [OBJECTS] [PARTS...]
 # PARTS are names below (default: all). Data is rendered once into OUT/<part>; reports go to
-# OUT/<part>/report-<method>/; the table is printed by summarize.py.
+# OUT/<part>/report-<method>/; the table is printed by summarize.py. With Open3D importable by
+# $PY (default python3; benches/peers/install.sh installs it), the same frames are picked by
+# the Open3D glue too (benches/peers/glue_open3d.py), into OUT/<part>/glue.json.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=${1:?usage: run.sh OUT [FRAMES] [OBJECTS] [PARTS...]}
@@ -37,5 +39,9 @@ for row in $ALL; do
     printf '\n[pipeline]\nmethod = "%s"\n' "$method" >>"$D/cell-$method.toml"
     $B eval --cell "$D/cell-$method.toml" --dataset "$D" --report "$D/report-$method" >/dev/null
   done
+  if "${PY:-python3}" -c "import open3d" 2>/dev/null; then
+    "${PY:-python3}" benches/peers/glue_open3d.py "$D" --report "$D/report-ppf/report.json" \
+      --json "$D/glue.json" >/dev/null
+  fi
   python3 benches/poses/summarize.py "$OUT" "$name"
 done

@@ -26,6 +26,18 @@ def row(out, part, method):
             f"{pct(pose, 0.5):.0f} |")
 
 
+def glue_row(out, part):
+    path = os.path.join(out, part, "glue.json")
+    if not os.path.exists(path):
+        return None
+    f = json.load(open(path))
+    n = len(f)
+    ms = [x["ms"] for x in f]
+    return (f"| {part} | open3d glue | {sum(x['pose_ok'] for x in f)}/{n} | "
+            f"{sum(1 for x in f if x.get('depth_rank') is not None and x['depth_rank'] < 3)}/{n} | "
+            f"{n - sum(x['picked'] for x in f)} | {pct(ms, 0.5):.0f} | {pct(ms, 0.9):.0f} | |")
+
+
 def main():
     out = sys.argv[1]
     parts = sys.argv[2:] or sorted(d for d in os.listdir(out) if os.path.isdir(os.path.join(out, d, "report-ppf")))
@@ -36,6 +48,9 @@ def main():
             r = row(out, p, m)
             if r:
                 print(r)
+        g = glue_row(out, p)
+        if g:
+            print(g)
 
 
 if __name__ == "__main__":

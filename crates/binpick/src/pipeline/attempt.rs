@@ -11,7 +11,9 @@ use binpick_cloud::{Point, PointCloud};
 use binpick_grasp::{Planner, non_maximum_suppression, target_mask};
 use binpick_pose::register::icp::IcpMethod;
 use binpick_pose::register::pipeline::{RegisterParams, register_model};
-use binpick_pose::register::{Icp, IcpResult, PpfMatch, icp_to};
+use binpick_pose::register::{
+    Icp, IcpResult, PpfMatch, PrincipalBox, icp_to, principal_hypotheses,
+};
 use binpick_pose::timing::StageTimes;
 use binpick_pose::verify::{Visibility, half_turns, visibility_score};
 use nalgebra::Isometry3;
@@ -117,6 +119,12 @@ impl Serialize for Outcome {
     }
 }
 
+/// What a pose is scored against: the frame and the camera it was taken with.
+struct View<'a> {
+    frame: &'a Frame,
+    camera: Option<&'a CameraIntrinsics>,
+}
+
 /// The best pose of a crop: which model, the pose, ICP's fitness and RMSE, and its score.
 struct Posed {
     model: usize,
@@ -163,7 +171,8 @@ impl Pipeline {
             return Ok(None);
         }
         let t = Instant::now();
-        let posed = self.estimate_pose(frame, camera, &crop, stages, &mut log);
+        let view = View { frame, camera };
+        let posed = self.estimate_pose(&view, &crop, stages, &mut log);
         stages.add_since("pose", t);
         let Some(Posed {
             model,
@@ -281,8 +290,7 @@ impl Pipeline {
     /// a flange or a lid upside down as well).
     fn estimate_pose(
         &self,
-        frame: &Frame,
-        camera: Option<&CameraIntrinsics>,
+        view: &View<'_>,
         crop: &PointCloud,
         stages: &mut StageTimes,
         log: &mut dyn FnMut(Outcome),
@@ -322,43 +330,41 @@ impl Pipeline {
                     };
                     // Every hypothesis gets a coarse ICP and a score; the two best are refined
                     // to the voxel and scored again.
-                    // One that scores `accept_pose_score` already is finished at once.
+                    // One that scores `accept_pose_score` already is finished at once. When
+                    // none does, the model's principal box laid on the crop's gives more (a
+                    // face seen alone, where every pair of points looks the same).
                     let mut coarse: Vec<Posed> = Vec::new();
-                    for h in hyps {
+                    let voted: Vec<Isometry3<f64>> = hyps.iter().map(|h| h.pose).collect();
+                    let mut accepted = self.coarse(
+                        view,
+                        k,
+                        &small,
+                        crop,
+                        &voted,
+                        stages,
+                        &mut fail,
+                        &mut coarse,
+                    );
+                    if !accepted
+                        && let (Some(mb), Some(cb)) =
+                            (&m.principal, PrincipalBox::of(&small.points))
+                    {
                         let t = Instant::now();
-                        let refined = self.refine(k, &small, &h.pose, COARSE);
-                        stages.add_since("pose_refine", t);
-                        match refined {
-                            Ok(r) => {
-                                // ICP on a crop that pins down few directions (a patch of a
-                                // tube or a ring) can slide a right hypothesis away: the
-                                // hypothesis as voted competes with its refinement.
-                                let t = Instant::now();
-                                let raw = self.posed(
-                                    frame,
-                                    camera,
-                                    k,
-                                    IcpResult {
-                                        transform: h.pose,
-                                        ..r
-                                    },
-                                    crop,
-                                );
-                                let p = self.posed(frame, camera, k, r, crop);
-                                let p = if raw.score.score > p.score.score {
-                                    raw
-                                } else {
-                                    p
-                                };
-                                stages.add_since("pose_score", t);
-                                if p.score.score >= s.accept_pose_score {
-                                    coarse = vec![p];
-                                    break;
-                                }
-                                coarse.push(p);
-                            }
-                            Err(e) => fail(k, e),
-                        }
+                        let laid = principal_hypotheses(mb, &cb, &m.model.symmetries);
+                        stages.add_since("pose_hypotheses", t);
+                        accepted = self.coarse(
+                            view,
+                            k,
+                            &small,
+                            crop,
+                            &laid,
+                            stages,
+                            &mut fail,
+                            &mut coarse,
+                        );
+                    }
+                    if accepted {
+                        coarse.drain(..coarse.len() - 1);
                     }
                     coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
                     for c in coarse.into_iter().take(2) {
@@ -368,7 +374,7 @@ impl Pipeline {
                         let t = Instant::now();
                         let p = match refined {
                             Ok(r) => {
-                                let p = self.posed(frame, camera, k, r, crop);
+                                let p = self.posed(view, k, r, crop);
                                 if p.score.score >= c.score.score { p } else { c }
                             }
                             Err(_) => c,
@@ -394,7 +400,7 @@ impl Pipeline {
                     stages.add_since("pose_hypotheses", t);
                     match reg {
                         Ok(reg) => {
-                            let p = self.posed(frame, camera, k, reg.icp, crop);
+                            let p = self.posed(view, k, reg.icp, crop);
                             let done = p.score.score >= s.accept_pose_score;
                             keep(p, &mut best);
                             if done {
@@ -420,7 +426,7 @@ impl Pipeline {
                         };
                         match register_model(model, crop, &params, None) {
                             Ok(reg) => {
-                                let p = self.posed(frame, camera, k, reg.icp, crop);
+                                let p = self.posed(view, k, reg.icp, crop);
                                 let (ok, done) = (
                                     p.score.score >= s.min_pose_score,
                                     p.score.score >= s.accept_pose_score,
@@ -448,12 +454,70 @@ impl Pipeline {
         {
             for flip in half_turns(crop) {
                 if let Ok(r) = self.refine(k, &small, &(flip * pose), FULL) {
-                    let p = self.posed(frame, camera, k, r, crop);
+                    let p = self.posed(view, k, r, crop);
                     keep(p, &mut best);
                 }
             }
         }
         best
+    }
+
+    /// Each of `inits` (model to camera) refined by the coarse ICP and scored, as refined and
+    /// as given (ICP on a crop that pins down few directions, a patch of a tube or a ring, can
+    /// slide a right hypothesis away), the better kept, pushed to `out`; true, and stops, once
+    /// one scores `accept_pose_score`.
+    #[allow(clippy::too_many_arguments)] // the try's context, from one caller
+    fn coarse(
+        &self,
+        view: &View<'_>,
+        k: usize,
+        small: &PointCloud,
+        crop: &PointCloud,
+        inits: &[Isometry3<f64>],
+        stages: &mut StageTimes,
+        fail: &mut dyn FnMut(usize, binpick_pose::PoseError),
+        out: &mut Vec<Posed>,
+    ) -> bool {
+        let accept = self.settings.accept_pose_score;
+        for init in inits {
+            let t = Instant::now();
+            let refined = self.refine(k, small, init, COARSE);
+            stages.add_since("pose_refine", t);
+            match refined {
+                Ok(r) => {
+                    let t = Instant::now();
+                    let p = self.posed(view, k, r, crop);
+                    // The hypothesis as given only competes when its refinement is not
+                    // verified.
+                    let p = if p.score.score >= accept {
+                        p
+                    } else {
+                        let raw = self.posed(
+                            view,
+                            k,
+                            IcpResult {
+                                transform: *init,
+                                ..r
+                            },
+                            crop,
+                        );
+                        if raw.score.score > p.score.score {
+                            raw
+                        } else {
+                            p
+                        }
+                    };
+                    stages.add_since("pose_score", t);
+                    let done = p.score.score >= accept;
+                    out.push(p);
+                    if done {
+                        return true;
+                    }
+                }
+                Err(e) => fail(k, e),
+            }
+        }
+        false
     }
 
     /// ICP of the (subsampled) crop against model `k`'s prepared dense points from `init`
@@ -503,19 +567,12 @@ impl Pipeline {
 
     /// A refined pose of model `k`, scored against what the camera sees (without a camera,
     /// the fraction of the crop ICP explains).
-    fn posed(
-        &self,
-        frame: &Frame,
-        camera: Option<&CameraIntrinsics>,
-        k: usize,
-        r: IcpResult,
-        crop: &PointCloud,
-    ) -> Posed {
+    fn posed(&self, view: &View<'_>, k: usize, r: IcpResult, crop: &PointCloud) -> Posed {
         let m = &self.models[k];
         let tol = m.voxel.max(0.003);
-        let score = match camera {
+        let score = match view.camera {
             Some(cam) => visibility_score(
-                &frame.cloud,
+                &view.frame.cloud,
                 cam,
                 &m.model.dense,
                 &r.transform,

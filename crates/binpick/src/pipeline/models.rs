@@ -11,6 +11,7 @@ use binpick_grasp::cell::ModelEntry;
 use std::sync::Arc;
 
 use binpick_pose::model::{Model, ModelParams};
+use binpick_pose::register::PrincipalBox;
 use binpick_pose::register::{Icp, IcpMethod, IcpTarget, PpfModel, PpfParams};
 use binpick_pose::symmetry::detect_rotational_symmetries;
 
@@ -39,6 +40,9 @@ pub struct PreparedModel {
     pub ppf: Option<Arc<PpfModel>>,
     /// The dense points with normals, prepared once as every refinement's ICP target.
     pub target: Arc<IcpTarget>,
+    /// The box of the model's principal axes, laid on a crop's when point pairs do not tell
+    /// the pose (a face seen alone).
+    pub principal: Option<PrincipalBox>,
 }
 
 impl PreparedModel {
@@ -127,7 +131,9 @@ impl PreparedModel {
                 ..Default::default()
             },
         )?);
+        let principal = PrincipalBox::of(&samples.points);
         Ok(PreparedModel {
+            principal,
             spacing,
             ppf,
             target,

@@ -7,10 +7,12 @@ pub mod icp;
 pub mod kabsch;
 pub mod pipeline;
 pub mod ppf;
+pub mod principal;
 pub mod ransac;
 
 pub use icp::{Icp, IcpMethod, IcpResult, IcpTarget, RobustKernel, icp, icp_to};
 pub use kabsch::kabsch;
 pub use pipeline::{GlobalMethod, RegisterParams, Registration, register, register_model};
 pub use ppf::{Hypothesis, PpfMatch, PpfModel, PpfParams};
+pub use principal::{PrincipalBox, principal_hypotheses};
 pub use ransac::{Matching, Ransac, RansacResult, correspondences, match_features, ransac};
