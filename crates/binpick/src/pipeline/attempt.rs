@@ -348,6 +348,7 @@ impl Pipeline {
                     if !accepted
                         && let (Some(mb), Some(cb)) =
                             (&m.principal, PrincipalBox::of(&small.points))
+                        && cb.half.z <= FLAT * cb.half.y
                     {
                         let t = Instant::now();
                         let laid = principal_hypotheses(mb, &cb, &m.model.symmetries);
@@ -595,6 +596,11 @@ impl Pipeline {
         }
     }
 }
+
+/// A crop is one face seen alone, for the principal-axes hypotheses, when its third principal
+/// extent is at most this fraction of its second (on curved parts the votes do better, and
+/// the 24 more hypotheses only cost time).
+const FLAT: f64 = 0.25;
 
 /// ICP schedules (gate in voxels, iterations): a PPF hypothesis's first alignment (its
 /// rotation is within an angle bin, 12 degrees), the finish of the best ones, and both at once.
