@@ -10,7 +10,9 @@
 
 use binpick_cloud::camera::CameraIntrinsics;
 use binpick_cloud::{OrganizedCloud, Point, PointCloud, is_finite};
-use nalgebra::{Isometry3, Matrix3, SymmetricEigen, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
+
+use crate::register::PrincipalBox;
 use serde::Serialize;
 
 /// The fraction of the posed model's points (every 10th of `model_points`, model frame) that
@@ -202,27 +204,13 @@ pub fn visibility_score(
 /// flange or a lid upside down), the third turns it end for end about the crop's normal (a
 /// tube seen from the side, its flange at the other end). Empty for fewer than 3 finite points.
 pub fn half_turns(crop: &PointCloud) -> Vec<Isometry3<f64>> {
-    let pts: Vec<Vector3<f64>> = crop
-        .points
-        .iter()
-        .filter(|p| is_finite(p))
-        .map(|p| p.coords.cast::<f64>())
-        .collect();
-    if pts.len() < 3 {
+    let Some(b) = PrincipalBox::of(&crop.points) else {
         return vec![];
-    }
-    let c = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
-    let cov = pts
-        .iter()
-        .map(|p| (p - c) * (p - c).transpose())
-        .sum::<Matrix3<f64>>();
-    let eig = SymmetricEigen::new(cov);
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-    order
-        .iter()
-        .filter_map(|&i| {
-            let axis = Unit::try_new(eig.eigenvectors.column(i).into_owned(), 1e-9)?;
+    };
+    let c = b.centroid;
+    (0..3)
+        .filter_map(|i| {
+            let axis = Unit::try_new(b.axes.column(i).into_owned(), 1e-9)?;
             let rot = UnitQuaternion::from_axis_angle(&axis, std::f64::consts::PI);
             // Rotate about the axis through c: x -> R (x - c) + c.
             Some(Isometry3::from_parts(Translation3::from(c - rot * c), rot))
@@ -234,6 +222,7 @@ pub fn half_turns(crop: &PointCloud) -> Vec<Isometry3<f64>> {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use nalgebra::Vector3;
 
     const CAM: CameraIntrinsics = CameraIntrinsics {
         fx: 100.0,

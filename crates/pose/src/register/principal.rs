@@ -17,6 +17,8 @@ use nalgebra::{
 /// right-handed) and the centre and half extents of its bounding box along them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PrincipalBox {
+    /// The points' mean.
+    pub centroid: Vector3<f64>,
     /// The axes as columns, largest variance first; a rotation.
     pub axes: Matrix3<f64>,
     /// The bounding box's centre (the frame's coordinates).
@@ -62,6 +64,7 @@ impl PrincipalBox {
             hi = hi.sup(&q);
         }
         Some(PrincipalBox {
+            centroid: c,
             axes,
             centre: axes * ((lo + hi) / 2.0),
             half: (hi - lo) / 2.0,
