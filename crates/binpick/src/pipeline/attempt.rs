@@ -283,7 +283,8 @@ impl Pipeline {
 
     /// Every model against the crop; the best-scoring pose is kept. With PPF, each model's best
     /// hypotheses (clusters of votes, symmetric ones merged), each refined by ICP, and when none
-    /// reaches `accept_pose_score`, FPFH and RANSAC's best as one more; with
+    /// reaches `accept_pose_score`, the model's principal box laid on a flat crop's
+    /// ([`principal_hypotheses`]) and FPFH and RANSAC's best as more; with
     /// FPFH-RANSAC, coarse then fine voxel and further seeds. Either stops as soon as a pose
     /// scores `accept_pose_score`. If the best still scores below it, it is tried
     /// turned half a turn about each principal axis of the crop's plane (a one-face crop fits
