@@ -122,14 +122,13 @@ fn pick_bins(
     (good, closest)
 }
 
-/// The bushing with both pose methods. FPFH and RANSAC hold the floor of 9; point-pair
-/// features (the default) get 8. In frame 4 every hypothesis of the closest instances is 8 mm
-/// or more off and a wrong one (score 0.50) outranks the rest, though the true pose would score
-/// 0.95; frame 7's pick is 13 mm off with both methods and scores as well as the truth (what the
-/// camera sees does not tell them apart). Issue 16's note has the figures.
+/// The bushing with both pose methods, at the issue's floor of 9: FPFH and RANSAC get 9 of 10
+/// (frame 7 is 13 mm off, and scores as well as the truth), point-pair features (the default)
+/// 10 of 10 since the crop is sampled at a quarter of the voxel (before, its normals came
+/// from every pixel and PPF got 8: frames 4 and 7).
 #[test]
 fn picks_on_rendered_bins_of_an_unseen_part_are_accurate_and_closest() {
-    for (method, floor) in [(PoseMethod::FpfhRansac, 9), (PoseMethod::Ppf, 8)] {
+    for (method, floor) in [(PoseMethod::FpfhRansac, 9), (PoseMethod::Ppf, 9)] {
         let (good, closest) = pick_bins("bushing", bushing(), 8, 11, method);
         assert!(
             good >= floor,
@@ -195,9 +194,9 @@ fn picks_on_piles_of_a_flat_sheet_bracket_are_accurate_and_closest() {
 /// A box no other test uses, 17 x 9 x 4 cm (a sugar box), in piles of 16. Its floors are below
 /// issue 16's 19 of 20: a box seen from above is one face, and where neighbours hide part of it
 /// (or the image's edge cuts it) what the camera sees does not tell where along the face it
-/// lies. These piles get 8 of 10 poses and 7 of 10 among the 3 closest: the pick ranks by the
-/// depth at the mask's box centre, which on a steeply tilted 17 cm box is far below its top
-/// (the rank here is by its top).
+/// lies. These piles get 8 of 10 poses and 8 of 10 among the 3 closest (7 before the crop was
+/// sampled at a quarter of the voxel): the pick ranks by the depth at the mask's box centre,
+/// which on a steeply tilted 17 cm box is far below its top (the rank here is by its top).
 #[test]
 fn picks_on_piles_of_boxes_are_closest_and_mostly_accurate() {
     let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];

@@ -252,7 +252,10 @@ impl Pipeline {
         }))
     }
 
-    /// The instance's points, cleaned by statistical outlier removal.
+    /// The instance's points on a grid of a quarter of the finest model's voxel (nothing
+    /// downstream looks finer: the votes sample at the model's step, ICP at its voxel; a
+    /// 640 x 480 crop of a near part has 10-30 000 points, their normals and outlier statistics
+    /// cost more than the pose), cleaned by statistical outlier removal.
     fn crop(
         &self,
         frame: &Frame,
@@ -265,6 +268,17 @@ impl Pipeline {
         let (crop, _) = crop_instance(&frame.cloud, ids, id)?;
         stages.add_since("crop", t);
         let t = Instant::now();
+        let leaf = self
+            .models
+            .iter()
+            .map(|m| m.voxel)
+            .fold(f32::INFINITY, f32::min)
+            / 4.0;
+        let crop = if leaf.is_finite() && leaf > 0.0 {
+            subsample(&crop, leaf)?
+        } else {
+            crop
+        };
         let crop = if s.sor_k > 0 && crop.len() > s.sor_k + 1 {
             statistical_outlier(
                 &crop,

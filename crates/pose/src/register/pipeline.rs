@@ -252,7 +252,18 @@ fn register_ppf(
         ..Default::default()
     };
     let target = IcpTarget::new(&model.dense, &base)?;
+    // Nothing below looks finer than a quarter of the voxel: the votes sample at the model's
+    // step, ICP at the voxel (a camera's crop of 15 000 points costs more in normals and
+    // neighbours than the pose).
+    let fine_scene = binpick_cloud::filter::voxel_grid(
+        &PointCloud::from_points(scene.points.clone()),
+        &binpick_cloud::filter::VoxelGrid {
+            leaf: params.voxel / 4.0,
+            min_points: 1,
+        },
+    )?;
     stages.add("preprocess", ms(t));
+    let scene = &fine_scene;
     let t = Instant::now();
     let hyps = ppf.match_scene(scene, &PpfMatch::default(), &model.symmetries)?;
     stages.add("features", ms(t));
@@ -273,6 +284,11 @@ fn register_ppf(
             &Icp {
                 max_correspondence_distance: gate * v,
                 max_iterations: iterations,
+                // A micrometre and a thousandth of a degree a step: finer than a voxel's noise
+                // tells, where the defaults run every iteration out.
+                translation_epsilon: 1e-6,
+                rotation_epsilon: 2e-5,
+                fitness_change: 1e-4,
                 ..base
             },
         )
@@ -293,7 +309,7 @@ fn register_ppf(
         }
     }
     let best = match best {
-        Some(b) => run(scene, &b.transform, 1.0, 100).ok().or(Some(b)),
+        Some(b) => run(scene, &b.transform, 1.0, 30).ok().or(Some(b)),
         None => None,
     };
     stages.add("icp", ms(t));

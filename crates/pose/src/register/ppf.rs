@@ -451,6 +451,8 @@ impl PpfModel {
                         let a_s = alpha(&(ts * pi));
                         q.spread_keys(&f, params.spread, keys);
                         let a_bin = ((a_s / TAU) * bins as f32) as usize % bins;
+                        // α = α_m - α_s in the table's u16 turns: the wrap is the modulo 2π.
+                        let a_s16 = quantise_alpha(a_s);
                         for &k in keys.iter() {
                             // One vote per (feature bin, α_s bin) and reference point.
                             let bit = 1u32 << a_bin;
@@ -462,14 +464,9 @@ impl PpfModel {
                             }
                             seen[k] |= bit;
                             let (lo, hi) = (self.offsets[k] as usize, self.offsets[k + 1] as usize);
-                            for e in lo..hi {
-                                let a_m = unquantise_alpha(self.alphas[e]);
-                                let mut a = a_m - a_s;
-                                if a < 0.0 {
-                                    a += TAU;
-                                }
-                                let b = ((a / TAU) * bins as f32) as usize % bins;
-                                let slot = &mut acc[self.refs[e] as usize * bins + b];
+                            for (&m, &a_m) in self.refs[lo..hi].iter().zip(&self.alphas[lo..hi]) {
+                                let b = (a_m.wrapping_sub(a_s16) as usize * bins) >> 16;
+                                let slot = &mut acc[m as usize * bins + b];
                                 *slot = slot.saturating_add(1);
                             }
                         }
@@ -555,10 +552,6 @@ fn cluster(
 
 fn quantise_alpha(a: f32) -> u16 {
     ((a / TAU) * 65536.0).clamp(0.0, 65535.0) as u16
-}
-
-fn unquantise_alpha(a: u16) -> f32 {
-    (a as f32 + 0.5) * TAU / 65536.0
 }
 
 /// Bounding-box diagonal.
