@@ -25,6 +25,9 @@ import tomllib
 import numpy as np
 import open3d as o3d
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from glue_open3d import add_s, by_closeness  # noqa: E402  (the same scoring as the glue's)
+
 reg = o3d.pipelines.registration
 HY = o3d.geometry.KDTreeSearchParamHybrid
 
@@ -34,14 +37,6 @@ def write_pcd(path, pts, normals=None):
     if normals is not None:
         pc.normals = o3d.utility.Vector3dVector(normals)
     o3d.io.write_point_cloud(path, pc, write_ascii=False)
-
-
-def add_s(pts, est, gt):
-    s = pts[:: max(len(pts) // 1000, 1)]
-    a = s @ est[:3, :3].T + est[:3, 3]
-    b = s @ gt[:3, :3].T + gt[:3, 3]
-    tree = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(b)))
-    return float(np.mean([np.sqrt(tree.search_knn_vector_3d(p, 1)[2][0]) for p in a]))
 
 
 def export(ds, out, frames):
@@ -65,12 +60,7 @@ def export(ds, out, frames):
                                                  remove_infinite_points=False).points)
         ids = np.asarray(o3d.io.read_image(os.path.join(d, "instances.png"))).reshape(-1)
         ok = np.isfinite(xyz).all(1)
-        tops = []
-        for t in np.unique(ids[ok]):
-            z = np.sort(xyz[ok & (ids == t), 2])
-            if t > 0 and len(z) > 50:
-                tops.append((z[len(z) // 10], int(t)))
-        obj = min(tops)[1]
+        obj = by_closeness(np.where(ok, xyz[:, 2], np.nan), ids)[0]
         gt = {i["id"]: np.array(i["pose"]) for i in json.load(open(os.path.join(d, "gt.json")))["instances"]}[obj]
         path = os.path.join(out, f"crop_{fr}.pcd")
         write_pcd(path, xyz[ok & (ids == obj)])

@@ -61,7 +61,9 @@ def add_s(pts, est, gt):
     return float(np.mean(d))
 
 
-def depth_rank(z, ids, obj):
+def by_closeness(z, ids):
+    """The objects of the instance image with more than 50 readings, nearest first (closeness:
+    the 10th percentile of their depths), as `binpick eval` ranks them."""
     tops = []
     for t in np.unique(ids):
         if t == 0:
@@ -70,8 +72,11 @@ def depth_rank(z, ids, obj):
         if len(zt) > 50:
             zt = np.sort(zt)
             tops.append((zt[len(zt) // 10], int(t)))
-    tops.sort()
-    ranks = [t for _, t in tops]
+    return [t for _, t in sorted(tops)]
+
+
+def depth_rank(z, ids, obj):
+    ranks = by_closeness(z, ids)
     return ranks.index(obj) if obj in ranks else None
 
 
