@@ -255,12 +255,18 @@ fn register_ppf(
     // Nothing below looks finer than a quarter of the voxel: the votes sample at the model's
     // step, ICP at the voxel (a camera's crop of 15 000 points costs more in normals and
     // neighbours than the pose).
-    let fine_scene = binpick_cloud::filter::voxel_grid(
+    let grid = |cloud: &PointCloud, leaf: f32| {
+        binpick_cloud::filter::voxel_grid(
+            cloud,
+            &binpick_cloud::filter::VoxelGrid {
+                leaf,
+                min_points: 1,
+            },
+        )
+    };
+    let fine_scene = grid(
         &PointCloud::from_points(scene.points.clone()),
-        &binpick_cloud::filter::VoxelGrid {
-            leaf: params.voxel / 4.0,
-            min_points: 1,
-        },
+        params.voxel / 4.0,
     )?;
     stages.add("preprocess", ms(t));
     let scene = &fine_scene;
@@ -269,13 +275,7 @@ fn register_ppf(
     stages.add("features", ms(t));
     let t = Instant::now();
     // Hypotheses are sorted out on the scene at the voxel; the winner finishes on all of it.
-    let small = binpick_cloud::filter::voxel_grid(
-        scene,
-        &binpick_cloud::filter::VoxelGrid {
-            leaf: params.voxel,
-            min_points: 1,
-        },
-    )?;
+    let small = grid(scene, params.voxel)?;
     let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
         icp_to(
             cloud,
