@@ -19,6 +19,9 @@ done
 # libtorch's OpenMP threads spin when cores are shared; the network tests also pin one thread.
 export OMP_WAIT_POLICY=PASSIVE
 export CARGO_TERM_COLOR=never
+# A clean clone builds once: incremental caches would only double the target folder on disk.
+export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
+echo "== disk before the build: $(df -h . | tail -1)"
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 cargo fmt --manifest-path fuzz/Cargo.toml -- --check
