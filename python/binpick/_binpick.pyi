@@ -211,11 +211,13 @@ def synth(
     no_noise: bool = False,
     first_frame: int = 0,
     depth_png: bool = False,
+    cell: Optional[PathLike] = None,
 ) -> Dict[str, Any]:
     """Renders a data set (or, with `first_frame`, the shard of frames first_frame..
     first_frame+count-1): the same files as `binpick synth`; returns its --json summary.
     `depth_png` also writes each frame's depth.png and camera.json (BOP's convention), with
-    cloud.pcd back-projected from that depth."""
+    cloud.pcd back-projected from that depth. `cell` renders through that cell file's camera
+    and bin (`binpick synth --cell`); the image size is then the camera's."""
 
 def merge_datasets(
     shards: Sequence[PathLike], out: PathLike, move: bool = False

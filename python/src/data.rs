@@ -15,11 +15,12 @@ use crate::errors::{invalid, to_py};
 /// `models/`, `cell.toml`, `synth.json`) under `out`; the same seed writes the same bytes.
 /// With `first_frame`, frames first_frame..first_frame+count-1 only (a shard, as `binpick
 /// synth --first-frame`; `merge_datasets` joins shards). Returns the summary `binpick synth
-/// --json` prints.
+/// --json` prints. With `cell`, frames are rendered through that cell file's camera and bin
+/// (`binpick synth --cell`), and `width`/`height` are the camera's.
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,
     mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false,
-    first_frame=0, depth_png=false))]
+    first_frame=0, depth_png=false, cell=None))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
     py: Python<'py>,
@@ -37,6 +38,7 @@ fn synth<'py>(
     no_noise: bool,
     first_frame: usize,
     depth_png: bool,
+    cell: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let opts = SynthOptions {
         meshes,
@@ -50,6 +52,7 @@ fn synth<'py>(
         height,
         no_noise,
         depth_png,
+        cell,
     };
     let json = py.detach(|| -> PyResult<String> {
         let preset = opts.preset().map_err(to_py)?;

@@ -204,3 +204,52 @@ fn regression_segment_frame_reads_a_depth_camera_folder() {
         std::fs::read(tmp("seg-pcd") + "/instances.png").unwrap()
     );
 }
+
+/// `synth --cell`: frames are rendered through the cell's camera (its resolution, not the
+/// default 640 x 480) and bin; `--width` beside `--cell` is refused, since the cell sets it.
+#[test]
+fn synth_renders_through_a_cells_camera_and_bin() {
+    let example = std::fs::read_to_string(fixture("cells/example.toml")).unwrap();
+    let cell = tmp("synth-cell.toml");
+    std::fs::write(
+        &cell,
+        format!(
+            "{example}\n[camera]\nfx = 180.0\nfy = 180.0\ncx = 99.5\ncy = 74.5\nwidth = 200\nheight = 150\n"
+        ),
+    )
+    .unwrap();
+    let d = tmp("synth-cell-ds");
+    let _ = std::fs::remove_dir_all(&d);
+    let s = json(&[
+        "synth",
+        "--cell",
+        &cell,
+        "--count",
+        "1",
+        "--objects",
+        "3",
+        "--out",
+        &d,
+        "--json",
+    ]);
+    assert_eq!(s["frames"], 1);
+    let gt: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(std::path::Path::new(&d).join("frames/000000/gt.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(gt["camera"]["width"], 200);
+    assert_eq!(gt["camera"]["fx"], 180.0);
+    // The example's bin: 1 m below the camera, straight down.
+    assert!((gt["bin_pose"][2][3].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(std::path::Path::new(&d).join("synth.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(manifest["settings"]["cell"]["camera"]["height"], 150);
+    let o = run(&[
+        "synth", "--cell", &cell, "--width", "320", "--out", &d, "--json",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--width") && err.contains("--cell"), "{err}");
+}

@@ -467,8 +467,8 @@ const CELL_HEADER: &str = "# Written by `binpick synth`: a ready cell for this d
 
 ";
 
-/// The cell of a data set: its camera, its bin, a robot base beside the bin level with its rim,
-/// a suction gripper, and `models`.
+/// The cell of a data set: its camera, its bin (a user's cell's `[bin]` as written), a robot
+/// base beside the bin level with its rim, a suction gripper, and `models`.
 fn cell_file(cfg: &SynthConfig, models: BTreeMap<String, ModelEntry>) -> CellFile {
     let cam = cfg.camera();
     let bin = cfg.bin_pose();
@@ -482,8 +482,9 @@ fn cell_file(cfg: &SynthConfig, models: BTreeMap<String, ModelEntry>) -> CellFil
             0.0,
             cfg.bin.inner[2] as f64,
         );
-    CellFile {
-        bin: Bin {
+    let bin_table = match &cfg.cell {
+        Some(c) => c.bin_table,
+        None => Bin {
             inner_size: cfg.bin.inner.map(|v| v as f64),
             wall_thickness: cfg.bin.wall as f64,
             pose: PoseSpec {
@@ -492,6 +493,9 @@ fn cell_file(cfg: &SynthConfig, models: BTreeMap<String, ModelEntry>) -> CellFil
                 rpy_deg: None,
             },
         },
+    };
+    CellFile {
+        bin: bin_table,
         robot: Robot {
             base: PoseSpec {
                 position: [base.x, base.y, base.z],

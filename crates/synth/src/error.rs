@@ -11,6 +11,9 @@ pub enum SynthError {
     /// An image or COCO file could not be written.
     #[error(transparent)]
     Image(#[from] binpick_image::ImageError),
+    /// A cell file (`synth --cell`) could not be read or is invalid.
+    #[error(transparent)]
+    Cell(#[from] binpick_grasp::GraspError),
     /// A parameter is out of range.
     #[error("{what}: {msg}")]
     BadParam {

@@ -92,6 +92,82 @@ pub struct SynthConfig {
     /// with `cloud.pcd` back-projected from that depth (0.1 mm steps) so both hold the same
     /// points.
     pub depth_png: bool,
+    /// A user's cell: its camera and bin pose replace the built-in camera above the bin
+    /// (`bin` and `width`/`height` are set from it by [`SynthConfig::with_cell`]).
+    pub cell: Option<CellView>,
+}
+
+/// What a rendered frame takes from a user's cell file (`binpick synth --cell`): the bin's
+/// size and its pose in the camera frame, and the camera's intrinsics and resolution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellView {
+    /// The bin's inner size and wall.
+    pub bin: BinShape,
+    /// The bin frame (origin at the inner floor's centre, z out of the opening) in the camera
+    /// frame.
+    pub bin_pose: Isometry3<f64>,
+    /// The camera (OpenCV frame; the cell's poses are in it).
+    pub camera: Camera,
+    /// The `[bin]` table as the cell wrote it, which the data set's `cell.toml` repeats.
+    pub bin_table: binpick_grasp::cell::Bin,
+}
+
+impl CellView {
+    /// The bin and camera of a validated cell; a cell without a `[camera]` table is refused,
+    /// since the frames are rendered through it.
+    pub fn from_cell(cell: &binpick_grasp::Cell) -> Result<CellView> {
+        let camera = cell.file.camera.ok_or_else(|| {
+            SynthError::param(
+                "cell",
+                format!(
+                    "{} has no [camera] table; synth renders through the cell's camera: add \
+                     [camera] with fx, fy, cx, cy, width and height (pixels)",
+                    cell.path
+                ),
+            )
+        })?;
+        let b = &cell.file.bin;
+        Ok(CellView {
+            bin: BinShape {
+                inner: b.inner_size.map(|v| v as f32),
+                wall: b.wall_thickness as f32,
+            },
+            bin_pose: cell.bin_pose,
+            camera,
+            bin_table: *b,
+        })
+    }
+
+    /// Reads a cell file ([`binpick_grasp::Cell::load`]) and takes its bin and camera.
+    pub fn load(path: &std::path::Path) -> Result<CellView> {
+        CellView::from_cell(&binpick_grasp::Cell::load(path)?)
+    }
+
+    /// Checks that the camera sees the bin: the inner floor's centre lies in front of the camera
+    /// and projects into the image.
+    fn check(&self) -> Result<()> {
+        crate::scene::check_camera(&self.camera)?;
+        let c = self.bin_pose * nalgebra::Point3::origin();
+        let rim = self.bin_pose * nalgebra::Point3::new(0.0, 0.0, self.bin.inner[2] as f64);
+        let cam = &self.camera;
+        let seen = c.z > 0.0 && {
+            let (u, v) = (cam.fx * c.x / c.z + cam.cx, cam.fy * c.y / c.z + cam.cy);
+            (0.0..cam.width as f64).contains(&u) && (0.0..cam.height as f64).contains(&v)
+        };
+        if !seen || rim.z <= 0.05 {
+            return Err(SynthError::param(
+                "cell",
+                format!(
+                    "the camera does not see the bin: its floor's centre is at ({:.3}, {:.3}, \
+                     {:.3}) m in the camera frame, which must be in front of the camera (z > 0, \
+                     the rim more than 5 cm away) and project into the {} x {} image; bin.pose \
+                     is the bin in the camera frame (x right, y down, z forward)",
+                    c.x, c.y, c.z, cam.width, cam.height
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// What surrounds the pile.
@@ -147,6 +223,9 @@ pub struct SynthOptions {
     pub no_noise: bool,
     /// Also write `depth.png` and `camera.json` ([`SynthConfig::depth_png`]).
     pub depth_png: bool,
+    /// A cell file whose bin and camera replace the built-in ones ([`CellView`]); its camera's
+    /// resolution replaces `width` and `height`.
+    pub cell: Option<std::path::PathBuf>,
 }
 
 impl Default for SynthOptions {
@@ -163,6 +242,7 @@ impl Default for SynthOptions {
             height: 480,
             no_noise: false,
             depth_png: false,
+            cell: None,
         }
     }
 }
@@ -196,7 +276,10 @@ impl SynthOptions {
             cfg.render.image_noise = false;
             cfg.render.scanner_noise = false;
         }
-        Ok(cfg)
+        match &self.cell {
+            Some(p) => cfg.with_cell(CellView::load(p)?),
+            None => Ok(cfg),
+        }
     }
 }
 
@@ -233,11 +316,27 @@ impl SynthConfig {
             pile: PileParams::default(),
             backdrop: Backdrop::Standard,
             depth_png: false,
+            cell: None,
         })
     }
 
-    /// The camera: above the bin's centre looking down, the rim filling about 92 % of the image.
+    /// Renders through a user's cell: its bin, its bin pose and its camera (the image size
+    /// becomes the camera's). The cell is checked: the camera must see the bin.
+    pub fn with_cell(mut self, cell: CellView) -> Result<SynthConfig> {
+        cell.check()?;
+        self.bin = cell.bin;
+        self.width = cell.camera.width;
+        self.height = cell.camera.height;
+        self.cell = Some(cell);
+        Ok(self)
+    }
+
+    /// The camera: the cell's ([`SynthConfig::with_cell`]), or above the bin's centre looking
+    /// down, the rim filling about 92 % of the image.
     pub fn camera(&self) -> Camera {
+        if let Some(c) = &self.cell {
+            return c.camera;
+        }
         let d = (self.camera_height - self.bin.inner[2] - self.bin.wall) as f64;
         let fx = (0.46 * self.width as f64 * d
             / (self.bin.inner[0] as f64 / 2.0 + self.bin.wall as f64))
@@ -255,8 +354,12 @@ impl SynthConfig {
         }
     }
 
-    /// The bin frame in the camera frame (bin to camera).
+    /// The bin frame in the camera frame (bin to camera): the cell's, or the camera
+    /// `camera_height` above the floor's centre looking straight down.
     pub fn bin_pose(&self) -> Isometry3<f64> {
+        if let Some(c) = &self.cell {
+            return c.bin_pose;
+        }
         // Camera at (0, 0, H) in the bin frame, looking down: x along the bin's x, z = -bin z.
         let cam_in_bin = Isometry3::from_parts(
             Translation3::new(0.0, 0.0, self.camera_height as f64),
@@ -268,14 +371,28 @@ impl SynthConfig {
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
         crate::scene::check_camera(&self.camera())?;
+        if let Some(c) = &self.cell {
+            c.check()?;
+            if (c.camera.width, c.camera.height) != (self.width, self.height) {
+                return Err(SynthError::param(
+                    "cell",
+                    format!(
+                        "the image is {} x {} but the cell's camera is {} x {}; the cell sets \
+                         the resolution",
+                        self.width, self.height, c.camera.width, c.camera.height
+                    ),
+                ));
+            }
+        }
         if self.objects > 200 {
             return Err(SynthError::param(
                 "objects",
                 format!("{} per frame; at most 200", self.objects),
             ));
         }
-        if !(self.camera_height > self.bin.inner[2] + self.bin.wall + 0.05
-            && self.camera_height < 10.0)
+        if self.cell.is_none()
+            && !(self.camera_height > self.bin.inner[2] + self.bin.wall + 0.05
+                && self.camera_height < 10.0)
         {
             return Err(SynthError::param(
                 "camera height",

@@ -93,6 +93,15 @@ impl Manifest {
         if cfg.depth_png {
             settings.insert("depth_png".into(), Value::Bool(true));
         }
+        if let Some(c) = &cfg.cell {
+            settings.insert(
+                "cell".into(),
+                json!({
+                    "camera": c.camera,
+                    "bin_pose": crate::generate::pose_rows(&c.bin_pose),
+                }),
+            );
+        }
         Manifest {
             first_frame: first,
             count,

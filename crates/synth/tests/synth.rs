@@ -502,3 +502,127 @@ fn bad_settings_are_refused_with_a_reason() {
     let cfg = SynthConfig::new(Preset::Procedural, vec![]).expect("config");
     assert!(write_dataset(&dir, &cfg, 0, &mut |_, _| {}).is_err());
 }
+
+/// A cell for `synth --cell`: the example cell's robot and gripper, a 60 x 45 x 25 cm bin seen
+/// at a slant, and a 160 x 120 camera (or none).
+fn big_bin_cell(dir: &Path, camera: bool, bin_z: f64) -> PathBuf {
+    let example = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/cells/example.toml"),
+    )
+    .expect("example cell");
+    let start = example.find("[bin]").expect("[bin]");
+    let end = example.find("[robot]").expect("[robot]");
+    let mut text = format!(
+        "{}[bin]\ninner_size = [0.60, 0.45, 0.25]\nwall_thickness = 0.012\n\
+         pose = {{ position = [0.03, -0.02, {bin_z}], rpy_deg = [165.0, 8.0, 20.0] }}\n\n{}",
+        &example[..start],
+        &example[end..]
+    );
+    if camera {
+        text.push_str(
+            "\n[camera]\nfx = 150.0\nfy = 152.0\ncx = 81.5\ncy = 58.0\nwidth = 160\nheight = 120\n",
+        );
+    }
+    std::fs::create_dir_all(dir).expect("dir");
+    let p = dir.join("cell.toml");
+    std::fs::write(&p, text).expect("cell");
+    p
+}
+
+/// `synth --cell`: the cell's camera and bin replace the built-in ones, so a part wider than the
+/// built-in bin's 30 cm floor (refused there) is dropped into the cell's bin, inside its walls,
+/// seen through its camera, and the data set's cell.toml keeps that camera and bin.
+#[test]
+fn a_cells_camera_and_bin_take_parts_the_built_in_bin_refuses() {
+    use binpick_synth::generate::{CellView, SynthOptions};
+    let dir = tmp("cell");
+    let cell_path = big_bin_cell(&dir, true, 1.3);
+    // A 34 x 8 x 4 cm slab: 0.35 m across.
+    let slab = Arc::new(Model::cuboid("slab", [0.17, 0.04, 0.02]).expect("slab"));
+    let mut built_in = SynthConfig::new(Preset::Parts, vec![slab.clone()]).expect("config");
+    built_in.objects = 4;
+    let e = build_frame(&built_in, 0)
+        .map(|_| ())
+        .map_err(|e| e.to_string());
+    assert!(e.as_ref().is_err_and(|m| m.contains("floor")), "{e:?}");
+
+    let view = CellView::load(&cell_path).expect("cell view");
+    let mut cfg = built_in
+        .with_cell(view.clone())
+        .expect("the cell's bin takes it");
+    cfg.render.image_noise = false;
+    cfg.render.scanner_noise = false;
+    assert_eq!((cfg.width, cfg.height), (160, 120));
+    assert_eq!(cfg.camera(), view.camera);
+    assert_eq!(cfg.bin_pose(), view.bin_pose);
+    assert_eq!(cfg.bin.inner, [0.60, 0.45, 0.25]);
+
+    let out = dir.join("set");
+    write_dataset(&out, &cfg, 1, &mut |_, _| {}).expect("rendered");
+    let gt: FrameTruth = serde_json::from_str(
+        &std::fs::read_to_string(frame_dir(&out, 0).join("gt.json")).expect("truth"),
+    )
+    .expect("truth json");
+    assert_eq!(gt.camera, view.camera);
+    let to_bin = view.bin_pose.inverse();
+    let mut seen = 0;
+    for o in &gt.instances {
+        let m = Matrix4::from_fn(|i, j| o.pose[i][j]);
+        let c = to_bin * Point3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+        assert!(
+            c.x.abs() < 0.30 && c.y.abs() < 0.225 && c.z > 0.0 && c.z < 0.25 + 0.35,
+            "instance {} at {c:?} in the bin frame, outside the cell's bin",
+            o.id
+        );
+        seen += usize::from(o.visible_pixels > 50);
+    }
+    assert_eq!(gt.instances.len(), 4);
+    assert!(seen >= 2, "{seen} of 4 slabs seen by the cell's camera");
+    // The data set's cell keeps the camera and the bin.
+    let written = binpick_grasp::Cell::load(out.join("cell.toml")).expect("written cell");
+    assert_eq!(written.file.camera, Some(view.camera));
+    assert_eq!(written.file.bin.inner_size, [0.60, 0.45, 0.25]);
+    let d = written.bin_pose.inverse() * view.bin_pose;
+    assert!(d.translation.vector.norm() < 1e-9 && d.rotation.angle() < 1e-9);
+
+    // Through the options, as `binpick synth --cell` builds it: the same configuration.
+    let mesh = dir.join("slab.stl");
+    std::fs::write(
+        &mesh,
+        binpick_cloud::io::mesh::encode_stl_binary(&slab.mesh),
+    )
+    .expect("stl");
+    let opts = SynthOptions {
+        meshes: vec![mesh],
+        cell: Some(cell_path),
+        ..Default::default()
+    };
+    let c = opts.config().expect("options with a cell");
+    assert_eq!((c.width, c.height, c.camera()), (160, 120, view.camera));
+}
+
+/// A cell the camera cannot see the bin from, or with no camera, is refused with what to fix.
+#[test]
+fn a_cell_without_a_camera_or_with_the_bin_behind_it_is_refused() {
+    use binpick_synth::generate::CellView;
+    let dir = tmp("badcell");
+    let e = CellView::load(&big_bin_cell(&dir.join("a"), false, 1.3))
+        .map(|_| ())
+        .map_err(|e| e.to_string());
+    assert!(e.as_ref().is_err_and(|m| m.contains("[camera]")), "{e:?}");
+    let behind = CellView::load(&big_bin_cell(&dir.join("b"), true, -1.0)).expect("parses");
+    let cfg = SynthConfig::new(Preset::Procedural, vec![]).expect("config");
+    let e = cfg.with_cell(behind).map(|_| ()).map_err(|e| e.to_string());
+    assert!(
+        e.as_ref()
+            .is_err_and(|m| m.contains("does not see the bin")),
+        "{e:?}"
+    );
+    let missing = CellView::load(&dir.join("none.toml"))
+        .map(|_| ())
+        .map_err(|e| e.to_string());
+    assert!(
+        missing.as_ref().is_err_and(|m| m.contains("none.toml")),
+        "{missing:?}"
+    );
+}

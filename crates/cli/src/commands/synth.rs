@@ -45,12 +45,17 @@ pub struct SynthArgs {
     /// Seed (the same seed writes the same bytes).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Image columns.
-    #[arg(long, default_value_t = 640)]
-    width: usize,
-    /// Image rows.
-    #[arg(long, default_value_t = 480)]
-    height: usize,
+    /// Image columns (default 640; with --cell, the cell's camera's).
+    #[arg(long, conflicts_with = "cell")]
+    width: Option<usize>,
+    /// Image rows (default 480; with --cell, the cell's camera's).
+    #[arg(long, conflicts_with = "cell")]
+    height: Option<usize>,
+    /// Render through this cell file's camera (intrinsics, resolution) and bin (size, pose in
+    /// the camera frame) instead of the built-in 0.40 x 0.30 x 0.20 m bin under a camera 0.9 m
+    /// above its floor. The data set's cell.toml keeps that camera and bin.
+    #[arg(long, value_name = "CELL.toml")]
+    cell: Option<PathBuf>,
     /// No sensor noise on the images and no scanner noise, dropouts or outliers.
     #[arg(long)]
     no_noise: bool,
@@ -78,10 +83,11 @@ impl SynthArgs {
             spoofs: self.spoofs,
             backdrop: self.backdrop.clone(),
             seed: self.seed,
-            width: self.width,
-            height: self.height,
+            width: self.width.unwrap_or(640),
+            height: self.height.unwrap_or(480),
             no_noise: self.no_noise,
             depth_png: self.depth_png,
+            cell: self.cell.clone(),
         };
         let preset = opts.preset()?;
         let cfg = opts.config()?;
