@@ -17,22 +17,26 @@ B=target/release/binpick
 SHARED=../shared/data/meshes
 mkdir -p "$OUT/meshes"
 python3 benches/poses/make_parts.py "$OUT/meshes"
-# name mesh scale seed
+# name mesh scale seed [large]: `large` parts (over 30 cm across, wider than the built-in
+# bin's floor) are piled half as many at a time in benches/poses/cell-large.toml's 60 x 45 cm bin,
+# seen through LM-O's camera.
 ALL="bracket:$OUT/meshes/bracket.obj:1:201 tpiece:$OUT/meshes/tpiece.obj:1:202 box:$OUT/meshes/box.obj:1:203
 fandisk:$SHARED/fandisk.obj:0.02:8080 mustard:$SHARED/006_mustard_bottle_textured.obj:0.6:102
 bunny:$SHARED/stanford-bunny.obj:0.5:103 ape:$SHARED/lmo/obj_000001.ply:0.001:211
 cat:$SHARED/lmo/obj_000006.ply:0.001:212 duck:$SHARED/lmo/obj_000009.ply:0.001:213
 glue:$SHARED/lmo/obj_000011.ply:0.001:214 holepuncher:$SHARED/lmo/obj_000012.ply:0.001:215
-can:$SHARED/lmo/obj_000005.ply:0.001:216 driller:$SHARED/lmo/obj_000008.ply:0.001:217
+can:$SHARED/lmo/obj_000005.ply:0.001:216:large driller:$SHARED/lmo/obj_000008.ply:0.001:217:large
 eggbox:$SHARED/lmo/obj_000010.ply:0.001:218"
 WANT="$*"
 for row in $ALL; do
-  IFS=: read -r name mesh scale seed <<<"$row"
+  IFS=: read -r name mesh scale seed large <<<"$row"
   if [ -n "$WANT" ] && ! [[ " $WANT " == *" $name "* ]]; then continue; fi
   D="$OUT/$name"
   if [ ! -f "$D/coco.json" ]; then
-    $B synth --mesh "$mesh" --mesh-scale "$scale" --count "$FRAMES" --objects "$OBJECTS" \
-      --seed "$seed" --out "$D" >/dev/null
+    cell=(); objects=$OBJECTS
+    if [ -n "${large:-}" ]; then cell=(--cell benches/poses/cell-large.toml); objects=$(( (OBJECTS + 1) / 2 )); fi
+    $B synth --mesh "$mesh" --mesh-scale "$scale" --count "$FRAMES" --objects "$objects" \
+      --seed "$seed" "${cell[@]}" --out "$D" >/dev/null
   fi
   for method in ppf fpfh-ransac; do
     cp "$D/cell.toml" "$D/cell-$method.toml"
