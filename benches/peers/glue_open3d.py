@@ -31,9 +31,22 @@ def load_cell(ds):
     mesh = o3d.io.read_triangle_mesh(os.path.join(ds, m["mesh"]))
     mesh.scale(float(m.get("mesh_scale", 1.0)), center=(0, 0, 0))
     b = cell["bin"]
-    R = np.array(b["pose"]["rotation"], dtype=float)
+    R = pose_rotation(b["pose"])
     t = np.array(b["pose"]["position"], dtype=float)
     return name, mesh, np.array(b["inner_size"], dtype=float), R, t
+
+
+def pose_rotation(pose):
+    """A cell pose's rotation: `rotation` (row by row), `rpy_deg` (R = Rz(yaw) Ry(pitch) Rx(roll),
+    as the cell file reads it) or neither (none)."""
+    if "rotation" in pose:
+        return np.array(pose["rotation"], dtype=float)
+    r, p, y = np.radians(pose.get("rpy_deg", [0.0, 0.0, 0.0]))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
 
 
 def model_cloud(mesh, n, seed):

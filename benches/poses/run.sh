@@ -17,10 +17,11 @@ B=target/release/binpick
 SHARED=../shared/data/meshes
 mkdir -p "$OUT/meshes"
 python3 benches/poses/make_parts.py "$OUT/meshes"
-# name mesh scale seed [large]: `large` parts (over 30 cm across, wider than the built-in
-# bin's floor) are piled half as many at a time in benches/poses/cell-large.toml's 60 x 45 cm bin,
-# seen through LM-O's camera.
-ALL="bracket:$OUT/meshes/bracket.obj:1:201 tpiece:$OUT/meshes/tpiece.obj:1:202 box:$OUT/meshes/box.obj:1:203
+# name mesh scale seed [size]: the issue asks for OBJECTS (16 or more) a frame of parts under
+# 12 cm; `half` parts (over 12 cm) are piled half as many at a time, and `large` ones (over 30 cm
+# across, wider than the built-in bin's floor) also in benches/poses/cell-large.toml's
+# 60 x 45 cm bin, seen through LM-O's camera.
+ALL="bracket:$OUT/meshes/bracket.obj:1:201 tpiece:$OUT/meshes/tpiece.obj:1:202 box:$OUT/meshes/box.obj:1:203:half
 fandisk:$SHARED/fandisk.obj:0.02:8080 mustard:$SHARED/006_mustard_bottle_textured.obj:0.6:102
 bunny:$SHARED/stanford-bunny.obj:0.5:103 ape:$SHARED/lmo/obj_000001.ply:0.001:211
 cat:$SHARED/lmo/obj_000006.ply:0.001:212 duck:$SHARED/lmo/obj_000009.ply:0.001:213
@@ -29,12 +30,13 @@ can:$SHARED/lmo/obj_000005.ply:0.001:216:large driller:$SHARED/lmo/obj_000008.pl
 eggbox:$SHARED/lmo/obj_000010.ply:0.001:218"
 WANT="$*"
 for row in $ALL; do
-  IFS=: read -r name mesh scale seed large <<<"$row"
+  IFS=: read -r name mesh scale seed size <<<"$row"
   if [ -n "$WANT" ] && ! [[ " $WANT " == *" $name "* ]]; then continue; fi
   D="$OUT/$name"
   if [ ! -f "$D/coco.json" ]; then
     cell=(); objects=$OBJECTS
-    if [ -n "${large:-}" ]; then cell=(--cell benches/poses/cell-large.toml); objects=$(( (OBJECTS + 1) / 2 )); fi
+    if [ -n "${size:-}" ]; then objects=$(( (OBJECTS + 1) / 2 )); fi
+    if [ "${size:-}" = large ]; then cell=(--cell benches/poses/cell-large.toml); fi
     $B synth --mesh "$mesh" --mesh-scale "$scale" --count "$FRAMES" --objects "$objects" \
       --seed "$seed" "${cell[@]}" --out "$D" >/dev/null
   fi

@@ -68,6 +68,11 @@ pub struct Visibility {
     /// The model's rendered pixels that were not occluded by something nearer (the
     /// denominator of `in_front` and `unseen`).
     pub visible_pixels: usize,
+    /// The fraction of the model's rendered pixels (in the image) where the camera sees
+    /// something nearer: how much of the posed part other things hide. Not in the score; a
+    /// mostly hidden part's pose is underdetermined (a box's hidden end), and it lies under
+    /// others, so the pipeline tries less hidden instances before settling for it.
+    pub occluded: f64,
 }
 
 /// Renders the posed model's depth with a point z-buffer (its points whose normals face the
@@ -135,7 +140,7 @@ pub fn visibility_score(
     // a thin part's silhouette is not judged by the background beside it: matched if any
     // reading there matches, occluded if any is nearer, in front if the centre sees farther,
     // unseen if the centre has no reading.
-    let (mut matched, mut front, mut none) = (0usize, 0usize, 0usize);
+    let (mut matched, mut front, mut none, mut hidden) = (0usize, 0usize, 0usize, 0usize);
     for (i, &zm) in zbuf.iter().enumerate() {
         if !zm.is_finite() {
             continue;
@@ -155,7 +160,7 @@ pub fn visibility_score(
         if hit {
             matched += 1;
         } else if nearer {
-            continue;
+            hidden += 1;
         } else if !is_finite(&o) {
             none += 1;
         } else if o.z > zm + tol {
@@ -196,6 +201,7 @@ pub fn visibility_score(
         in_front,
         unseen,
         visible_pixels: visible,
+        occluded: frac(hidden, visible + hidden),
     }
 }
 
@@ -338,7 +344,7 @@ mod tests {
             on.explained > 0.99 && on.in_front == 0.0 && on.unseen == 0.0,
             "{on:?}"
         );
-        assert!(on.score > 0.99 && on.visible_pixels > 0);
+        assert!(on.score > 0.99 && on.visible_pixels > 0 && on.occluded == 0.0);
         let before = visibility_score(
             &scene,
             &CAM,
@@ -364,8 +370,13 @@ mod tests {
             0.003,
         );
         assert_eq!(
-            (behind.explained, behind.in_front, behind.visible_pixels),
-            (0.0, 0.0, 0)
+            (
+                behind.explained,
+                behind.in_front,
+                behind.visible_pixels,
+                behind.occluded
+            ),
+            (0.0, 0.0, 0, 1.0)
         );
     }
 
