@@ -101,6 +101,12 @@ fn grasp(c: &mut Criterion) {
     g.bench_function("plan_1000_candidates_300k", |b| {
         b.iter(|| planner.plan("box", &pose).unwrap())
     });
+    // The pipeline's target mask: which of the 300 k scene points lie within 3 mm of the
+    // posed model's 20 000 points.
+    let model = boxes(&cell, &pose, 20_000, 99);
+    g.bench_function("target_mask_300k", |b| {
+        b.iter(|| binpick_grasp::target_mask(&pts, &model, 0.003).unwrap())
+    });
     g.finish();
 }
 

@@ -208,14 +208,96 @@ pub fn target_mask(scene: &[Point], target: &[Point], distance: f64) -> Result<V
         hi = hi.sup(&p.coords);
     }
     let (lo, hi) = (lo.add_scalar(-d), hi.add_scalar(d));
+    let near = NearCells::new(&finite, lo, hi, d);
     Ok(scene
         .par_iter()
         .map(|p| {
             binpick_cloud::is_finite(p)
                 && (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a])
+                && near.as_ref().is_none_or(|g| g.may_be_near(p))
                 && tree.nearest_one(p).dist2 <= d2
         })
         .collect())
+}
+
+/// Cells a little wider than `distance` over the target's grown box, each flagged when a target
+/// point lies in it or in one of the 26 around it: a point within `distance` of the target lies
+/// in a flagged cell, so an unflagged one is rejected without the tree (a neighbour's points
+/// inside a flat part's box are the slowest nearest-point queries, since none is near).
+struct NearCells {
+    lo: nalgebra::Vector3<f32>,
+    side: f32,
+    dims: [usize; 3],
+    flag: Vec<bool>,
+}
+
+impl NearCells {
+    /// At most this many cells; a finer grid is not built (the tree answers alone).
+    const MAX_CELLS: usize = 1 << 24;
+
+    fn new(
+        target: &[Point],
+        lo: nalgebra::Vector3<f32>,
+        hi: nalgebra::Vector3<f32>,
+        distance: f32,
+    ) -> Option<NearCells> {
+        // Wider than `distance` by a margin, so that rounding cannot put a point within it
+        // two cells away.
+        let side = distance * 1.001 + 1e-7;
+        if !(side.is_finite() && side > 0.0) {
+            return None;
+        }
+        let n = |a: usize| ((hi[a] - lo[a]) / side).floor() as usize + 1;
+        let dims = [n(0), n(1), n(2)];
+        let total = dims[0]
+            .checked_mul(dims[1])
+            .and_then(|v| v.checked_mul(dims[2]))
+            .filter(|&t| t <= Self::MAX_CELLS)?;
+        let mut g = NearCells {
+            lo,
+            side,
+            dims,
+            flag: vec![false; total],
+        };
+        let mut occupied = vec![false; total];
+        for p in target {
+            occupied[g.index(g.cell(p))] = true;
+        }
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    if !occupied[g.index([x, y, z])] {
+                        continue;
+                    }
+                    for cz in z.saturating_sub(1)..(z + 2).min(dims[2]) {
+                        for cy in y.saturating_sub(1)..(y + 2).min(dims[1]) {
+                            for cx in x.saturating_sub(1)..(x + 2).min(dims[0]) {
+                                let i = g.index([cx, cy, cz]);
+                                g.flag[i] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Some(g)
+    }
+
+    /// The cell of a point in the grown box (clamped to the grid).
+    fn cell(&self, p: &Point) -> [usize; 3] {
+        std::array::from_fn(|a| {
+            (((p[a] - self.lo[a]) / self.side).floor().max(0.0) as usize).min(self.dims[a] - 1)
+        })
+    }
+
+    fn index(&self, c: [usize; 3]) -> usize {
+        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
+    }
+
+    /// Whether a target point may lie within the distance of `p` (a point in the grown box).
+    fn may_be_near(&self, p: &Point) -> bool {
+        self.flag[self.index(self.cell(p))]
+    }
 }
 
 /// The planner for one scene: the cell, the scene's index and the bin's walls.
