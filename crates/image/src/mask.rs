@@ -28,6 +28,29 @@ pub struct Rle {
     pub counts: Vec<u32>,
 }
 
+/// COCO box `[x, y, w, h]` of pixels given by row-major index in an image `width` wide (all 0
+/// when there are none): [`Mask::bbox`] of a region known by its pixel list, without a scan of
+/// the whole image.
+pub fn pixels_bbox(pixels: impl IntoIterator<Item = usize>, width: usize) -> [f64; 4] {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for k in pixels {
+        let (x, y) = (k % width, k / width);
+        x0 = x0.min(x);
+        y0 = y0.min(y);
+        x1 = x1.max(x);
+        y1 = y1.max(y);
+    }
+    if x0 == usize::MAX {
+        return [0.0; 4];
+    }
+    [
+        x0 as f64,
+        y0 as f64,
+        (x1 - x0 + 1) as f64,
+        (y1 - y0 + 1) as f64,
+    ]
+}
+
 impl Mask {
     /// An empty mask.
     pub fn empty(width: usize, height: usize) -> Mask {
@@ -45,23 +68,8 @@ impl Mask {
 
     /// COCO box `[x, y, w, h]` of the foreground (all 0 when empty).
     pub fn bbox(&self) -> [f64; 4] {
-        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
-        for (k, _) in self.bits.iter().enumerate().filter(|(_, b)| **b) {
-            let (x, y) = (k % self.width, k / self.width);
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
-        }
-        if x0 == usize::MAX {
-            return [0.0; 4];
-        }
-        [
-            x0 as f64,
-            y0 as f64,
-            (x1 - x0 + 1) as f64,
-            (y1 - y0 + 1) as f64,
-        ]
+        let on = self.bits.iter().enumerate().filter(|(_, b)| **b);
+        pixels_bbox(on.map(|(k, _)| k), self.width)
     }
 
     /// Its run-length encoding.

@@ -14,7 +14,7 @@
 use std::path::Path;
 
 use binpick_image::image::{Image, read_png};
-use binpick_image::mask::Mask;
+use binpick_image::mask::{Mask, pixels_bbox};
 use binpick_image::polar::Channels;
 
 use crate::error::{Result, Seg2dError};
@@ -419,28 +419,6 @@ fn grow_regions(
     regions
 }
 
-/// COCO box `[x, y, w, h]` of pixels given by row-major index (as [`Mask::bbox`] of their
-/// mask, without scanning the whole image); all 0 when empty.
-fn pixels_bbox(px: &[usize], w: usize) -> [f64; 4] {
-    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
-    for &k in px {
-        let (x, y) = (k % w, k / w);
-        x0 = x0.min(x);
-        y0 = y0.min(y);
-        x1 = x1.max(x);
-        y1 = y1.max(y);
-    }
-    if x0 == usize::MAX {
-        return [0.0; 4];
-    }
-    [
-        x0 as f64,
-        y0 as f64,
-        (x1 - x0 + 1) as f64,
-        (y1 - y0 + 1) as f64,
-    ]
-}
-
 /// The regions large enough to keep, as instances sorted nearest first (by mean depth; ties by
 /// box position).
 fn nearest_first(
@@ -464,7 +442,7 @@ fn nearest_first(
             (
                 z,
                 Instance {
-                    bbox: pixels_bbox(&px, w),
+                    bbox: pixels_bbox(px.iter().copied(), w),
                     mask,
                     score: 1.0,
                     class: 1,
@@ -586,29 +564,4 @@ fn mask_rcnn(weights: &Path) -> Result<Box<dyn Segmenter>> {
             weights.display()
         ),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use proptest::prelude::*;
-
-    proptest! {
-        /// The box from a region's pixel list is the box of its mask.
-        #[test]
-        fn pixels_bbox_is_the_masks_bbox(
-            w in 1usize..40,
-            h in 1usize..40,
-            picks in proptest::collection::vec(0usize..1600, 0..30),
-        ) {
-            let mut px: Vec<usize> = picks.into_iter().map(|k| k % (w * h)).collect();
-            px.sort_unstable();
-            px.dedup();
-            let mut mask = Mask::empty(w, h);
-            for &k in &px {
-                mask.bits[k] = true;
-            }
-            prop_assert_eq!(pixels_bbox(&px, w), mask.bbox());
-        }
-    }
 }
