@@ -412,7 +412,8 @@ impl SynthConfig {
                     name: m.name.clone(),
                     msg: format!(
                         "is {:.3} m across, larger than the bin's {:.2} x {:.2} m floor \
-                         (is it in millimetres? use --mesh-unit mm or --mesh-scale)",
+                         (is it in millimetres? use --mesh-unit mm or --mesh-scale; a larger \
+                         bin: --cell with your cell's [bin] and [camera])",
                         m.diameter, self.bin.inner[0], self.bin.inner[1]
                     ),
                 });
