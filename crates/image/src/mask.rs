@@ -237,17 +237,15 @@ pub fn iou(d: &Mask, g: &Mask, crowd: bool) -> Result<f64> {
             ),
         });
     }
-    let i = d
-        .bits
-        .iter()
-        .zip(&g.bits)
-        .filter(|(a, b)| **a && **b)
-        .count() as f64;
-    let u = if crowd {
-        d.area() as f64
-    } else {
-        d.area() as f64 + g.area() as f64 - i
-    };
+    // One pass for the intersection and both areas (eval calls this for every pair).
+    let (mut i, mut ad, mut ag) = (0usize, 0usize, 0usize);
+    for (&a, &b) in d.bits.iter().zip(&g.bits) {
+        i += usize::from(a & b);
+        ad += usize::from(a);
+        ag += usize::from(b);
+    }
+    let (i, ad, ag) = (i as f64, ad as f64, ag as f64);
+    let u = if crowd { ad } else { ad + ag - i };
     Ok(if u > 0.0 { i / u } else { 0.0 })
 }
 

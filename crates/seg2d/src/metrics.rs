@@ -177,6 +177,25 @@ pub fn evaluate(
     let max_det = p.max_dets[2];
     let empty: Vec<Obj> = Vec::new();
     let t_n = p.thresholds.len();
+    // Every detection against every ground truth, once per image and category (the area
+    // ranges only reorder the ground truths): ious[&(img, cat)][detection][ground truth].
+    let mut all_ious: BTreeMap<(u64, u32), Vec<Vec<f64>>> = BTreeMap::new();
+    for (key, d) in &dts {
+        let Some(g) = gts.get(key) else { continue };
+        let d = &d[..d.len().min(max_det)];
+        let m = d
+            .iter()
+            .map(|dd| {
+                g.iter()
+                    .map(|gg| match (&dd.mask, &gg.mask) {
+                        (Some(a), Some(b)) => mask_iou(a, b, gg.crowd).unwrap_or(0.0),
+                        _ => box_iou(&dd.bbox, &gg.bbox, gg.crowd),
+                    })
+                    .collect()
+            })
+            .collect();
+        all_ious.insert(*key, m);
+    }
     // evals[cat][area][img]
     let mut evals: Vec<Vec<Vec<Option<EvalImg>>>> = Vec::new();
     for &c in &cats {
@@ -198,21 +217,14 @@ pub fn evaluate(
                 // Ground truths with the ignored ones last (stable).
                 let mut order: Vec<usize> = (0..g.len()).collect();
                 order.sort_by_key(|&k| ign[k]);
-                let ious: Vec<Vec<f64>> = d
-                    .iter()
-                    .map(|dd| {
-                        order
-                            .iter()
-                            .map(|&k| {
-                                let gg = &g[k];
-                                match (&dd.mask, &gg.mask) {
-                                    (Some(a), Some(b)) => mask_iou(a, b, gg.crowd).unwrap_or(0.0),
-                                    _ => box_iou(&dd.bbox, &gg.bbox, gg.crowd),
-                                }
-                            })
-                            .collect()
-                    })
-                    .collect();
+                let ious: Vec<Vec<f64>> = match all_ious.get(&(i, c)) {
+                    Some(m) => m
+                        .iter()
+                        .map(|row| order.iter().map(|&k| row[k]).collect())
+                        .collect(),
+                    // No ground truth (or no detection): rows of nothing.
+                    None => d.iter().map(|_| Vec::new()).collect(),
+                };
                 let g_ign: Vec<bool> = order.iter().map(|&k| ign[k]).collect();
                 let g_crowd: Vec<bool> = order.iter().map(|&k| g[k].crowd).collect();
                 let mut matched = vec![vec![false; d.len()]; t_n];
