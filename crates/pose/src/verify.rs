@@ -69,9 +69,9 @@ pub struct Visibility {
     /// denominator of `in_front` and `unseen`).
     pub visible_pixels: usize,
     /// The fraction of the model's rendered pixels (in the image) where the camera sees
-    /// something nearer: how much of the posed part other things hide. Not in the score; a
-    /// mostly hidden part's pose is underdetermined (a box's hidden end), and it lies under
-    /// others, so the pipeline tries less hidden instances before settling for it.
+    /// something nearer: how much of the posed part other things hide. Reported only: it is
+    /// not in the score and the pipeline does not rank by it (on rendered box piles it did not
+    /// tell wrong poses from right ones).
     pub occluded: f64,
 }
 
