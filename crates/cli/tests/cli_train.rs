@@ -614,3 +614,65 @@ fn the_shipped_lmo_network_finds_the_duck_in_a_real_jpeg_photo() {
     assert!(duck >= 0.5, "duck AP50 {duck}: {e}");
     assert!(e["segm"].is_null(), "box-only truth: {e}");
 }
+
+#[test]
+fn train_init_starts_a_new_schedule_from_the_weights_given() {
+    let data = fixture("synth/fandisk");
+    let a = tmp("train-init/a.safetensors");
+    json1(&tiny_train("intensity", &data, &a, "40", &["--json"]));
+    // Fine-tuning A for 2 steps at a negligible rate: a new log from step 1, and from A's
+    // weights, so its first loss is A's last, not a new network's first (the same image).
+    let b = tmp("train-init/b.safetensors");
+    json1(&tiny_train(
+        "intensity",
+        &data,
+        &b,
+        "2",
+        &["--init", &a, "--lr", "1e-9", "--json"],
+    ));
+    let rows = |p: &str| -> Vec<(usize, f64)> {
+        let csv = p.replace(".safetensors", ".loss.csv");
+        std::fs::read_to_string(csv)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let mut it = l.split(',');
+                (
+                    it.next().unwrap().parse().unwrap(),
+                    it.next().unwrap().parse().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let (la, lb) = (rows(&a), rows(&b));
+    assert_eq!(lb.iter().map(|r| r.0).collect::<Vec<_>>(), vec![1, 2]);
+    let last_a: f64 = la[30..].iter().map(|r| r.1).sum::<f64>() / 10.0;
+    assert!(
+        lb[0].1 < 0.8 * la[0].1,
+        "fine-tuned first loss {} vs A's first {} (A's last ten {last_a})",
+        lb[0].1,
+        la[0].1
+    );
+    // Errors: another architecture's weights, categories of another data set, --resume too.
+    let transparent = fixture("synth/transparent");
+    let cases: [(Vec<&str>, &str); 3] = [
+        (
+            tiny_train("concat", &transparent, &b, "2", &["--init", &a]),
+            "concat",
+        ),
+        (
+            tiny_train("intensity", &transparent, &b, "2", &["--init", &a]),
+            "categories",
+        ),
+        (
+            tiny_train("intensity", &data, &b, "2", &["--init", &a, "--resume"]),
+            "cannot be used with",
+        ),
+    ];
+    for (args, want) in cases {
+        let o = run1(&args);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(want), "{args:?}: {e}");
+    }
+}

@@ -42,8 +42,13 @@ pub struct TrainArgs {
     #[arg(long)]
     limit: Option<usize>,
     /// Continue from the checkpoint in --out (the step it reached, its settings).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "init")]
     resume: bool,
+    /// Start from these weights instead of random ones (fine-tuning: a new schedule from
+    /// step 0 at --lr; the architecture and categories must be the data set's; --widths,
+    /// --blocks and --fpn come from the file).
+    #[arg(long, value_name = "WEIGHTS")]
+    init: Option<PathBuf>,
     /// Write a checkpoint every N steps (0: only at the end).
     #[arg(long, default_value_t = 250)]
     checkpoint_every: usize,
@@ -261,8 +266,9 @@ fn read_log(path: &Path, upto: usize) -> Vec<f32> {
         .collect()
 }
 
-/// A new network (seeded, with the widths asked for) or, with `--resume`, the checkpoint in
-/// `--out` with its step, seed, learning rate and the loss history before it.
+/// A new network (seeded, with the widths asked for), the weights of `--init`, or, with
+/// `--resume`, the checkpoint in `--out` with its step, seed, learning rate and the loss
+/// history before it.
 #[cfg(feature = "torch")]
 fn start_or_resume(
     a: &TrainArgs,
@@ -294,6 +300,21 @@ fn start_or_resume(
         let hist = read_log(log_csv, step);
         eprintln!("train: resuming at step {step} of {}", cfg.steps);
         (net, step, hist)
+    } else if let Some(init) = &a.init {
+        let (net, _) = weights::load_expecting(init, arch)?;
+        let names = |c: &[binpick::seg2d::segment::Category]| {
+            c.iter().map(|c| c.name.clone()).collect::<Vec<_>>()
+        };
+        if net.config().categories != set.categories {
+            bail!(
+                "--init {}: its categories {:?} are not the data set's {:?} (same names, same order)",
+                init.display(),
+                names(&net.config().categories),
+                names(&set.categories)
+            );
+        }
+        eprintln!("train: starting from {}", init.display());
+        (net, 0, Vec::new())
     } else {
         binpick::seg2d::net::tch::manual_seed(a.seed as i64);
         let mut c = NetConfig::slim(arch, set.categories.clone());
