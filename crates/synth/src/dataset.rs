@@ -98,7 +98,7 @@ fn write_depth(files: &FrameFiles, cam: &Camera, r: &Rendered) -> Result<PointCl
     Ok(cloud_from_depth(&depth, metres, &back)?.into_cloud())
 }
 
-/// A colour camera's effects on a linear RGB image, seeded ([`crate::generate::Backdrop::Random`]):
+/// A colour camera's effects on a linear RGB image, seeded ([`crate::generate::Backdrop::randomised`]):
 /// exposure 0.6-1.5, white balance 0.8-1.2 a channel, vignetting darkening the corners by up
 /// to 40 %, Gaussian blur of up to 1.5 px; and the gamma (0.8-1.25) to apply after sRGB encoding.
 pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[f32; 3]>, f32) {
@@ -182,7 +182,7 @@ pub fn write_frame(
     let intensity = (0..w * h).map(|i| 0.25 * r.channels.iter().map(|c| c[i]).sum::<f32>());
     write_gray_png(files.intensity(), &clamp_img(w, h, intensity)?, 8)?;
     // sRGB-encoded, as a colour camera writes its photos (the grey images stay linear).
-    let (lin, gamma) = if cfg.backdrop == crate::generate::Backdrop::Random {
+    let (lin, gamma) = if cfg.backdrop.randomised() {
         sensor_effects(&r.rgb, w, h, fs.seed)
     } else {
         (r.rgb.clone(), 1.0)

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
 use crate::model::Model;
-use crate::pile::{BinShape, Obstacle, PileParams, drop_pile};
+use crate::pile::{BinShape, Obstacle, PileParams, drop_pile, scatter_on_table};
 use crate::render::{RenderOptions, render};
 use crate::rng::{Rng, key};
 use crate::scene::{
@@ -187,18 +187,33 @@ pub enum Backdrop {
     /// ambience, the viewpoint tilted up to 50 degrees and 0.7-1.25 times as far, and sensor
     /// effects on `rgb.png` (blur, vignetting, white balance, gamma).
     Random,
+    /// A desk, not a bin: [`Backdrop::Random`]'s randomisation, with the parts and distractors
+    /// scattered close together on the table ([`crate::pile::scatter_on_table`]: 60 % of them
+    /// standing in their model's upright pose, z up, the rest lying as they fall), and a
+    /// camera 0.4-1.5 m from a point among them, 5-90 degrees above the table, at any
+    /// azimuth, so that nearer objects hide farther ones, as on LM-O's desk.
+    Tabletop,
 }
 
 impl Backdrop {
-    /// `standard`, `novel` or `random`.
+    /// Whether the frame is domain-randomised (table prints, distractors, lights, sensor
+    /// effects): [`Backdrop::Random`] and [`Backdrop::Tabletop`].
+    pub fn randomised(self) -> bool {
+        matches!(self, Backdrop::Random | Backdrop::Tabletop)
+    }
+}
+
+impl Backdrop {
+    /// `standard`, `novel`, `random` or `tabletop`.
     pub fn parse(s: &str) -> Result<Backdrop> {
         match s {
             "standard" => Ok(Backdrop::Standard),
             "novel" => Ok(Backdrop::Novel),
             "random" => Ok(Backdrop::Random),
+            "tabletop" => Ok(Backdrop::Tabletop),
             other => Err(SynthError::param(
                 "backdrop",
-                format!("`{other}`: use standard, novel or random"),
+                format!("`{other}`: use standard, novel, random or tabletop"),
             )),
         }
     }
@@ -622,11 +637,21 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     let mut rng = Rng::new(seed);
     let camera = cfg.camera();
     let novel = cfg.backdrop == Backdrop::Novel;
-    let random = cfg.backdrop == Backdrop::Random;
+    let random = cfg.backdrop.randomised();
+    let desk = cfg.backdrop == Backdrop::Tabletop;
     // Domain randomisation draws from a stream of its own, as colours do, so that it changes
     // nothing of the other backdrops' frames.
     let mut dr = Rng::new(key(&[seed, 0xD0_4A_17]));
-    let bin_pose = if random {
+    // The desk's part of the table, half extents: a random share of the bin's floor (drawn
+    // only for the desk, so that the random backdrop's frames stay as they were).
+    let spread = if desk { dr.range(0.6, 1.2) as f32 } else { 1.0 };
+    let region = [
+        cfg.bin.inner[0] / 2.0 * spread,
+        cfg.bin.inner[1] / 2.0 * spread,
+    ];
+    let bin_pose = if desk {
+        desk_view(region, &mut dr)
+    } else if random {
         random_view(&cfg.bin_pose(), &mut dr)
     } else {
         cfg.bin_pose()
@@ -639,6 +664,13 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     }
     if random {
         randomise_surroundings(&mut instances, &mut dr);
+    }
+    if desk {
+        // No bin; the parts stand on the table itself (its top at z = 0).
+        instances.retain(|i| i.role != Role::Bin);
+        for inst in instances.iter_mut().filter(|i| i.role == Role::Table) {
+            inst.pose = bin_pose * Isometry3::translation(0.0, 0.0, -0.01);
+        }
     }
     let (obstacles, spoofs) = print_outs(cfg, &mut rng, &bin_pose, &mut instances)?;
     let mut which: Vec<usize> = (0..cfg.objects)
@@ -656,14 +688,18 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
         .chain(&distractors)
         .map(|m| m.as_ref())
         .collect();
-    let pile = drop_pile(
-        &models,
-        &which,
-        &cfg.bin,
-        &obstacles,
-        &cfg.pile,
-        rng.next_u64(),
-    )?;
+    let pile = if desk {
+        scatter_on_table(&models, &which, region, 0.6, &cfg.pile, rng.next_u64())?
+    } else {
+        drop_pile(
+            &models,
+            &which,
+            &cfg.bin,
+            &obstacles,
+            &cfg.pile,
+            rng.next_u64(),
+        )?
+    };
     let mut objects = Vec::new();
     for (k, pose) in &pile.objects {
         let mi = which[*k];
@@ -870,6 +906,41 @@ fn random_view(bin_pose: &Isometry3<f64>, rng: &mut Rng) -> Isometry3<f64> {
     let about = Isometry3::from_parts(Translation3::from(c * scale), r)
         * Isometry3::translation(-c.x, -c.y, -c.z);
     about * bin_pose
+}
+
+/// The desk's viewpoint ([`Backdrop::Tabletop`]): the table frame in the camera frame, for a
+/// camera 0.4-1.5 m from a point within half the desk `region` of its centre, 5-90 degrees
+/// above the table, at a random azimuth and up to 10 degrees of roll.
+fn desk_view(region: [f32; 2], rng: &mut Rng) -> Isometry3<f64> {
+    let target = Vector3::new(
+        rng.range(-0.5, 0.5) * region[0] as f64,
+        rng.range(-0.5, 0.5) * region[1] as f64,
+        rng.range(0.0, 0.06),
+    );
+    let dist = rng.range(0.4, 1.5);
+    let elev = rng.range(5f64.to_radians(), 90f64.to_radians());
+    let azim = rng.range(0.0, std::f64::consts::TAU);
+    let roll = rng.range(-10f64.to_radians(), 10f64.to_radians());
+    let away = Vector3::new(elev.cos() * azim.cos(), elev.cos() * azim.sin(), elev.sin());
+    let eye = target + away * dist;
+    // OpenCV axes: z along the line of sight, y down the image (away from the table's up,
+    // or, looking straight down, towards the azimuth), x = y x z.
+    let z = -away;
+    let up = Vector3::z();
+    let down = -(up - z * up.dot(&z));
+    let y = if down.norm() > 1e-6 {
+        down.normalize()
+    } else {
+        Vector3::new(azim.cos(), azim.sin(), 0.0)
+    };
+    let x = y.cross(&z);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+    let cam = Isometry3::from_parts(
+        Translation3::from(eye),
+        UnitQuaternion::from_rotation_matrix(&r)
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll),
+    );
+    cam.inverse()
 }
 
 /// A procedural print of random kind and scale: noise, checks, stripes or blobs.

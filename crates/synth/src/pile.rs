@@ -91,8 +91,6 @@ fn from_pose(p: &Pose) -> Isometry3<f64> {
 
 /// Drops `which.len()` objects (`which[k]` indexes `models`) into the bin. Starting poses are
 /// random (seeded) on a grid of cells one diameter wide above the rim, layer by layer.
-// Long on purpose: one rapier world is built, stepped and read back here, and its bodies,
-// colliders and handles are shared by every phase; split, each part would take them all.
 pub fn drop_pile(
     models: &[&Model],
     which: &[usize],
@@ -110,30 +108,7 @@ pub fn drop_pile(
             ),
         ));
     }
-    if !(params.dt > 0.0 && params.dt <= 0.05) || params.max_steps == 0 {
-        return Err(SynthError::param(
-            "pile",
-            format!(
-                "time step {} s must be in (0, 0.05] and steps {} positive",
-                params.dt, params.max_steps
-            ),
-        ));
-    }
-    if let Some(&k) = which.iter().find(|&&k| k >= models.len()) {
-        return Err(SynthError::param(
-            "pile",
-            format!("model index {k} but {} models", models.len()),
-        ));
-    }
-    let mut world = PhysicsWorld::new();
-    world.gravity = Vector::new(0.0, 0.0, -9.81);
-    world.integration_parameters = IntegrationParameters {
-        dt: params.dt,
-        // Parts are centimetres across: scale the solver's tolerances (slop 0.5 mm, not 5 mm).
-        length_unit: 1.0,
-        num_solver_iterations: 8,
-        ..IntegrationParameters::default()
-    };
+    check_request(models, which, params)?;
     let [lx, ly, lz] = bin.inner;
     // Thick static walls so nothing tunnels; the renderer draws the thin ones.
     let th = 0.1f32;
@@ -143,29 +118,18 @@ pub fn drop_pile(
             .friction(params.friction)
             .restitution(params.restitution)
     };
-    world.insert_collider(wall(lx / 2.0 + th, ly / 2.0 + th, th, 0.0, 0.0, -th), None);
-    world.insert_collider(
+    let mut statics = vec![
+        wall(lx / 2.0 + th, ly / 2.0 + th, th, 0.0, 0.0, -th),
         wall(th / 2.0, ly / 2.0 + th, lz, lx / 2.0 + th / 2.0, 0.0, lz),
-        None,
-    );
-    world.insert_collider(
         wall(th / 2.0, ly / 2.0 + th, lz, -lx / 2.0 - th / 2.0, 0.0, lz),
-        None,
-    );
-    world.insert_collider(
         wall(lx / 2.0 + th, th / 2.0, lz, 0.0, ly / 2.0 + th / 2.0, lz),
-        None,
-    );
-    world.insert_collider(
         wall(lx / 2.0 + th, th / 2.0, lz, 0.0, -ly / 2.0 - th / 2.0, lz),
-        None,
-    );
+    ];
     for o in obstacles {
-        world.insert_collider(
+        statics.push(
             ColliderBuilder::cuboid(o.half[0], o.half[1], o.half[2])
                 .position(to_pose(&o.pose))
                 .friction(params.friction),
-            None,
         );
     }
     let cell = which
@@ -191,9 +155,8 @@ pub fn drop_pile(
         ));
     }
     let mut rng = Rng::new(seed);
-    let mut bodies: Vec<(usize, RigidBodyHandle, Vector3<f64>)> = Vec::new();
-    for (k, &m) in which.iter().enumerate() {
-        let model = models[m];
+    let mut starts = Vec::with_capacity(which.len());
+    for k in 0..which.len() {
         let (layer, slot) = (k / (nx * ny), k % (nx * ny));
         let (i, j) = (slot % nx, slot / nx);
         // Bounding spheres (radius diameter / 2) never overlap at the start.
@@ -203,16 +166,160 @@ pub fn drop_pile(
         let z = lz + cell * (layer as f32 + 0.6);
         let q = rng.quaternion();
         let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
-        // Place the model so that its bounding-box centre is at the cell's centre.
-        let (lo, hi) = model.mesh.bounds().ok_or_else(|| SynthError::BadMesh {
-            name: model.name.clone(),
-            msg: "has no vertices".into(),
-        })?;
+        starts.push((
+            k,
+            Isometry3::from_parts(Translation3::new(x as f64, y as f64, z as f64), rot),
+        ));
+    }
+    settle(models, which, &starts, statics, params, |c| {
+        c.x.abs() < lx as f64 / 2.0 && c.y.abs() < ly as f64 / 2.0 && c.z > -0.01
+    })
+}
+
+/// Scatters objects over a table (the plane z = 0, 3 x 3 m, no walls) within `half` (x, y half
+/// extents) of its centre, as on a desk: each stands in its model's own upright pose (z up,
+/// random yaw) with probability `upright`, else starts in a random orientation, and drops a
+/// millimetre onto the table or the objects beside it. Footprints never overlap at the start
+/// (upright: the box's horizontal half diagonal; else the bounding sphere); an object for
+/// which 60 random places find no room is left out, so a crowded request gives a packed table
+/// of fewer objects. `which` is placed in order (list the parts before the distractors).
+pub fn scatter_on_table(
+    models: &[&Model],
+    which: &[usize],
+    half: [f32; 2],
+    upright: f64,
+    params: &PileParams,
+    seed: u64,
+) -> Result<Pile> {
+    if !(half
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0 && *v <= TABLE_HALF)
+        && (0.0..=1.0).contains(&upright))
+    {
+        return Err(SynthError::param(
+            "table",
+            format!(
+                "half extents {half:?} must be in (0, {TABLE_HALF}] m and the upright share \
+                 {upright} in [0, 1]"
+            ),
+        ));
+    }
+    check_request(models, which, params)?;
+    let th = 0.1f32;
+    let statics = vec![
+        ColliderBuilder::cuboid(TABLE_HALF, TABLE_HALF, th)
+            .translation(Vector::new(0.0, 0.0, -th))
+            .friction(params.friction)
+            .restitution(params.restitution),
+    ];
+    let mut rng = Rng::new(seed);
+    let mut placed: Vec<([f64; 2], f64)> = Vec::new();
+    let mut starts = Vec::new();
+    for (k, &m) in which.iter().enumerate() {
+        let model = models[m];
+        let (lo, hi) = bounds(model)?;
+        let stand = rng.unit() < upright;
+        let (rot, r, z) = if stand {
+            let yaw = rng.range(0.0, std::f64::consts::TAU);
+            let (dx, dy) = ((hi.x - lo.x) as f64, (hi.y - lo.y) as f64);
+            (
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+                0.5 * dx.hypot(dy),
+                0.5 * (hi.z - lo.z) as f64 + 1e-3,
+            )
+        } else {
+            let q = rng.quaternion();
+            let r = 0.5 * model.diameter as f64;
+            (
+                UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
+                r,
+                r + 1e-3,
+            )
+        };
+        let spot = (0..60).find_map(|_| {
+            let p = [
+                rng.range(-half[0] as f64, half[0] as f64),
+                rng.range(-half[1] as f64, half[1] as f64),
+            ];
+            placed
+                .iter()
+                .all(|(q, rq)| (p[0] - q[0]).hypot(p[1] - q[1]) > r + rq + 1e-3)
+                .then_some(p)
+        });
+        if let Some(p) = spot {
+            placed.push((p, r));
+            starts.push((
+                k,
+                Isometry3::from_parts(Translation3::new(p[0], p[1], z), rot),
+            ));
+        }
+    }
+    let edge = TABLE_HALF as f64;
+    settle(models, which, &starts, statics, params, |c| {
+        c.x.abs() < edge && c.y.abs() < edge && c.z > -0.01
+    })
+}
+
+/// Half the side of [`scatter_on_table`]'s table, metres.
+pub const TABLE_HALF: f32 = 1.5;
+
+fn check_request(models: &[&Model], which: &[usize], params: &PileParams) -> Result<()> {
+    if !(params.dt > 0.0 && params.dt <= 0.05) || params.max_steps == 0 {
+        return Err(SynthError::param(
+            "pile",
+            format!(
+                "time step {} s must be in (0, 0.05] and steps {} positive",
+                params.dt, params.max_steps
+            ),
+        ));
+    }
+    if let Some(&k) = which.iter().find(|&&k| k >= models.len()) {
+        return Err(SynthError::param(
+            "pile",
+            format!("model index {k} but {} models", models.len()),
+        ));
+    }
+    Ok(())
+}
+
+fn bounds(model: &Model) -> Result<(nalgebra::Point3<f32>, nalgebra::Point3<f32>)> {
+    model.mesh.bounds().ok_or_else(|| SynthError::BadMesh {
+        name: model.name.clone(),
+        msg: "has no vertices".into(),
+    })
+}
+
+/// Simulates the objects from their starting poses (`(k, body pose)`: `which[k]`'s model, its
+/// box centre at the pose) among the static colliders until they sleep, separates what the
+/// solver left overlapping, and keeps those whose centre `inside` accepts.
+// Long on purpose: one rapier world is built, stepped and read back here, and its bodies,
+// colliders and handles are shared by every phase; split, each part would take them all.
+fn settle(
+    models: &[&Model],
+    which: &[usize],
+    starts: &[(usize, Isometry3<f64>)],
+    statics: Vec<ColliderBuilder>,
+    params: &PileParams,
+    inside: impl Fn(&Vector3<f64>) -> bool,
+) -> Result<Pile> {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    world.integration_parameters = IntegrationParameters {
+        dt: params.dt,
+        // Parts are centimetres across: scale the solver's tolerances (slop 0.5 mm, not 5 mm).
+        length_unit: 1.0,
+        num_solver_iterations: 8,
+        ..IntegrationParameters::default()
+    };
+    for c in statics {
+        world.insert_collider(c, None);
+    }
+    let mut bodies: Vec<(usize, RigidBodyHandle, Vector3<f64>)> = Vec::new();
+    for &(k, iso) in starts {
+        let model = models[which[k]];
+        // Place the model so that its bounding-box centre is at the start pose.
+        let (lo, hi) = bounds(model)?;
         let c = ((lo.coords + hi.coords) * 0.5).cast::<f64>();
-        // The body's origin is the model's box centre (a mesh far from its own origin would
-        // otherwise put the body origin far from its collider); the model pose is
-        // `body * translation(-c)`.
-        let iso = Isometry3::from_parts(Translation3::new(x as f64, y as f64, z as f64), rot);
         let shape = match model.collider {
             Collider::Ball(r) => Some(ColliderBuilder::ball(r).translation(Vector::new(
                 -c.x as f32,
@@ -368,11 +475,7 @@ pub fn drop_pile(
         let body = from_pose(pose);
         let iso = body * Translation3::from(-centre);
         let c = body.translation.vector;
-        let inside = c.x.abs() < lx as f64 / 2.0
-            && c.y.abs() < ly as f64 / 2.0
-            && c.z > -0.01
-            && c.z.is_finite();
-        if inside {
+        if c.z.is_finite() && inside(&c) {
             objects.push((k, iso));
         }
     }

@@ -786,3 +786,127 @@ fn sensor_effects_are_seeded_and_keep_a_flat_image_flat_in_the_centre() {
     let (other, _) = sensor_effects(&flat, 40, 30, 10);
     assert_ne!(a, other);
 }
+
+#[test]
+fn the_tabletop_backdrop_stands_and_lays_parts_on_the_table_seen_from_all_heights() {
+    use binpick_synth::generate::Backdrop;
+    // A tall box (stable standing on its end) and fandisk; 8 parts a frame.
+    let tall = Arc::new(Model::cuboid("tall", [0.02, 0.015, 0.04]).expect("box"));
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![tall, fandisk()]).expect("config");
+    cfg.width = 160;
+    cfg.height = 120;
+    cfg.objects = 8;
+    cfg.backdrop = Backdrop::Tabletop;
+    let up = Vector3::z();
+    let (mut standing, mut boxes, mut elevations) = (0, 0, Vec::new());
+    let mut distractors = 0;
+    for f in 0..8 {
+        let fs = build_frame(&cfg, f).unwrap();
+        assert_eq!(
+            fs.bin_pose,
+            build_frame(&cfg, f).unwrap().bin_pose,
+            "seeded"
+        );
+        let count = |r: Role| fs.scene.instances.iter().filter(|i| i.role == r).count();
+        assert_eq!(count(Role::Bin), 0, "frame {f}: no bin on a desk");
+        distractors += count(Role::Distractor);
+        assert!(
+            fs.objects.len() >= 4,
+            "frame {f}: {} parts",
+            fs.objects.len()
+        );
+        let table_from_cam = fs.bin_pose.inverse();
+        // The table's top is the plane z = 0 the parts rest on.
+        let table = fs.scene.instances.iter().find(|i| i.role == Role::Table);
+        let top = (table_from_cam * table.expect("a table").pose)
+            .translation
+            .z
+            + 0.01;
+        assert!(top.abs() < 1e-9, "frame {f}: table top at {top}");
+        let mut lowest_overall = f64::INFINITY;
+        for &(k, _, mi) in &fs.objects {
+            let inst = &fs.scene.instances[k];
+            let pose = table_from_cam * inst.pose;
+            let low = inst
+                .model
+                .mesh
+                .vertices
+                .iter()
+                .map(|v| (pose * v.cast::<f64>()).z)
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                low > -0.002,
+                "frame {f}: part {k} sinks {low:.4} m into the table"
+            );
+            lowest_overall = lowest_overall.min(low);
+            if mi == 0 {
+                boxes += 1;
+                if (pose.rotation * up).dot(&up) > 0.995 {
+                    standing += 1;
+                }
+            }
+        }
+        assert!(
+            lowest_overall < 0.002,
+            "frame {f}: something rests on the table"
+        );
+        assert!(
+            fs.max_penetration < 0.002,
+            "frame {f}: {}",
+            fs.max_penetration
+        );
+        // The camera is above the table, 0.4-1.5 m from a point near the parts, and looks at it.
+        let eye = table_from_cam.translation.vector;
+        assert!(eye.z > 0.0, "frame {f}: camera under the table");
+        let centre = fs.bin_pose * Point3::origin();
+        assert!(
+            centre.z > 0.2 && centre.z < 1.9,
+            "frame {f}: centre at depth {}",
+            centre.z
+        );
+        elevations.push((eye.z / eye.norm()).asin().to_degrees());
+    }
+    // Distractors fill what room the parts leave (a crowded frame has none).
+    assert!(distractors >= 8, "{distractors} distractors in 8 frames");
+    // 60 % start upright: most boxes stand on their end, not all.
+    assert!(
+        standing * 10 >= boxes * 3 && standing < boxes,
+        "{standing} of {boxes} boxes standing"
+    );
+    assert!(
+        elevations.iter().any(|&e| e < 45.0) && elevations.iter().any(|&e| e > 45.0),
+        "views from low and high: {elevations:?}"
+    );
+}
+
+#[test]
+fn a_crowded_table_leaves_out_what_has_no_room_and_nothing_overlaps() {
+    use binpick_synth::pile::{PileParams, scatter_on_table};
+    let ball = Model::ball("ball", 0.03).expect("ball");
+    let which = vec![0; 40];
+    let p = PileParams::default();
+    // A 20 x 20 cm patch holds about 9 balls of 6 cm, not 40.
+    let pile = scatter_on_table(&[&ball], &which, [0.1, 0.1], 0.5, &p, 3).unwrap();
+    assert!(
+        (4..20).contains(&pile.objects.len()),
+        "{} balls placed",
+        pile.objects.len()
+    );
+    assert!(pile.max_penetration < 0.001, "{}", pile.max_penetration);
+    for (_, pose) in &pile.objects {
+        assert!(
+            (pose.translation.z - 0.03).abs() < 0.003,
+            "a ball rests on the table"
+        );
+    }
+    assert_eq!(
+        pile,
+        scatter_on_table(&[&ball], &which, [0.1, 0.1], 0.5, &p, 3).unwrap()
+    );
+    for (half, upright) in [([0.0, 0.1], 0.5), ([0.1, f32::NAN], 0.5), ([0.1, 0.1], 1.5)] {
+        let e = scatter_on_table(&[&ball], &which, half, upright, &p, 3)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("half extents"), "{e}");
+    }
+}

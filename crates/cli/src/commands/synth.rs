@@ -41,7 +41,10 @@ pub struct SynthArgs {
     /// standard; novel: surroundings the standard frames never show (shiny checkered metal
     /// table, metal bin, harsh lights; paper 1's novel-environment test set); or random: domain
     /// randomisation for networks meant for photos (random table prints and colours, the bin
-    /// shown or not, distractors, lights, viewpoint tilted up to 50 degrees, sensor effects).
+    /// shown or not, distractors, lights, viewpoint tilted up to 50 degrees, sensor effects);
+    /// or tabletop: random's randomisation on a desk instead of a bin (parts and distractors
+    /// close together on the table, 60 % standing upright, the camera 0.4-1.5 m away and 5-90
+    /// degrees above the table).
     #[arg(long, default_value = "standard")]
     backdrop: String,
     /// Seed (the same seed writes the same bytes).
