@@ -253,4 +253,45 @@ fn synth_renders_through_a_cells_camera_and_bin() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--width") && err.contains("--cell"), "{err}");
+    // --intrinsics replaces the cell camera's (LM-O's cam_K here), and the manifest says so.
+    let k = "572.4114,573.57043,325.2611,242.04899";
+    let d2 = tmp("synth-cell-k");
+    let _ = std::fs::remove_dir_all(&d2);
+    json(&[
+        "synth",
+        "--cell",
+        &cell,
+        "--intrinsics",
+        k,
+        "--count",
+        "1",
+        "--objects",
+        "2",
+        "--out",
+        &d2,
+        "--json",
+    ]);
+    let read = |p: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let d2 = std::path::Path::new(&d2);
+    let gt = read(d2.join("frames/000000/gt.json"));
+    assert_eq!(gt["camera"]["fx"], 572.4114);
+    assert_eq!(gt["camera"]["cy"], 242.04899);
+    assert_eq!(
+        gt["camera"]["width"], 200,
+        "the resolution stays the cell's"
+    );
+    assert_eq!(
+        read(d2.join("synth.json"))["settings"]["intrinsics"][1],
+        573.57043
+    );
+    for bad in ["572,573,325", "572,-1,325,242", "a,b,c,d"] {
+        let o = run(&["synth", "--intrinsics", bad, "--out", &d, "--json"]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("FX,FY,CX,CY"),
+            "{bad}: {err}"
+        );
+    }
 }

@@ -260,3 +260,45 @@ fn mesh_vertex_colours_from_ply_and_obj_and_none_without_them() {
     .unwrap();
     assert_eq!(c, None);
 }
+
+#[test]
+fn obj_texture_coordinates_line_up_with_the_faces_read() {
+    let dir = std::env::temp_dir().join(format!("binpick-objtex-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("m")).unwrap();
+    // A quad (two triangles, negative indices) of the textured material, then a triangle of
+    // another material and one without coordinates.
+    let obj = dir.join("part.obj");
+    let text = "mtllib m/part.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n\
+                vt 0 1\nusemtl wood\nf -4/-4 -3/-3 -2/-2 -1/-1\nusemtl steel\nf 1/1 2/2 3/3\n\
+                usemtl wood\nf 1 3 4\n";
+    std::fs::write(&obj, text).unwrap();
+    std::fs::write(
+        dir.join("m/part.mtl"),
+        "newmtl steel\nKd 0.5 0.5 0.5\nnewmtl wood\nmap_Kd wood.jpg\n",
+    )
+    .unwrap();
+    let opts = MeshOptions { scale: 0.01 };
+    let mesh = io::read_mesh(&obj, &opts).unwrap();
+    let t = io::read_obj_texture(&obj, &opts, &mesh)
+        .unwrap()
+        .expect("a texture");
+    assert_eq!(t.image, dir.join("m/wood.jpg"));
+    assert_eq!(t.face_uvs.len(), mesh.faces.len());
+    assert_eq!(mesh.faces.len(), 4);
+    // Each textured corner's (u, v) is its position's (x, y) here.
+    for (f, uv) in mesh.faces.iter().zip(&t.face_uvs).take(2) {
+        let uv = uv.expect("the quad is textured");
+        for k in 0..3 {
+            let p = mesh.vertices[f[k] as usize];
+            assert_eq!([p.x / 0.01, p.y / 0.01], uv[k], "face {f:?}");
+        }
+    }
+    assert_eq!(t.face_uvs[2], None, "another material");
+    assert_eq!(t.face_uvs[3], None, "no coordinates");
+    // Without the MTL, or against another mesh, there is no texture (the shape is still read).
+    let other = io::read_mesh(&obj, &MeshOptions { scale: 0.02 }).unwrap();
+    assert_eq!(io::read_obj_texture(&obj, &opts, &other).unwrap(), None);
+    std::fs::remove_file(dir.join("m/part.mtl")).unwrap();
+    assert_eq!(io::read_obj_texture(&obj, &opts, &mesh).unwrap(), None);
+    let _ = std::fs::remove_dir_all(&dir);
+}

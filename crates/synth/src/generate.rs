@@ -95,6 +95,9 @@ pub struct SynthConfig {
     /// A user's cell: its camera and bin pose replace the built-in camera above the bin
     /// (`bin` and `width`/`height` are set from it by [`SynthConfig::with_cell`]).
     pub cell: Option<CellView>,
+    /// `[fx, fy, cx, cy]` (pixels, OpenCV's convention) replacing the camera's, the cell's or
+    /// the built-in one's; the image size stays.
+    pub intrinsics: Option<[f64; 4]>,
 }
 
 /// What a rendered frame takes from a user's cell file (`binpick synth --cell`): the bin's
@@ -249,6 +252,8 @@ pub struct SynthOptions {
     /// A cell file whose bin and camera replace the built-in ones ([`CellView`]); its camera's
     /// resolution replaces `width` and `height`.
     pub cell: Option<std::path::PathBuf>,
+    /// `[fx, fy, cx, cy]` replacing the camera's ([`SynthConfig::intrinsics`]).
+    pub intrinsics: Option<[f64; 4]>,
 }
 
 impl Default for SynthOptions {
@@ -266,6 +271,7 @@ impl Default for SynthOptions {
             no_noise: false,
             depth_png: false,
             cell: None,
+            intrinsics: None,
         }
     }
 }
@@ -295,6 +301,7 @@ impl SynthOptions {
         cfg.spoofs = self.spoofs;
         cfg.backdrop = Backdrop::parse(&self.backdrop)?;
         cfg.depth_png = self.depth_png;
+        cfg.intrinsics = self.intrinsics;
         if self.no_noise {
             cfg.render.image_noise = false;
             cfg.render.scanner_noise = false;
@@ -340,6 +347,7 @@ impl SynthConfig {
             backdrop: Backdrop::Standard,
             depth_png: false,
             cell: None,
+            intrinsics: None,
         })
     }
 
@@ -355,8 +363,16 @@ impl SynthConfig {
     }
 
     /// The camera: the cell's ([`SynthConfig::with_cell`]), or above the bin's centre looking
-    /// down, the rim filling about 92 % of the image.
+    /// down, the rim filling about 92 % of the image; with [`SynthConfig::intrinsics`], those.
     pub fn camera(&self) -> Camera {
+        let mut c = self.base_camera();
+        if let Some([fx, fy, cx, cy]) = self.intrinsics {
+            (c.fx, c.fy, c.cx, c.cy) = (fx, fy, cx, cy);
+        }
+        c
+    }
+
+    fn base_camera(&self) -> Camera {
         if let Some(c) = &self.cell {
             return c.camera;
         }

@@ -1,6 +1,8 @@
 //! Object models ready to render and to drop: a mesh in metres (model frame), its triangle BVH
 //! and shading normals, plus the procedural parts (balls, cups, boxes).
 
+use std::sync::Arc;
+
 use binpick_cloud::Point;
 use binpick_cloud::io::mesh::TriMesh;
 use nalgebra::Vector3;
@@ -42,6 +44,44 @@ pub struct Model {
     /// mesh has colours: interpolated across each triangle in `rgb.png`, their luminance in
     /// the grey images.
     pub colors: Option<Vec<[f32; 3]>>,
+    /// A texture image (an OBJ's `map_Kd`), when the mesh has one: it replaces the vertex
+    /// colours on the faces it covers.
+    pub texture: Option<Arc<TextureMap>>,
+}
+
+/// A texture image in linear RGB and where each face samples it ([`Model::with_texture`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TextureMap {
+    width: usize,
+    height: usize,
+    /// Linear RGB, row-major, top row first.
+    texels: Vec<[f32; 3]>,
+    face_uvs: Vec<Option<[[f32; 2]; 3]>>,
+}
+
+impl TextureMap {
+    /// Bilinear sample at `(u, v)` (OBJ's convention: v up), wrapping at the edges.
+    fn sample(&self, u: f32, v: f32) -> [f32; 3] {
+        let (w, h) = (self.width, self.height);
+        let x = u.rem_euclid(1.0) * w as f32 - 0.5;
+        let y = (1.0 - v.rem_euclid(1.0)) * h as f32 - 0.5;
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let at = |xi: f32, yi: f32| {
+            let xi = (xi as i64).rem_euclid(w as i64) as usize;
+            let yi = (yi as i64).rem_euclid(h as i64) as usize;
+            self.texels[yi * w + xi]
+        };
+        let (a, b, c, d) = (
+            at(x0, y0),
+            at(x0 + 1.0, y0),
+            at(x0, y0 + 1.0),
+            at(x0 + 1.0, y0 + 1.0),
+        );
+        [0, 1, 2].map(|k| {
+            (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy
+        })
+    }
 }
 
 /// sRGB (8 bits) to linear, as the camera's inverse gamma.
@@ -86,10 +126,26 @@ impl Model {
                 }
             })
             .collect();
-        let model = Self::from_mesh(&name, mesh).and_then(|m| match &colors {
-            Some(c) => m.with_vertex_colors(c),
-            None => Ok(m),
-        });
+        let texture = match path.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("obj") => binpick_cloud::io::read_obj_texture(
+                path,
+                &binpick_cloud::io::MeshOptions { scale },
+                &mesh,
+            )?,
+            _ => None,
+        };
+        let model = Self::from_mesh(&name, mesh)
+            .and_then(|m| match &colors {
+                Some(c) => m.with_vertex_colors(c),
+                None => Ok(m),
+            })
+            .and_then(|m| match texture {
+                Some(t) => {
+                    let image = binpick_image::image::read_rgb(&t.image)?;
+                    m.with_texture(&image, t.face_uvs)
+                }
+                None => Ok(m),
+            });
         model.map_err(|e| match e {
             SynthError::BadMesh { msg, .. } => SynthError::BadMesh {
                 name: path.display().to_string(),
@@ -115,13 +171,66 @@ impl Model {
         Ok(self)
     }
 
-    /// The albedo colour at a hit (white for a model without colours).
+    /// The model with a texture image (sRGB 0..255 planes, as `binpick_image` decodes them)
+    /// and each face's corner `(u, v)`, `None` where a face has none (it keeps its vertex
+    /// colour, or white).
+    pub fn with_texture(
+        mut self,
+        image: &binpick_image::image::Rgb,
+        face_uvs: Vec<Option<[[f32; 2]; 3]>>,
+    ) -> Result<Model> {
+        let (w, h) = (image.width(), image.height());
+        if face_uvs.len() != self.mesh.faces.len() || w == 0 || h == 0 {
+            return Err(SynthError::BadMesh {
+                name: self.name.clone(),
+                msg: format!(
+                    "texture coordinates for {} faces of {}, on a {w} x {h} image",
+                    face_uvs.len(),
+                    self.mesh.faces.len()
+                ),
+            });
+        }
+        if face_uvs
+            .iter()
+            .flatten()
+            .flatten()
+            .flatten()
+            .any(|c| !c.is_finite())
+        {
+            return Err(SynthError::BadMesh {
+                name: self.name.clone(),
+                msg: "a texture coordinate is not finite".into(),
+            });
+        }
+        let [r, g, b] = image.planes();
+        let lin = |v: f32| srgb_to_linear(v.round().clamp(0.0, 255.0) as u8);
+        let texels = (0..w * h)
+            .map(|i| [lin(r.data[i]), lin(g.data[i]), lin(b.data[i])])
+            .collect();
+        self.texture = Some(Arc::new(TextureMap {
+            width: w,
+            height: h,
+            texels,
+            face_uvs,
+        }));
+        Ok(self)
+    }
+
+    /// The albedo colour at a hit: the texture's where the face has texture coordinates, else
+    /// the interpolated vertex colours, else white.
     pub(crate) fn color_at(&self, hit: &Hit) -> [f32; 3] {
+        let (w0, w1, w2) = (1.0 - hit.u - hit.v, hit.u, hit.v);
+        if let Some(t) = &self.texture
+            && let Some(Some([a, b, d])) = t.face_uvs.get(hit.tri as usize)
+        {
+            let u = a[0] * w0 + b[0] * w1 + d[0] * w2;
+            let v = a[1] * w0 + b[1] * w1 + d[1] * w2;
+            return t.sample(u, v);
+        }
         let Some(c) = &self.colors else {
             return [1.0; 3];
         };
         let f = self.mesh.faces[hit.tri as usize];
-        let (w0, w1, w2) = (1.0 - hit.u - hit.v, hit.u, hit.v);
         let [a, b, d] = f.map(|i| c[i as usize]);
         [0, 1, 2].map(|k| (a[k] * w0 + b[k] * w1 + d[k] * w2).clamp(0.0, 1.0))
     }
@@ -229,6 +338,7 @@ impl Model {
             corner_normals,
             sphere,
             colors: None,
+            texture: None,
         })
     }
 

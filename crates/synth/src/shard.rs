@@ -102,6 +102,9 @@ impl Manifest {
                 }),
             );
         }
+        if let Some(k) = cfg.intrinsics {
+            settings.insert("intrinsics".into(), json!(k));
+        }
         Manifest {
             first_frame: first,
             count,

@@ -910,3 +910,74 @@ fn a_crowded_table_leaves_out_what_has_no_room_and_nothing_overlaps() {
         assert!(e.contains("half extents"), "{e}");
     }
 }
+
+/// A 10 cm square OBJ facing the camera, textured by a 4 x 1 image (red, red, blue, blue) from
+/// left to right, and its MTL; `mtl` false leaves the MTL out.
+fn textured_square(dir: &Path, mtl: bool) -> PathBuf {
+    std::fs::create_dir_all(dir.join("tex")).unwrap();
+    let obj = dir.join("square.obj");
+    std::fs::write(
+        &obj,
+        "mtllib square.mtl\nv -0.05 -0.05 0\nv 0.05 -0.05 0\nv 0.05 0.05 0\nv -0.05 0.05 0\n\
+         vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nusemtl paint\nf 1/1 4/4 3/3 2/2\n",
+    )
+    .unwrap();
+    if mtl {
+        std::fs::write(
+            dir.join("square.mtl"),
+            "newmtl paint\nKd 1 1 1\nmap_Kd -s 1 1 1 tex/paint.png\n",
+        )
+        .unwrap();
+    }
+    let px = [[255u8, 0, 0], [255, 0, 0], [0, 0, 255], [0, 0, 255]].concat();
+    binpick_image::image::write_rgb_png(dir.join("tex/paint.png"), 4, 1, &px).unwrap();
+    obj
+}
+
+#[test]
+fn an_obj_texture_image_colours_rgb_where_its_coordinates_say() {
+    let d = tmp("texture");
+    let m = Model::from_mesh_file(&textured_square(&d, true), 1.0).unwrap();
+    assert!(m.texture.is_some(), "the MTL's map_Kd is read");
+    let mut s = sphere_scene(Material::paper(0.8));
+    s.instances[0].model = Arc::new(m);
+    s.instances[0].pose = Isometry3::translation(0.0, 0.0, 0.4);
+    let r = render(&s, &quiet());
+    // Left and right quarters of the square (x from -0.05 to 0.05 m: columns 26.5 to 101.5).
+    let mean = |cols: std::ops::Range<usize>| {
+        let mut sum = [0.0f64; 3];
+        let mut n = 0.0;
+        for y in 0..128 {
+            for x in cols.clone() {
+                let i = y * 128 + x;
+                if r.ids[i] == 1 {
+                    for (s, &v) in sum.iter_mut().zip(&r.rgb[i]) {
+                        *s += v as f64;
+                    }
+                    n += 1.0;
+                }
+            }
+        }
+        assert!(n > 100.0, "{n} pixels");
+        sum.map(|v| v / n)
+    };
+    let (left, right) = (mean(30..44), mean(84..98));
+    assert!(
+        left[0] > 10.0 * left[2] && left[1] < 0.1 * left[0],
+        "left {left:?}"
+    );
+    assert!(
+        right[2] > 10.0 * right[0] && right[1] < 0.1 * right[2],
+        "right {right:?}"
+    );
+    // Without its MTL the square is read as before: no texture, white.
+    let plain = Model::from_mesh_file(&textured_square(&d.join("b"), false), 1.0).unwrap();
+    assert!(plain.texture.is_none() && plain.colors.is_none());
+    // A texture image that is not an image is an error that names it.
+    let bad = d.join("c");
+    let obj = textured_square(&bad, true);
+    std::fs::write(bad.join("tex/paint.png"), b"not a png").unwrap();
+    let e = Model::from_mesh_file(&obj, 1.0).unwrap_err().to_string();
+    assert!(e.contains("paint.png"), "{e}");
+    let _ = std::fs::remove_dir_all(&d);
+}

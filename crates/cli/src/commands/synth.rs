@@ -61,6 +61,10 @@ pub struct SynthArgs {
     /// above its floor. The data set's cell.toml keeps that camera and bin.
     #[arg(long, value_name = "CELL.toml")]
     cell: Option<PathBuf>,
+    /// The camera's intrinsics, `FX,FY,CX,CY` in pixels (OpenCV's convention, as BOP's
+    /// `cam_K`), instead of the built-in camera's or the cell's; the resolution stays.
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
+    intrinsics: Option<Intrinsics>,
     /// No sensor noise on the images and no scanner noise, dropouts or outliers.
     #[arg(long)]
     no_noise: bool,
@@ -75,6 +79,26 @@ pub struct SynthArgs {
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
+}
+
+/// `--intrinsics`' four numbers.
+#[derive(Debug, Clone, Copy)]
+struct Intrinsics([f64; 4]);
+
+fn parse_intrinsics(s: &str) -> std::result::Result<Intrinsics, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| format!("`{s}`: {e}; give FX,FY,CX,CY, e.g. 572.41,573.57,325.26,242.05"))?;
+    match v.as_slice() {
+        &[fx, fy, cx, cy] if v.iter().all(|x| x.is_finite()) && fx > 0.0 && fy > 0.0 => {
+            Ok(Intrinsics([fx, fy, cx, cy]))
+        }
+        _ => Err(format!(
+            "`{s}`: four finite numbers FX,FY,CX,CY with FX and FY positive"
+        )),
+    }
 }
 
 impl SynthArgs {
@@ -93,6 +117,7 @@ impl SynthArgs {
             no_noise: self.no_noise,
             depth_png: self.depth_png,
             cell: self.cell.clone(),
+            intrinsics: self.intrinsics.map(|k| k.0),
         };
         let preset = opts.preset()?;
         let cfg = opts.config()?;

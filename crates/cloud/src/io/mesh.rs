@@ -148,7 +148,7 @@ pub type VertexColors = Vec<[u8; 3]>;
 
 /// [`read_mesh`] with the per-vertex colours when the file has them: a PLY's `red green blue`
 /// (uchar) vertex properties, or an OBJ's `v x y z r g b` (0..1, rounded to 8 bits). STL has
-/// none. Texture images (an OBJ's `map_Kd`) are not read.
+/// none. An OBJ's texture image (`map_Kd`) is found by [`super::read_obj_texture`].
 pub fn read_mesh_with_colors(
     path: impl AsRef<Path>,
     opts: &MeshOptions,

@@ -1,10 +1,11 @@
 //! Reading and writing clouds and meshes. Files are chosen by extension: `.pcd`, `.ply` for
 //! clouds; `.obj`, `.ply`, `.stl` for meshes. Naming: one module per format (`pcd/`, split into
-//! header, records and writing; `ply.rs`; `mesh.rs` for all mesh formats; `lzf.rs` for PCD's
-//! compression).
+//! header, records and writing; `ply.rs`; `mesh.rs` for all mesh formats; `obj_texture.rs` for
+//! an OBJ's texture coordinates and `map_Kd`; `lzf.rs` for PCD's compression).
 
 mod lzf;
 pub mod mesh;
+pub mod obj_texture;
 pub mod pcd;
 pub mod ply;
 
@@ -14,6 +15,7 @@ pub use mesh::{
     MeshOptions, TriMesh, VertexColors, parse_mesh, parse_mesh_with_colors, read_mesh,
     read_mesh_with_colors,
 };
+pub use obj_texture::{ObjTexture, read_obj_texture};
 pub use pcd::{PcdEncoding, PcdHeader, read_pcd, write_pcd};
 pub use ply::{PlyEncoding, write_ply};
 
