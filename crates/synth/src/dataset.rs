@@ -182,7 +182,7 @@ pub fn write_frame(
     let intensity = (0..w * h).map(|i| 0.25 * r.channels.iter().map(|c| c[i]).sum::<f32>());
     write_gray_png(files.intensity(), &clamp_img(w, h, intensity)?, 8)?;
     // sRGB-encoded, as a colour camera writes its photos (the grey images stay linear).
-    let (lin, gamma) = if cfg.backdrop.randomised() {
+    let (lin, gamma) = if cfg.backdrop.randomised() && !cfg.ablation.no_sensor_effects {
         sensor_effects(&r.rgb, w, h, fs.seed)
     } else {
         (r.rgb.clone(), 1.0)

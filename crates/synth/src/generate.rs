@@ -98,6 +98,8 @@ pub struct SynthConfig {
     /// `[fx, fy, cx, cy]` (pixels, OpenCV's convention) replacing the camera's, the cell's or
     /// the built-in one's; the image size stays.
     pub intrinsics: Option<[f64; 4]>,
+    /// Parts of the randomised backdrops switched off, for ablations.
+    pub ablation: Ablation,
 }
 
 /// What a rendered frame takes from a user's cell file (`binpick synth --cell`): the bin's
@@ -171,6 +173,17 @@ impl CellView {
         }
         Ok(())
     }
+}
+
+/// Parts of [`Backdrop::Random`]'s and [`Backdrop::Tabletop`]'s randomisation switched off, to
+/// measure what each adds. The view and the table are drawn as without the switch; the pile
+/// (where distractors took room) and the lights (drawn after the distractors' surfaces) differ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Ablation {
+    /// No distractors.
+    pub no_distractors: bool,
+    /// No sensor effects on `rgb.png` (exposure, white balance, vignetting, blur, gamma).
+    pub no_sensor_effects: bool,
 }
 
 /// What surrounds the pile.
@@ -254,6 +267,8 @@ pub struct SynthOptions {
     pub cell: Option<std::path::PathBuf>,
     /// `[fx, fy, cx, cy]` replacing the camera's ([`SynthConfig::intrinsics`]).
     pub intrinsics: Option<[f64; 4]>,
+    /// Parts of the randomisation switched off ([`SynthConfig::ablation`]).
+    pub ablation: Ablation,
 }
 
 impl Default for SynthOptions {
@@ -272,6 +287,7 @@ impl Default for SynthOptions {
             depth_png: false,
             cell: None,
             intrinsics: None,
+            ablation: Ablation::default(),
         }
     }
 }
@@ -302,6 +318,7 @@ impl SynthOptions {
         cfg.backdrop = Backdrop::parse(&self.backdrop)?;
         cfg.depth_png = self.depth_png;
         cfg.intrinsics = self.intrinsics;
+        cfg.ablation = self.ablation;
         if self.no_noise {
             cfg.render.image_noise = false;
             cfg.render.scanner_noise = false;
@@ -348,6 +365,7 @@ impl SynthConfig {
             depth_png: false,
             cell: None,
             intrinsics: None,
+            ablation: Ablation::default(),
         })
     }
 
@@ -692,11 +710,14 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     let mut which: Vec<usize> = (0..cfg.objects)
         .map(|_| rng.below(cfg.models.len()))
         .collect();
-    let distractors = if random {
+    let mut distractors = if random {
         distractor_models(&mut dr)?
     } else {
         Vec::new()
     };
+    if cfg.ablation.no_distractors {
+        distractors.clear();
+    }
     which.extend((0..distractors.len()).map(|k| cfg.models.len() + k));
     let models: Vec<&Model> = cfg
         .models

@@ -102,6 +102,9 @@ impl Manifest {
                 }),
             );
         }
+        if cfg.ablation != crate::generate::Ablation::default() {
+            settings.insert("ablation".into(), json!(cfg.ablation));
+        }
         if let Some(k) = cfg.intrinsics {
             settings.insert("intrinsics".into(), json!(k));
         }

@@ -981,3 +981,40 @@ fn an_obj_texture_image_colours_rgb_where_its_coordinates_say() {
     assert!(e.contains("paint.png"), "{e}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn ablation_switches_drop_distractors_and_sensor_effects_and_nothing_else() {
+    use binpick_synth::generate::{Ablation, Backdrop};
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![fandisk()]).expect("config");
+    cfg.width = 96;
+    cfg.height = 72;
+    cfg.objects = 3;
+    cfg.backdrop = Backdrop::Tabletop;
+    let with = build_frame(&cfg, 0).unwrap();
+    cfg.ablation = Ablation {
+        no_distractors: true,
+        no_sensor_effects: false,
+    };
+    let without = build_frame(&cfg, 0).unwrap();
+    let count = |f: &binpick_synth::generate::FrameScene| {
+        f.scene
+            .instances
+            .iter()
+            .filter(|i| i.role == Role::Distractor)
+            .count()
+    };
+    assert!(count(&with) > 0 && count(&without) == 0);
+    assert_eq!(with.bin_pose, without.bin_pose, "the same view");
+    // Sensor effects touch rgb.png only.
+    let (a, b) = (tmp("abl-a"), tmp("abl-b"));
+    cfg.ablation = Ablation::default();
+    write_dataset(&a, &cfg, 1, &mut |_, _| {}).unwrap();
+    cfg.ablation.no_sensor_effects = true;
+    write_dataset(&b, &cfg, 1, &mut |_, _| {}).unwrap();
+    let read = |d: &Path, f: &str| std::fs::read(frame_dir(d, 0).join(f)).unwrap();
+    assert_eq!(read(&a, "intensity.png"), read(&b, "intensity.png"));
+    assert_ne!(read(&a, "rgb.png"), read(&b, "rgb.png"));
+    for d in [a, b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}

@@ -68,6 +68,14 @@ pub struct SynthArgs {
     /// No sensor noise on the images and no scanner noise, dropouts or outliers.
     #[arg(long)]
     no_noise: bool,
+    /// With --backdrop random or tabletop: no distractors (an ablation; the view and the table
+    /// stay as drawn).
+    #[arg(long)]
+    no_distractors: bool,
+    /// With --backdrop random or tabletop: no sensor effects on rgb.png (exposure, white
+    /// balance, vignetting, blur, gamma; an ablation).
+    #[arg(long)]
+    no_sensor_effects: bool,
     /// Also write each frame's depth.png (16-bit, 0.1 mm a unit) and camera.json (BOP's
     /// convention), as a depth camera gives them; cloud.pcd is then back-projected from that
     /// depth, so both hold the same points.
@@ -118,6 +126,10 @@ impl SynthArgs {
             depth_png: self.depth_png,
             cell: self.cell.clone(),
             intrinsics: self.intrinsics.map(|k| k.0),
+            ablation: generate::Ablation {
+                no_distractors: self.no_distractors,
+                no_sensor_effects: self.no_sensor_effects,
+            },
         };
         let preset = opts.preset()?;
         let cfg = opts.config()?;
