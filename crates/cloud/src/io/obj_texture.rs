@@ -184,9 +184,9 @@ fn align(
     let textured = p.materials.iter().position(|m| m == material);
     let mut out = Vec::with_capacity(p.tris.len());
     for (t, f) in p.tris.iter().zip(&mesh.faces) {
-        for k in 0..3 {
-            let want = p.positions[t.pos[k]].map(|c| c * scale);
-            let have = mesh.vertices.get(f[k] as usize)?;
+        for (&pi, &vi) in t.pos.iter().zip(f) {
+            let want = p.positions[pi].map(|c| c * scale);
+            let have = mesh.vertices.get(vi as usize)?;
             if [have.x, have.y, have.z] != want {
                 return None;
             }
