@@ -212,13 +212,18 @@ def synth(
     first_frame: int = 0,
     depth_png: bool = False,
     cell: Optional[PathLike] = None,
+    intrinsics: Optional[Tuple[float, float, float, float]] = None,
+    no_distractors: bool = False,
+    no_sensor_effects: bool = False,
 ) -> Dict[str, Any]:
     """Renders a data set (or, with `first_frame`, the shard of frames first_frame..
     first_frame+count-1): the same files as `binpick synth`; returns its --json summary.
     `depth_png` also writes each frame's depth.png and camera.json (BOP's convention), with
     cloud.pcd back-projected from that depth. `cell` renders through that cell file's camera
     and bin (`binpick synth --cell`); the image size is then the camera's. `backdrop` is
-    "standard", "novel" or "random" (domain randomisation for networks meant for photos).
+    "standard", "novel", "random" (domain randomisation for networks meant for photos) or
+    "tabletop" (the same on a desk, no bin); `no_distractors` and `no_sensor_effects` switch
+    those parts of it off. `intrinsics` is (fx, fy, cx, cy) in pixels (`--intrinsics`).
     Every frame has rgb.png beside intensity.png."""
 
 def merge_datasets(

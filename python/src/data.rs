@@ -16,11 +16,14 @@ use crate::errors::{invalid, to_py};
 /// With `first_frame`, frames first_frame..first_frame+count-1 only (a shard, as `binpick
 /// synth --first-frame`; `merge_datasets` joins shards). Returns the summary `binpick synth
 /// --json` prints. With `cell`, frames are rendered through that cell file's camera and bin
-/// (`binpick synth --cell`), and `width`/`height` are the camera's.
+/// (`binpick synth --cell`), and `width`/`height` are the camera's. `intrinsics` is
+/// `(fx, fy, cx, cy)` (`--intrinsics`); `backdrop` is standard, novel, random or tabletop, and
+/// `no_distractors` / `no_sensor_effects` switch those parts of the randomisation off.
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,
     mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false,
-    first_frame=0, depth_png=false, cell=None))]
+    first_frame=0, depth_png=false, cell=None, intrinsics=None, no_distractors=false,
+    no_sensor_effects=false))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
     py: Python<'py>,
@@ -39,6 +42,9 @@ fn synth<'py>(
     first_frame: usize,
     depth_png: bool,
     cell: Option<PathBuf>,
+    intrinsics: Option<[f64; 4]>,
+    no_distractors: bool,
+    no_sensor_effects: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let opts = SynthOptions {
         meshes,
@@ -53,6 +59,11 @@ fn synth<'py>(
         no_noise,
         depth_png,
         cell,
+        intrinsics,
+        ablation: binpick::synth::generate::Ablation {
+            no_distractors,
+            no_sensor_effects,
+        },
     };
     let json = py.detach(|| -> PyResult<String> {
         let preset = opts.preset().map_err(to_py)?;

@@ -43,6 +43,20 @@ def test_synth_depth_png_writes_the_cli_bytes_and_the_depth_files(cli, tmp_path)
     assert cam["depth_scale"] == 0.1 and cam["width"] == 96 and (frame / "depth.png").exists()
 
 
+def test_synth_tabletop_intrinsics_and_ablations_write_the_cli_bytes(cli, tmp_path):
+    mesh = FIX / "meshes" / "fandisk.obj"
+    cli("synth", "--mesh", mesh, "--mesh-scale", "0.02", "--count", "1", "--seed", "6",
+        "--objects", "3", "--width", "96", "--height", "72", "--backdrop", "tabletop",
+        "--intrinsics", "90,91,47.5,35.5", "--no-distractors", "--no-sensor-effects",
+        "--out", tmp_path / "cli", "--json")
+    binpick.synth(meshes=[mesh], out=tmp_path / "py", count=1, seed=6, objects=3, width=96,
+                  height=72, mesh_scale=0.02, backdrop="tabletop",
+                  intrinsics=(90, 91, 47.5, 35.5), no_distractors=True, no_sensor_effects=True)
+    assert _tree(tmp_path / "cli") == _tree(tmp_path / "py")
+    gt = json.loads((tmp_path / "py" / "frames" / "000000" / "gt.json").read_text())
+    assert gt["camera"]["fy"] == 91.0
+
+
 def test_synth_procedural_without_meshes(tmp_path):
     s = binpick.synth(out=tmp_path / "d", count=1, seed=1, width=96, height=64, objects=3)
     assert s["preset"] == "procedural" and (tmp_path / "d" / "coco.json").exists()
