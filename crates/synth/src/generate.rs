@@ -217,9 +217,7 @@ impl Backdrop {
     pub fn randomised(self) -> bool {
         matches!(self, Backdrop::Random | Backdrop::Tabletop)
     }
-}
 
-impl Backdrop {
     /// `standard`, `novel`, `random` or `tabletop`.
     pub fn parse(s: &str) -> Result<Backdrop> {
         match s {
