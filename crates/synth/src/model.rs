@@ -109,10 +109,9 @@ impl Model {
     /// named after the file's stem with every character other than ASCII letters, digits, `-`
     /// and `_` replaced by `_` (the COCO category and the cell's model key).
     pub fn from_mesh_file(path: &std::path::Path, scale: f32) -> Result<Model> {
-        let (mesh, colors) = binpick_cloud::io::read_mesh_with_colors(
-            path,
-            &binpick_cloud::io::MeshOptions { scale },
-        )?;
+        // One read of the file: the mesh, its vertex colours and an OBJ's texture.
+        let (mesh, colors, texture) =
+            binpick_cloud::io::read_mesh_textured(path, &binpick_cloud::io::MeshOptions { scale })?;
         let name: String = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -126,14 +125,6 @@ impl Model {
                 }
             })
             .collect();
-        let texture = match path.extension().and_then(|e| e.to_str()) {
-            Some(e) if e.eq_ignore_ascii_case("obj") => binpick_cloud::io::read_obj_texture(
-                path,
-                &binpick_cloud::io::MeshOptions { scale },
-                &mesh,
-            )?,
-            _ => None,
-        };
         let model = Self::from_mesh(&name, mesh)
             .and_then(|m| match &colors {
                 Some(c) => m.with_vertex_colors(c),

@@ -193,7 +193,7 @@ pub fn parse_mesh_with_colors(
     Ok((mesh, colors))
 }
 
-fn check_scale(opts: &MeshOptions) -> Result<()> {
+pub(super) fn check_scale(opts: &MeshOptions) -> Result<()> {
     if !(opts.scale.is_finite() && opts.scale > 0.0) {
         return Err(CloudError::param(
             "scale",
@@ -205,7 +205,7 @@ fn check_scale(opts: &MeshOptions) -> Result<()> {
 }
 
 /// `obj`, `ply` or `stl`, from the extension.
-fn mesh_format(path: &Path) -> Result<&'static str> {
+pub(super) fn mesh_format(path: &Path) -> Result<&'static str> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())

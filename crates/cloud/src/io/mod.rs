@@ -15,7 +15,7 @@ pub use mesh::{
     MeshOptions, TriMesh, VertexColors, parse_mesh, parse_mesh_with_colors, read_mesh,
     read_mesh_with_colors,
 };
-pub use obj_texture::{ObjTexture, read_obj_texture};
+pub use obj_texture::{ObjTexture, parse_obj_texture, read_mesh_textured, read_obj_texture};
 pub use pcd::{PcdEncoding, PcdHeader, read_pcd, write_pcd};
 pub use ply::{PlyEncoding, write_ply};
 

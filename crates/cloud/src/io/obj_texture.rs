@@ -30,7 +30,35 @@ pub fn read_obj_texture(
 ) -> Result<Option<ObjTexture>> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|e| CloudError::io(path, e))?;
-    let text = String::from_utf8_lossy(&bytes);
+    parse_obj_texture(&bytes, path, opts, mesh)
+}
+
+/// A mesh file read once: [`super::read_mesh_with_colors`]'s mesh and colours and, for an OBJ,
+/// [`read_obj_texture`]'s texture.
+pub fn read_mesh_textured(
+    path: impl AsRef<Path>,
+    opts: &MeshOptions,
+) -> Result<(TriMesh, Option<super::VertexColors>, Option<ObjTexture>)> {
+    let path = path.as_ref();
+    super::mesh::check_scale(opts)?;
+    let format = super::mesh::mesh_format(path)?;
+    let bytes = std::fs::read(path).map_err(|e| CloudError::io(path, e))?;
+    let (mesh, colors) = super::parse_mesh_with_colors(&bytes, path, opts)?;
+    let texture = match format {
+        "obj" => parse_obj_texture(&bytes, path, opts, &mesh)?,
+        _ => None,
+    };
+    Ok((mesh, colors, texture))
+}
+
+/// [`read_obj_texture`] on the OBJ's bytes in memory; `path` locates its MTL.
+pub fn parse_obj_texture(
+    bytes: &[u8],
+    path: &Path,
+    opts: &MeshOptions,
+    mesh: &TriMesh,
+) -> Result<Option<ObjTexture>> {
+    let text = String::from_utf8_lossy(bytes);
     let parsed = parse(&text);
     let Some(lib) = &parsed.mtllib else {
         return Ok(None);
