@@ -99,15 +99,29 @@ fn write_depth(files: &FrameFiles, cam: &Camera, r: &Rendered) -> Result<PointCl
 }
 
 /// A colour camera's effects on a linear RGB image, seeded ([`crate::generate::Backdrop::randomised`]):
-/// exposure 0.6-1.5, white balance 0.8-1.2 a channel, vignetting darkening the corners by up
-/// to 40 %, Gaussian blur of up to 1.5 px; and the gamma (0.8-1.25) to apply after sRGB encoding.
+/// auto-exposure (the frame's mean luminance metered to 18 % grey, as an averaging meter does,
+/// the gain held to 1/4-8), then an exposure error of 0.6-1.5, saturation scaled by 0.8-1.5
+/// (about the luminance), white balance 0.8-1.2 a channel,
+/// vignetting darkening the corners by up to 40 %, Gaussian blur of up to 1.5 px; and the
+/// gamma (0.8-1.25) to apply after sRGB encoding. `rgb` is linear, 255 for white.
 pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[f32; 3]>, f32) {
     let mut rng = Rng::new(crate::rng::key(&[seed, 0x5E_45_02]));
-    let exposure = rng.range(0.6, 1.5) as f32;
+    let mean = rgb
+        .iter()
+        .map(|c| f64::from(crate::model::luminance(*c)))
+        .sum::<f64>()
+        / rgb.len().max(1) as f64;
+    let metered = if mean > 1e-6 {
+        (0.18 * 255.0 / mean).clamp(0.25, 8.0) as f32
+    } else {
+        1.0
+    };
+    let exposure = metered * rng.range(0.6, 1.5) as f32;
     let wb = [0; 3].map(|_| rng.range(0.8, 1.2) as f32 * exposure);
     let vignette = rng.range(0.0, 0.4) as f32;
     let sigma = rng.range(0.0, 1.5) as f32;
     let gamma = rng.range(0.8, 1.25) as f32;
+    let saturation = rng.range(0.8, 1.5) as f32;
     let (cx, cy) = (w as f32 / 2.0, h as f32 / 2.0);
     let r2max = cx * cx + cy * cy;
     let mut out: Vec<[f32; 3]> = rgb
@@ -116,7 +130,8 @@ pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[
         .map(|(i, c)| {
             let (dx, dy) = ((i % w) as f32 + 0.5 - cx, (i / w) as f32 + 0.5 - cy);
             let v = 1.0 - vignette * (dx * dx + dy * dy) / r2max;
-            [0, 1, 2].map(|k| c[k] * wb[k] * v)
+            let l = crate::model::luminance(*c);
+            [0, 1, 2].map(|k| (l + saturation * (c[k] - l)).max(0.0) * wb[k] * v)
         })
         .collect();
     if sigma > 0.3 {

@@ -750,7 +750,7 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
             });
             continue;
         }
-        let material = match cfg.preset {
+        let mut material = match cfg.preset {
             Preset::TransparentSpoofs => Material::transparent(),
             _ => {
                 if rng.unit() < 0.7 {
@@ -760,11 +760,14 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
                 }
             }
         };
-        let texture = Texture::Noise {
+        let mut texture = Texture::Noise {
             amp: rng.range(0.05, 0.25) as f32,
             freq: rng.range(20.0, 80.0) as f32,
             seed: rng.next_u64(),
         };
+        if random && cfg.models[mi].colors.is_some() && cfg.preset != Preset::TransparentSpoofs {
+            (material, texture) = captured_surface(&mut dr);
+        }
         let id = (objects.len() + 1) as u16;
         objects.push((instances.len(), id, mi));
         // A mesh's own colours are kept (randomised: within 15 % a channel); a colourless part
@@ -989,6 +992,24 @@ fn random_print(rng: &mut Rng) -> Texture {
         },
         _ => random_texture(rng),
     }
+}
+
+/// The randomised surface of a mesh that brings its own colours ([`Backdrop::randomised`]).
+/// Those colours are the part's appearance as a camera captured it, so they are not darkened
+/// again: matte to glossy plastic of albedo 0.8-1.0 (highlight strength 0-0.25, shininess
+/// 8-80, environment reflection 0-0.12), and only a faint albedo noise (up to 8 %) over them.
+/// The draws come from the randomisation stream.
+fn captured_surface(dr: &mut Rng) -> (Material, Texture) {
+    let mut material = Material::plastic(dr.range(0.8, 1.0) as f32);
+    material.ks = dr.range(0.0, 0.25) as f32;
+    material.shininess = (8f64.ln() + dr.unit() * 10f64.ln()).exp() as f32;
+    material.env = dr.range(0.0, 0.12) as f32;
+    let texture = Texture::Noise {
+        amp: dr.range(0.0, 0.08) as f32,
+        freq: dr.range(20.0, 80.0) as f32,
+        seed: dr.next_u64(),
+    };
+    (material, texture)
 }
 
 /// A distractor's or table's random surface: plastic, metal or paper of random albedo, with a

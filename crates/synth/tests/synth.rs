@@ -781,10 +781,68 @@ fn sensor_effects_are_seeded_and_keep_a_flat_image_flat_in_the_centre() {
     let corner = a[0];
     for c in 0..3 {
         assert!(corner[c] <= centre[c] + 1e-3, "{corner:?} {centre:?}");
-        assert!((40.0..=200.0).contains(&centre[c]), "{centre:?}");
+        // Metered to 18 % grey (45.9 of 255), then exposure 0.6-1.5 and white balance 0.8-1.2.
+        assert!(
+            (0.18 * 255.0 * 0.48..=0.18 * 255.0 * 1.8).contains(&centre[c]),
+            "{centre:?}"
+        );
     }
+    // Auto-exposure: a scene four times darker comes out the same.
+    let dark = vec![[25.0f32; 3]; 40 * 30];
+    let (d, _) = sensor_effects(&dark, 40, 30, 9);
+    for (p, q) in a.iter().zip(&d) {
+        for c in 0..3 {
+            assert!((p[c] - q[c]).abs() < 1e-2 * p[c].max(1.0), "{p:?} {q:?}");
+        }
+    }
+    // Saturation scales about the luminance: a grey pixel stays grey.
+    assert!((centre[0] / centre[1] - 1.0).abs() < 0.6);
     let (other, _) = sensor_effects(&flat, 40, 30, 10);
     assert_ne!(a, other);
+}
+
+#[test]
+fn a_meshs_own_colours_are_not_darkened_again_on_randomised_backdrops() {
+    use binpick_synth::generate::Backdrop;
+    use binpick_synth::scene::MaterialKind;
+    // The regression: LM-O's scanned colours were drawn as metal (dark, mirror-like) three
+    // parts in ten and at albedo 0.35-0.85 otherwise, so a white can rendered mid grey.
+    let coloured = Arc::new(
+        Model::cuboid("painted", [0.02, 0.015, 0.01])
+            .unwrap()
+            .with_vertex_colors(&[[200, 60, 40]; 8])
+            .unwrap(),
+    );
+    let plain = Arc::new(Model::cuboid("plain", [0.02, 0.015, 0.01]).unwrap());
+    for backdrop in [Backdrop::Random, Backdrop::Tabletop] {
+        let mut cfg =
+            SynthConfig::new(Preset::Parts, vec![coloured.clone(), plain.clone()]).expect("config");
+        cfg.width = 160;
+        cfg.height = 120;
+        cfg.objects = 6;
+        cfg.backdrop = backdrop;
+        let (mut n_coloured, mut plain_metal) = (0, 0);
+        for frame in 0..12 {
+            let fs = build_frame(&cfg, frame).expect("frame");
+            for inst in &fs.scene.instances {
+                if !matches!(inst.role, Role::Object(_)) {
+                    continue;
+                }
+                if inst.model.name == "painted" {
+                    n_coloured += 1;
+                    let m = &inst.material;
+                    assert_eq!(m.kind, MaterialKind::Plastic, "{backdrop:?}");
+                    assert!((0.8..=1.0).contains(&m.albedo), "{backdrop:?} {m:?}");
+                    assert!(m.ks <= 0.25 && m.env <= 0.12, "{backdrop:?} {m:?}");
+                } else if inst.material.kind == MaterialKind::Metal {
+                    plain_metal += 1;
+                }
+            }
+        }
+        assert!(n_coloured > 10, "{backdrop:?}: {n_coloured} coloured parts");
+        // Colourless parts still draw plastic or metal.
+        assert!(plain_metal > 0, "{backdrop:?}");
+    }
 }
 
 #[test]
