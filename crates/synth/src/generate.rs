@@ -631,6 +631,7 @@ pub fn spoof_sprite(model: &Arc<Model>, seed: u64) -> Result<Sprite> {
         light: Vector3::new(0.05, -0.05, 0.0),
         light_power: 0.85,
         ambient: 0.2,
+        light_color: [1.0; 3],
         env: Environment::default(),
     };
     let opts = RenderOptions {
@@ -667,7 +668,11 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     cfg.validate()?;
     let seed = key(&[cfg.seed, frame as u64]);
     let mut rng = Rng::new(seed);
-    let camera = cfg.camera();
+    let camera = if cfg.backdrop.randomised() {
+        jitter_intrinsics(cfg.camera(), seed)
+    } else {
+        cfg.camera()
+    };
     let novel = cfg.backdrop == Backdrop::Novel;
     let random = cfg.backdrop.randomised();
     let desk = cfg.backdrop == Backdrop::Tabletop;
@@ -794,6 +799,7 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     let mut light = Vector3::new(rng.range(0.1, 0.2), rng.range(-0.08, 0.08), 0.0);
     let mut light_power = rng.range(0.7, 0.95) as f32;
     let mut ambient = rng.range(0.08, 0.25) as f32;
+    let mut light_color = [1.0f32; 3];
     if random {
         light = Vector3::new(
             dr.range(-0.5, 0.5),
@@ -802,6 +808,8 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
         );
         light_power = dr.range(0.4, 1.4) as f32;
         ambient = dr.range(0.05, 0.45) as f32;
+        // Drawn last, so that everything else of a frame stays as it was.
+        light_color = random_tint(&mut dr, 0.3);
     }
     Ok(FrameScene {
         scene: Scene {
@@ -810,6 +818,7 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
             light,
             light_power,
             ambient,
+            light_color,
             env,
         },
         seed,
@@ -992,6 +1001,19 @@ fn random_print(rng: &mut Rng) -> Texture {
         },
         _ => random_texture(rng),
     }
+}
+
+/// A frame's own intrinsics about the camera's ([`Backdrop::randomised`]), from a stream of
+/// their own: focal lengths 0.85-1.15 times (one factor, the aspect within ±1 %), the
+/// principal point moved by up to 3 % of the image's side. `gt.json` records each frame's.
+fn jitter_intrinsics(mut cam: Camera, seed: u64) -> Camera {
+    let mut rng = Rng::new(key(&[seed, 0x1A_7C_33]));
+    let f = rng.range(0.85, 1.15);
+    cam.fx *= f;
+    cam.fy *= f * rng.range(0.99, 1.01);
+    cam.cx += rng.range(-0.03, 0.03) * cam.width as f64;
+    cam.cy += rng.range(-0.03, 0.03) * cam.height as f64;
+    cam
 }
 
 /// The randomised surface of a mesh that brings its own colours ([`Backdrop::randomised`]).

@@ -334,16 +334,23 @@ impl<'a> Tracer<'a> {
                 1.0
             };
             let albedo = m.albedo * inst.texture.factor(&xm);
-            let shade = self.scene.ambient
-                + if lit {
-                    self.scene.light_power * cos_l
-                } else {
-                    0.0
-                };
+            let direct = if lit {
+                self.scene.light_power * cos_l
+            } else {
+                0.0
+            };
+            let shade = self.scene.ambient + direct;
             let diffuse = albedo * grey * shade;
-            let spec = highlight
-                + m.env * (fres / f0.max(1e-6)).min(5.0) * 0.3 * self.scene.env.radiance(&r);
-            rgb = [0, 1, 2].map(|c| albedo * shade * color[c] * inst.tint[c] + spec);
+            let env_spec =
+                m.env * (fres / f0.max(1e-6)).min(5.0) * 0.3 * self.scene.env.radiance(&r);
+            let spec = highlight + env_spec;
+            // The point light's colour tints its diffuse and highlight in `rgb` (white light
+            // gives exactly the grey images' sums); ambience and reflections stay white.
+            let lc = self.scene.light_color;
+            rgb = [0, 1, 2].map(|c| {
+                albedo * (self.scene.ambient + direct * lc[c]) * color[c] * inst.tint[c]
+                    + (highlight * lc[c] + env_spec)
+            });
             stokes = Stokes::new(diffuse as f64, diffuse_dolp(theta, ior), az)
                 + Stokes::new(spec as f64, specular_dolp(theta, ior), az + FRAC_PI_2);
             if depth == 0 && lit {

@@ -306,6 +306,9 @@ pub struct Scene {
     pub light_power: f32,
     /// Ambient radiance factor.
     pub ambient: f32,
+    /// The point light's colour in `rgb.png` (linear, luminance 1; `[1.0; 3]` is white). The
+    /// grey images and the polarization channels see white light.
+    pub light_color: [f32; 3],
     /// The reflected surroundings.
     pub env: Environment,
 }

@@ -48,6 +48,7 @@ fn scene(centres: &[Vector3<f64>], light: Vector3<f64>) -> Scene {
         light,
         light_power: 0.8,
         ambient: 0.2,
+        light_color: [1.0; 3],
         env: Environment {
             base: 0.6,
             panel: 0.6,

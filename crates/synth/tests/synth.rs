@@ -49,6 +49,7 @@ fn sphere_scene(material: Material) -> Scene {
         light: Vector3::new(0.0, 0.0, 0.0),
         light_power: 0.8,
         ambient: 0.2,
+        light_color: [1.0; 3],
         env: Environment {
             base: 0.5,
             panel: 0.5,
@@ -692,6 +693,52 @@ fn vertex_colours_tint_rgb_and_their_luminance_darkens_the_grey_images() {
     let t = object_means(&tinted);
     assert!(t[0] > 1.3 * t[1] && t[1] > t[2], "{t:?}");
     assert!((lum(&t) - t[3]).abs() < 1e-3 * t[3], "{t:?}");
+}
+
+#[test]
+fn a_coloured_light_colours_what_it_lights_and_not_the_grey_images() {
+    let opts = quiet();
+    let white = cube_scene(None, [1.0; 3]);
+    let mut warm = white.clone();
+    let c = [1.4f32, 0.95, 0.6];
+    let l = 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+    warm.light_color = c.map(|v| v / l);
+    let (rw, rc) = (render(&white, &opts), render(&warm, &opts));
+    assert_eq!(rw.stokes, rc.stokes, "the grey images see white light");
+    let (w, t) = (object_means(&rw), object_means(&rc));
+    assert!(t[0] > 1.15 * w[0] && t[2] < 0.85 * w[2], "{w:?} {t:?}");
+    // The ambient light stays white: the shift is less than the light's own.
+    assert!(t[0] / t[2] < c[0] as f64 / c[2] as f64, "{t:?}");
+}
+
+#[test]
+fn randomised_backdrops_draw_each_frames_intrinsics_about_the_cells() {
+    use binpick_synth::generate::Backdrop;
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![fandisk()]).expect("config");
+    cfg.width = 160;
+    cfg.height = 120;
+    cfg.objects = 3;
+    let base = cfg.camera();
+    assert_eq!(
+        build_frame(&cfg, 0).unwrap().scene.camera,
+        base,
+        "standard: the cell's"
+    );
+    cfg.backdrop = Backdrop::Tabletop;
+    let mut focals = Vec::new();
+    for f in 0..6 {
+        let cam = build_frame(&cfg, f).unwrap().scene.camera;
+        assert_eq!(cam, build_frame(&cfg, f).unwrap().scene.camera, "seeded");
+        let k = cam.fx / base.fx;
+        assert!((0.85..=1.15).contains(&k), "frame {f}: {cam:?}");
+        assert!((cam.fy / base.fy / k - 1.0).abs() <= 0.0101, "{cam:?}");
+        assert!((cam.cx - base.cx).abs() <= 0.03 * 160.0 + 1e-9, "{cam:?}");
+        assert!((cam.cy - base.cy).abs() <= 0.03 * 120.0 + 1e-9, "{cam:?}");
+        assert_eq!((cam.width, cam.height), (160, 120));
+        focals.push(cam.fx);
+    }
+    focals.dedup();
+    assert!(focals.len() > 3, "{focals:?}");
 }
 
 #[test]
