@@ -62,7 +62,8 @@ pub struct SynthArgs {
     #[arg(long, value_name = "CELL.toml")]
     cell: Option<PathBuf>,
     /// The camera's intrinsics, `FX,FY,CX,CY` in pixels (OpenCV's convention, as BOP's
-    /// `cam_K`), instead of the built-in camera's or the cell's; the resolution stays.
+    /// `cam_K`), instead of the built-in camera's or the cell's; the resolution stays. The
+    /// randomised backdrops (random, tabletop) draw each frame's about them.
     #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     intrinsics: Option<Intrinsics>,
     /// No sensor noise on the images and no scanner noise, dropouts or outliers.
