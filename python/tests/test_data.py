@@ -53,8 +53,12 @@ def test_synth_tabletop_intrinsics_and_ablations_write_the_cli_bytes(cli, tmp_pa
                   height=72, mesh_scale=0.02, backdrop="tabletop",
                   intrinsics=(90, 91, 47.5, 35.5), no_distractors=True, no_sensor_effects=True)
     assert _tree(tmp_path / "cli") == _tree(tmp_path / "py")
+    # The desk draws each frame's intrinsics about the ones given; the manifest keeps those.
     gt = json.loads((tmp_path / "py" / "frames" / "000000" / "gt.json").read_text())
-    assert gt["camera"]["fy"] == 91.0
+    assert 0.85 * 0.99 * 91 <= gt["camera"]["fy"] <= 1.15 * 1.01 * 91
+    assert gt["camera"]["fy"] != 91.0
+    manifest = json.loads((tmp_path / "py" / "synth.json").read_text())
+    assert manifest["settings"]["intrinsics"] == [90, 91, 47.5, 35.5]
 
 
 def test_synth_procedural_without_meshes(tmp_path):
