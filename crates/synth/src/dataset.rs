@@ -101,9 +101,9 @@ fn write_depth(files: &FrameFiles, cam: &Camera, r: &Rendered) -> Result<PointCl
 /// A colour camera's effects on a linear RGB image, seeded ([`crate::generate::Backdrop::randomised`]):
 /// auto-exposure (the frame's mean luminance metered to 18 % grey, as an averaging meter does,
 /// the gain held to 1/4-8), then an exposure error of 0.6-1.5, saturation scaled by 0.8-1.5
-/// (about the luminance), white balance 0.8-1.2 a channel,
-/// vignetting darkening the corners by up to 40 %, Gaussian blur of up to 1.5 px; and the
-/// gamma (0.8-1.25) to apply after sRGB encoding. `rgb` is linear, 255 for white.
+/// (about the luminance), white balance 0.8-1.2 a channel, vignetting darkening the corners
+/// by up to 40 %, Gaussian blur of up to 1.5 px; and the gamma (0.8-1.25) to apply after sRGB
+/// encoding. `rgb` is linear, 255 for white.
 pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[f32; 3]>, f32) {
     let mut rng = Rng::new(crate::rng::key(&[seed, 0x5E_45_02]));
     let mean = rgb

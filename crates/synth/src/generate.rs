@@ -668,13 +668,13 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     cfg.validate()?;
     let seed = key(&[cfg.seed, frame as u64]);
     let mut rng = Rng::new(seed);
-    let camera = if cfg.backdrop.randomised() {
+    let random = cfg.backdrop.randomised();
+    let camera = if random {
         jitter_intrinsics(cfg.camera(), seed)
     } else {
         cfg.camera()
     };
     let novel = cfg.backdrop == Backdrop::Novel;
-    let random = cfg.backdrop.randomised();
     let desk = cfg.backdrop == Backdrop::Tabletop;
     // Domain randomisation draws from a stream of its own, as colours do, so that it changes
     // nothing of the other backdrops' frames.

@@ -842,8 +842,30 @@ fn sensor_effects_are_seeded_and_keep_a_flat_image_flat_in_the_centre() {
             assert!((p[c] - q[c]).abs() < 1e-2 * p[c].max(1.0), "{p:?} {q:?}");
         }
     }
-    // Saturation scales about the luminance: a grey pixel stays grey.
-    assert!((centre[0] / centre[1] - 1.0).abs() < 0.6);
+    // Saturation scales the colour about its luminance, one factor of 0.8-1.5 for all three
+    // channels, drawn per seed: a colour of the grey's luminance, divided by the grey, shows it.
+    let colour = [
+        150.0f32,
+        90.0,
+        (100.0 - 0.2126 * 150.0 - 0.7152 * 90.0) / 0.0722,
+    ];
+    let mut factors = Vec::new();
+    for seed in 0..8 {
+        let (g, _) = sensor_effects(&flat, 40, 30, seed);
+        let (s, _) = sensor_effects(&vec![colour; 40 * 30], 40, 30, seed);
+        let (g, s) = (g[15 * 40 + 20], s[15 * 40 + 20]);
+        let k = [0, 1, 2].map(|c| (s[c] / g[c] * 100.0 - 100.0) / (colour[c] - 100.0));
+        for c in 0..3 {
+            assert!(
+                (0.8..=1.5).contains(&k[c]) && (k[c] - k[0]).abs() < 1e-3,
+                "{k:?}"
+            );
+        }
+        factors.push(k[0]);
+    }
+    let spread = factors.iter().cloned().fold(f32::MIN, f32::max)
+        - factors.iter().cloned().fold(f32::MAX, f32::min);
+    assert!(spread > 0.2, "{factors:?}");
     let (other, _) = sensor_effects(&flat, 40, 30, 10);
     assert_ne!(a, other);
 }
