@@ -658,6 +658,7 @@ fn training_refuses_mismatched_targets_and_settings() {
         boxes: vec![[1.0, 1.0, 9.0, 9.0]],
         categories: vec![3],
         masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+        ignore: vec![],
     };
     assert!(
         net.losses(&input, &t, &mut Rng(1))
@@ -669,6 +670,7 @@ fn training_refuses_mismatched_targets_and_settings() {
         boxes: vec![[1.0, 1.0, 9.0, 9.0]],
         categories: vec![0, 0],
         masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+        ignore: vec![],
     };
     assert!(net.losses(&input, &t, &mut Rng(1)).is_err());
     // Masks of another size, and a degenerate box.
@@ -676,6 +678,7 @@ fn training_refuses_mismatched_targets_and_settings() {
         boxes: vec![[1.0, 1.0, 9.0, 9.0]],
         categories: vec![0],
         masks: Tensor::zeros([1, 1, 32, 64], (Kind::Float, tch::Device::Cpu)),
+        ignore: vec![],
     };
     assert!(
         net.losses(&input, &t, &mut Rng(1))
@@ -687,6 +690,7 @@ fn training_refuses_mismatched_targets_and_settings() {
         boxes: vec![[5.0, 1.0, 5.0, 9.0]],
         categories: vec![0],
         masks: Tensor::zeros([1, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+        ignore: vec![],
     };
     assert!(
         net.losses(&input, &t, &mut Rng(1))
@@ -775,6 +779,7 @@ fn a_crop_cuts_every_plane_and_mask_alike_and_stays_inside_the_image() {
             bits,
         }],
         categories: vec![0],
+        ignore: vec![],
     };
     for seed in 0..20 {
         let win = train::crop_window(&s, 32, 32, &mut Rng(seed));
@@ -805,4 +810,101 @@ fn a_crop_cuts_every_plane_and_mask_alike_and_stays_inside_the_image() {
         train::crop_window(&s, 100, 100, &mut Rng(1)),
         [0, 0, 64, 48]
     );
+}
+
+/// A 64 x 48 mask of the rectangle `[x0, x1) x [y0, y1)`.
+fn rect_mask(x: std::ops::Range<usize>, y: std::ops::Range<usize>) -> Mask {
+    let mut bits = vec![false; 64 * 48];
+    for yy in y {
+        for xx in x.clone() {
+            bits[yy * 64 + xx] = true;
+        }
+    }
+    Mask {
+        width: 64,
+        height: 48,
+        bits,
+    }
+}
+
+#[test]
+fn a_crop_holds_its_chosen_object_whole_and_ignores_the_instances_it_cuts_by_more_than_a_quarter() {
+    // Regression: windows cut large parts and trained their fragments as whole parts (the
+    // LM-O can and driller were then boxed by their lower halves on photos).
+    let small = rect_mask(10..20, 10..20);
+    let bar = rect_mask(30..60, 20..30);
+    let s = train::Sample {
+        intensity: Image::filled(64, 48, 0.5),
+        polar: None,
+        rgb: None,
+        masks: vec![small.clone(), bar.clone()],
+        categories: vec![0, 1],
+        ignore: vec![],
+    };
+    let (mut kept_bar, mut cut_bar) = (0, 0);
+    for seed in 0..40 {
+        let win = train::crop_window(&s, 32, 32, &mut Rng(seed));
+        let c = train::crop_sample(&s, win);
+        assert_eq!(c.masks.len(), c.categories.len());
+        assert!(c.masks.len() + c.ignore.len() <= 2, "{win:?}");
+        assert!(c.ignore.iter().all(|m| m.area() > 0));
+        // Each window holds one of the two whole (both fit in 32 x 32).
+        assert!(
+            c.masks
+                .iter()
+                .zip(&c.categories)
+                .any(|(m, &k)| m.area() == [small.area(), bar.area()][k]),
+            "{win:?}: neither object is whole"
+        );
+        for (m, &k) in c.masks.iter().zip(&c.categories) {
+            let full = [small.area(), bar.area()][k] as f64;
+            assert!(m.area() as f64 >= train::CROP_KEEP * full, "{win:?}");
+        }
+        for m in &c.ignore {
+            assert!((m.area() as f64) < train::CROP_KEEP * bar.area() as f64);
+        }
+        match c.categories.contains(&1) {
+            true => kept_bar += 1,
+            false => cut_bar += 1,
+        }
+    }
+    // Windows about the small part cut the bar (it starts 10 pixels past their reach).
+    assert!(kept_bar > 0 && cut_bar > 0, "{kept_bar} {cut_bar}");
+    // What is ignored reaches the target as a region, not as an object.
+    let win = (0..40)
+        .map(|seed| train::crop_window(&s, 32, 32, &mut Rng(seed)))
+        .find(|&w| !train::crop_sample(&s, w).ignore.is_empty())
+        .unwrap();
+    let c = train::crop_sample(&s, win);
+    let (_, target) = train::prepare(Arch::Intensity, &c, &[]).unwrap();
+    assert_eq!(target.boxes.len(), c.masks.len());
+    assert_eq!(target.ignore.len(), 1);
+}
+
+#[test]
+fn an_image_ignored_whole_gives_zero_losses_that_still_backpropagate() {
+    one_thread();
+    let net = MaskRcnn::new(tiny(Arch::Intensity)).unwrap();
+    let input = net.input(&Image::filled(64, 64, 1.0), None).unwrap();
+    let empty = |ignore: Vec<Bbox>| Target {
+        boxes: vec![],
+        categories: vec![],
+        masks: Tensor::zeros([0, 1, 64, 64], (Kind::Float, tch::Device::Cpu)),
+        ignore,
+    };
+    // No objects: every sampled anchor and RoI is a negative, and the losses say so.
+    let l = net.losses(&input, &empty(vec![]), &mut Rng(1)).unwrap();
+    assert!(l.rpn_obj.double_value(&[]) > 0.0 && l.cls.double_value(&[]) > 0.0);
+    // The whole image ignored: nothing is sampled, so nothing is learnt, and no NaN.
+    let l = net
+        .losses(
+            &input,
+            &empty(vec![[-64.0, -64.0, 128.0, 128.0]]),
+            &mut Rng(1),
+        )
+        .unwrap();
+    let total = l.total();
+    assert_eq!(total.double_value(&[]), 0.0);
+    assert!(total.requires_grad());
+    total.backward();
 }

@@ -18,6 +18,30 @@ pub struct Target {
     pub categories: Vec<usize>,
     /// `[G, 1, H, W]` float masks at the image's size (unpadded).
     pub masks: Tensor,
+    /// Regions that are neither object nor background (instances a training crop cut): an
+    /// anchor or RoI mostly inside one is not sampled as a negative.
+    pub ignore: Vec<Bbox>,
+}
+
+/// An anchor or RoI with at least this share of its area inside an ignored region is left out
+/// of the negatives.
+const IGNORE_INSIDE: f32 = 0.5;
+
+/// Turns the negatives (label 0) among `items` that lie mostly inside an ignored region into
+/// "not sampled" (-1).
+fn drop_ignored(labels: &mut [i8], items: &[Bbox], ignore: &[Bbox]) {
+    if ignore.is_empty() {
+        return;
+    }
+    for (l, b) in labels.iter_mut().zip(items) {
+        if *l == 0
+            && ignore
+                .iter()
+                .any(|g| ops::inside_share(b, g) >= IGNORE_INSIDE)
+        {
+            *l = -1;
+        }
+    }
 }
 
 /// The five losses of one step.
@@ -117,6 +141,7 @@ impl MaskRcnn {
         if let Some(b) = target
             .boxes
             .iter()
+            .chain(&target.ignore)
             .find(|b| !(b.iter().all(|v| v.is_finite()) && b[2] > b[0] && b[3] > b[1]))
         {
             return Err(bad(
@@ -137,12 +162,18 @@ impl MaskRcnn {
         rng: &mut Rng,
     ) -> (Tensor, Tensor, Tensor) {
         let pm = ops::best_match(props, &target.boxes);
-        let labels: Vec<i8> = pm
+        let mut labels: Vec<i8> = pm
             .iter()
             .map(|&(gi, v)| if gi >= 0 && v >= 0.5 { 1 } else { 0 })
             .collect();
+        drop_ignored(&mut labels, props, &target.ignore);
         let (fg, bg) = ops::sample(&labels, ROI_BATCH, 0.25, rng);
         let rois: Vec<Bbox> = fg.iter().chain(&bg).map(|&i| props[i]).collect();
+        if rois.is_empty() {
+            // Every proposal ignored and no object: zeros that keep the graph.
+            let z = feats[0].sum(Kind::Float) * 0.0;
+            return (z.shallow_clone(), z.shallow_clone(), z);
+        }
         let cls_t: Vec<i64> = fg
             .iter()
             .map(|&i| target.categories[pm[i].0 as usize] as i64 + 1)
@@ -242,6 +273,7 @@ fn rpn_losses(
             }
         }
     }
+    drop_ignored(&mut labels, anchors, &target.ignore);
     let (pos, neg) = ops::sample(&labels, RPN_BATCH, 0.5, rng);
     let sampled: Vec<i64> = pos.iter().chain(&neg).map(|&i| i as i64).collect();
     let tgt: Vec<f32> = pos
@@ -250,14 +282,18 @@ fn rpn_losses(
         .chain(neg.iter().map(|_| 0.0))
         .collect();
     let n_sampled = sampled.len().max(1) as f64;
-    let rpn_obj = obj
-        .index_select(0, &Tensor::from_slice(&sampled))
-        .binary_cross_entropy_with_logits::<Tensor>(
-            &Tensor::from_slice(&tgt),
-            None,
-            None,
-            tch::Reduction::Mean,
-        );
+    // Nothing to sample (an ignored region over the whole image): a zero that keeps the graph.
+    let rpn_obj = if sampled.is_empty() {
+        obj.sum(Kind::Float) * 0.0
+    } else {
+        obj.index_select(0, &Tensor::from_slice(&sampled))
+            .binary_cross_entropy_with_logits::<Tensor>(
+                &Tensor::from_slice(&tgt),
+                None,
+                None,
+                tch::Reduction::Mean,
+            )
+    };
     let rpn_box = if pos.is_empty() {
         Tensor::zeros([], (Kind::Float, Device::Cpu))
     } else {

@@ -26,6 +26,14 @@ pub fn iou(a: &Bbox, b: &Bbox) -> f32 {
     if union > 0.0 { inter / union } else { 0.0 }
 }
 
+/// The share of `a`'s area that lies inside `b` (0 for an empty `a`).
+pub fn inside_share(a: &Bbox, b: &Bbox) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let aa = area(a);
+    if aa > 0.0 { w * h / aa } else { 0.0 }
+}
+
 /// Box coder weights (RPN: 1, 1, 1, 1; box head: 10, 10, 5, 5).
 #[derive(Debug, Clone, Copy)]
 pub struct Coder {

@@ -33,7 +33,15 @@ pub struct Sample {
     pub masks: Vec<Mask>,
     /// Index into the categories, per mask.
     pub categories: Vec<usize>,
+    /// Regions the losses neither call objects nor background: the instances a training crop
+    /// cut to less than [`CROP_KEEP`] of their area ([`crop_sample`]). Empty as loaded.
+    pub ignore: Vec<Mask>,
 }
+
+/// A training crop keeps an instance as an object when at least this share of its pixels lies
+/// inside the window; one cut more is ignored ([`Sample::ignore`]), so that the network is not
+/// taught that a fragment of a part (the bottom of a can) is the whole part.
+pub const CROP_KEEP: f64 = 0.75;
 
 /// A loaded data set.
 #[derive(Debug, Clone)]
@@ -172,6 +180,7 @@ pub fn load_dataset(dir: &Path, arch: Arch, limit: Option<usize>) -> Result<Trai
             rgb,
             masks,
             categories,
+            ignore: Vec::new(),
         });
     }
     if samples.is_empty() {
@@ -419,6 +428,7 @@ pub fn prepare_with(
     let mut polar = s.polar.clone();
     let mut rgb = s.rgb.clone();
     let mut masks: Vec<Image> = s.masks.iter().map(mask_image).collect();
+    let mut ignored: Vec<Image> = s.ignore.iter().map(mask_image).collect();
     for tr in t {
         intensity = transform_image(&intensity, tr);
         polar = polar.map(|c| transform_channels(&c, tr));
@@ -428,6 +438,7 @@ pub fn prepare_with(
             b: transform_image(&c.b, tr),
         });
         masks = masks.iter().map(|m| transform_mask(m, tr)).collect();
+        ignored = ignored.iter().map(|m| transform_mask(m, tr)).collect();
     }
     if let (Some(look), Some(c)) = (look, &rgb) {
         rgb = Some(look.apply(c));
@@ -461,32 +472,52 @@ pub fn prepare_with(
         data.extend(mk.bits.iter().map(|&b| if b { 1.0f32 } else { 0.0 }));
     }
     let masks = Tensor::from_slice(&data).view([boxes.len() as i64, 1, h as i64, w as i64]);
+    let ignore = ignored
+        .iter()
+        .map(|m| Mask {
+            width: w,
+            height: h,
+            bits: m.data.iter().map(|&v| v >= 0.5).collect(),
+        })
+        .filter(|m| m.area() > 0)
+        .map(|m| box_of(&m))
+        .collect();
     Ok((
         input,
         Target {
             boxes,
             categories,
             masks,
+            ignore,
         },
     ))
 }
 
 /// The window `[x0, y0, w, h]` a step trains on (see [`TrainConfig::crop`]): about a random
 /// object's box centre, moved by up to a quarter of its side, inside the image (the whole
-/// image where it is smaller).
+/// image where it is smaller). Where the object's box fits in the window, the window holds it
+/// whole.
 pub fn crop_window(s: &Sample, cw: usize, ch: usize, rng: &mut Rng) -> [usize; 4] {
     let (w, h) = (s.intensity.width, s.intensity.height);
     let (cw, ch) = (cw.min(w), ch.min(h));
-    let (cx, cy) = if s.masks.is_empty() {
-        (rng.unit() * w as f64, rng.unit() * h as f64)
-    } else {
-        let b = s.masks[rng.below(s.masks.len())].bbox();
-        (b[0] + b[2] / 2.0, b[1] + b[3] / 2.0)
+    let chosen = (!s.masks.is_empty()).then(|| s.masks[rng.below(s.masks.len())].bbox());
+    let (cx, cy) = match chosen {
+        None => (rng.unit() * w as f64, rng.unit() * h as f64),
+        Some(b) => (b[0] + b[2] / 2.0, b[1] + b[3] / 2.0),
     };
     let jx = (rng.unit() - 0.5) * 0.5 * cw as f64;
     let jy = (rng.unit() - 0.5) * 0.5 * ch as f64;
-    let x0 = (cx + jx - cw as f64 / 2.0).clamp(0.0, (w - cw) as f64) as usize;
-    let y0 = (cy + jy - ch as f64 / 2.0).clamp(0.0, (h - ch) as f64) as usize;
+    // The start along one side: jittered about the centre, holding [lo, lo + len) when it fits.
+    let start = |c: f64, j: f64, side: usize, full: usize, lo: f64, len: f64| {
+        let mut v = c + j - side as f64 / 2.0;
+        if len <= side as f64 {
+            v = v.clamp(lo + len - side as f64, lo);
+        }
+        v.clamp(0.0, (full - side) as f64) as usize
+    };
+    let b = chosen.unwrap_or([0.0, 0.0, f64::INFINITY, f64::INFINITY]);
+    let x0 = start(cx, jx, cw, w, b[0], b[2]);
+    let y0 = start(cy, jy, ch, h, b[1], b[3]);
     [x0, y0, cw, ch]
 }
 
@@ -506,8 +537,30 @@ fn crop_image(img: &Image, win: [usize; 4]) -> Image {
 }
 
 /// `s` cut to the window `[x0, y0, w, h]` (inside the image): every image, channel, plane
-/// and mask.
+/// and mask. An instance wholly outside is dropped; one with less than [`CROP_KEEP`] of its
+/// pixels inside becomes an ignored region ([`Sample::ignore`]).
 pub fn crop_sample(s: &Sample, win: [usize; 4]) -> Sample {
+    let cut = |m: &Mask| Mask {
+        width: win[2],
+        height: win[3],
+        bits: crop_rows(&m.bits, m.width, win),
+    };
+    let mut masks = Vec::new();
+    let mut categories = Vec::new();
+    let mut ignore: Vec<Mask> = s.ignore.iter().map(cut).collect();
+    for (m, &c) in s.masks.iter().zip(&s.categories) {
+        let inside = cut(m);
+        let a = inside.area();
+        if a == 0 {
+            continue;
+        }
+        if a as f64 >= CROP_KEEP * m.area() as f64 {
+            masks.push(inside);
+            categories.push(c);
+        } else {
+            ignore.push(inside);
+        }
+    }
     Sample {
         intensity: crop_image(&s.intensity, win),
         polar: s.polar.as_ref().map(|c| Channels {
@@ -521,16 +574,9 @@ pub fn crop_sample(s: &Sample, win: [usize; 4]) -> Sample {
             g: crop_image(&c.g, win),
             b: crop_image(&c.b, win),
         }),
-        masks: s
-            .masks
-            .iter()
-            .map(|m| Mask {
-                width: win[2],
-                height: win[3],
-                bits: crop_rows(&m.bits, m.width, win),
-            })
-            .collect(),
-        categories: s.categories.clone(),
+        masks,
+        categories,
+        ignore,
     }
 }
 
