@@ -219,6 +219,10 @@ fn bad_training_input_is_refused() {
         ),
         (vec!["--arch", "intensity", "--lr", "5"], "learning rate"),
         (
+            vec!["--arch", "intensity", "--canonical", "0"],
+            "--canonical 0",
+        ),
+        (
             vec!["--arch", "polarized", "--dataset", "/nonexistent"],
             "coco.json",
         ),
@@ -257,11 +261,13 @@ fn weights_describes_and_rewrites_in_f16() {
         &data,
         &w,
         "2",
-        &["--half", "--json"],
+        &["--half", "--canonical", "112", "--json"],
     ));
-    // `train --half` writes the finished weights in F16.
+    // `train --half` writes the finished weights in F16; the file keeps its network's shape.
     let v = json1(&["weights", &w, "--json"]);
     assert_eq!(v["arch"], "intensity");
+    assert_eq!(v["config"]["canonical_size"], 112.0);
+    assert_eq!(v["config"]["widths"], serde_json::json!([8, 8, 16, 16]));
     assert_eq!(v["precision"], "F16");
     assert_eq!(v["train"]["step"], 2);
     let params = v["parameters"].as_u64().unwrap();

@@ -46,7 +46,7 @@ pub struct TrainArgs {
     resume: bool,
     /// Start from these weights instead of random ones (fine-tuning: a new schedule from
     /// step 0 at --lr; the architecture and categories must be the data set's; --widths,
-    /// --blocks and --fpn come from the file).
+    /// --blocks, --fpn and --canonical come from the file).
     #[arg(long, value_name = "WEIGHTS")]
     init: Option<PathBuf>,
     /// Write a checkpoint every N steps (0: only at the end).
@@ -61,6 +61,11 @@ pub struct TrainArgs {
     /// FPN channels.
     #[arg(long, default_value_t = 64)]
     fpn: i64,
+    /// RoIs of this side (pixels) are pooled from P4, each halving one level lower (P2..P5).
+    /// torchvision's 224 suits COCO's 800-pixel images; in 640 x 480 frames it pools every box
+    /// under 112 pixels from P2, the level with the least context. A new network's only.
+    #[arg(long, value_name = "PX", default_value_t = 224.0)]
+    canonical: f32,
     /// No flips or rotations.
     #[arg(long)]
     no_augment: bool,
@@ -321,6 +326,13 @@ fn start_or_resume(
         c.widths = list(&a.widths, "widths")?;
         c.blocks = list(&a.blocks, "blocks")?;
         c.fpn = a.fpn;
+        if !(a.canonical.is_finite() && (16.0..=2048.0).contains(&a.canonical)) {
+            bail!(
+                "--canonical {}: the RoI side pooled from P4 must be 16-2048 pixels",
+                a.canonical
+            );
+        }
+        c.canonical_size = a.canonical;
         (MaskRcnn::new(c)?, 0, Vec::new())
     })
 }

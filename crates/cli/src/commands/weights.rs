@@ -51,6 +51,7 @@ fn run(a: WeightsArgs) -> Result<()> {
         "bytes": bytes,
         "categories": net.config().categories.iter().map(|c| &c.name).collect::<Vec<_>>(),
         "train": train,
+        "config": serde_json::to_value(net.config())?,
     });
     if let Some(out) = &a.out {
         let p = if a.half {
