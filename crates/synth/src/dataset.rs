@@ -102,9 +102,9 @@ fn write_depth(files: &FrameFiles, cam: &Camera, r: &Rendered) -> Result<PointCl
 /// auto-exposure (the frame's mean luminance metered to 18 % grey, as an averaging meter does,
 /// the gain held to 1/4-8), then an exposure error of 0.6-1.5, saturation scaled by 0.8-1.5
 /// (about the luminance), white balance 0.8-1.2 a channel, vignetting darkening the corners
-/// by up to 40 %, Gaussian blur of up to 1.5 px; and the gamma (0.8-1.25) to apply after sRGB
-/// encoding. `rgb` is linear, 255 for white.
-pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[f32; 3]>, f32) {
+/// by up to 40 %, Gaussian blur of up to 1.5 px; and the [`Tone`] to apply after sRGB encoding.
+/// `rgb` is linear, 255 for white.
+pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[f32; 3]>, Tone) {
     let mut rng = Rng::new(crate::rng::key(&[seed, 0x5E_45_02]));
     let mean = rgb
         .iter()
@@ -122,6 +122,8 @@ pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[
     let sigma = rng.range(0.0, 1.5) as f32;
     let gamma = rng.range(0.8, 1.25) as f32;
     let saturation = rng.range(0.8, 1.5) as f32;
+    // Drawn last, so that the effects above stay as they were.
+    let contrast = rng.range(0.0, Tone::MAX_CONTRAST as f64) as f32;
     let (cx, cy) = (w as f32 / 2.0, h as f32 / 2.0);
     let r2max = cx * cx + cy * cy;
     let mut out: Vec<[f32; 3]> = rgb
@@ -163,7 +165,46 @@ pub fn sensor_effects(rgb: &[[f32; 3]], w: usize, h: usize, seed: u64) -> (Vec<[
         };
         out = pass(&pass(&out, true), false);
     }
-    (out, gamma)
+    (out, Tone { gamma, contrast })
+}
+
+/// A colour camera's tone curve after sRGB encoding ([`sensor_effects`]): the gamma, then an
+/// S-curve about mid grey. A bare sRGB encoding of a render is flatter than a camera's photo:
+/// cameras steepen the mid-tones. Real photos at hand vary in luminance by a standard
+/// deviation of 40-69 levels (the two polarization photos of `../shared/data/polar`, 56 in
+/// LM-O's desk), the desk renders without the curve by 25.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tone {
+    /// Exponent on the sRGB value (0..1).
+    pub gamma: f32,
+    /// The S-curve's steepness `k` (0: none): `v` goes to the logistic `s(k (v - 1/2))`,
+    /// rescaled to map 0 and 1 to themselves, whose slope at mid grey is
+    /// `k / (4 (2 s(k/2) - 1))`: 1 at `k` = 0, 1.3 at 4, 2.1 at 8.
+    pub contrast: f32,
+}
+
+impl Tone {
+    /// No change: sRGB as it is.
+    pub const IDENTITY: Tone = Tone {
+        gamma: 1.0,
+        contrast: 0.0,
+    };
+    /// The steepest S-curve [`sensor_effects`] draws (its contrast is drawn in `0..MAX`).
+    pub const MAX_CONTRAST: f32 = 8.0;
+
+    /// A linear value (`0..255`, clamped) as the 8-bit sRGB level the camera writes.
+    pub fn encode(&self, linear: f32) -> u8 {
+        let v = linear_to_srgb(linear / 255.0).powf(self.gamma);
+        let k = self.contrast;
+        let v = if k > 1e-3 {
+            let s = |x: f32| 1.0 / (1.0 + (-x).exp());
+            let (lo, hi) = (s(-k / 2.0), s(k / 2.0));
+            (s(k * (v - 0.5)) - lo) / (hi - lo)
+        } else {
+            v
+        };
+        (255.0 * v.clamp(0.0, 1.0)).round() as u8
+    }
 }
 
 /// Linear `0..1` (clamped) to sRGB `0..1`.
@@ -197,15 +238,12 @@ pub fn write_frame(
     let intensity = (0..w * h).map(|i| 0.25 * r.channels.iter().map(|c| c[i]).sum::<f32>());
     write_gray_png(files.intensity(), &clamp_img(w, h, intensity)?, 8)?;
     // sRGB-encoded, as a colour camera writes its photos (the grey images stay linear).
-    let (lin, gamma) = if cfg.backdrop.randomised() && !cfg.ablation.no_sensor_effects {
+    let (lin, tone) = if cfg.backdrop.randomised() && !cfg.ablation.no_sensor_effects {
         sensor_effects(&r.rgb, w, h, fs.seed)
     } else {
-        (r.rgb.clone(), 1.0)
+        (r.rgb.clone(), Tone::IDENTITY)
     };
-    let rgb: Vec<u8> = lin
-        .iter()
-        .flat_map(|c| c.map(|v| (255.0 * linear_to_srgb(v / 255.0).powf(gamma)).round() as u8))
-        .collect();
+    let rgb: Vec<u8> = lin.iter().flat_map(|c| c.map(|v| tone.encode(v))).collect();
     binpick_image::image::write_rgb_png(files.rgb(), w, h, &rgb)?;
     let raw = (0..w * h).map(|i| {
         let (x, y) = (i % w, i / w);

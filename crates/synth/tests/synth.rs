@@ -817,12 +817,13 @@ fn the_random_backdrop_varies_view_bin_and_distractors_and_the_standard_keeps_th
 
 #[test]
 fn sensor_effects_are_seeded_and_keep_a_flat_image_flat_in_the_centre() {
-    use binpick_synth::dataset::sensor_effects;
+    use binpick_synth::dataset::{Tone, sensor_effects};
     let flat = vec![[100.0f32; 3]; 40 * 30];
-    let (a, ga) = sensor_effects(&flat, 40, 30, 9);
-    let (b, gb) = sensor_effects(&flat, 40, 30, 9);
-    assert_eq!((a.clone(), ga), (b, gb));
-    assert!((0.8..=1.25).contains(&ga));
+    let (a, ta) = sensor_effects(&flat, 40, 30, 9);
+    let (b, tb) = sensor_effects(&flat, 40, 30, 9);
+    assert_eq!((a.clone(), ta), (b, tb));
+    assert!((0.8..=1.25).contains(&ta.gamma));
+    assert!((0.0..=Tone::MAX_CONTRAST).contains(&ta.contrast));
     // Vignetting only darkens towards the corners; blur keeps a flat field flat.
     let centre = a[15 * 40 + 20];
     let corner = a[0];
@@ -868,6 +869,54 @@ fn sensor_effects_are_seeded_and_keep_a_flat_image_flat_in_the_centre() {
     assert!(spread > 0.2, "{factors:?}");
     let (other, _) = sensor_effects(&flat, 40, 30, 10);
     assert_ne!(a, other);
+}
+
+#[test]
+fn a_cameras_tone_curve_keeps_black_white_and_mid_grey_and_steepens_the_mid_tones() {
+    use binpick_synth::dataset::Tone;
+    // Linear 54.6 of 255 is sRGB 0.5, mid grey.
+    let mid = 0.2140f32 * 255.0;
+    let bare = Tone::IDENTITY;
+    assert_eq!((bare.encode(0.0), bare.encode(255.0)), (0, 255));
+    assert!((f32::from(bare.encode(mid)) - 127.5).abs() <= 1.0);
+    let ramp: Vec<f32> = (0..=255).map(|i| i as f32).collect();
+    let levels = |t: &Tone| {
+        ramp.iter()
+            .map(|&v| f32::from(t.encode(v)))
+            .collect::<Vec<_>>()
+    };
+    let bare_levels = levels(&bare);
+    for k in [2.0f32, 4.0, Tone::MAX_CONTRAST] {
+        let t = Tone {
+            gamma: 1.0,
+            contrast: k,
+        };
+        let l = levels(&t);
+        assert_eq!((l[0], l[255]), (0.0, 255.0), "k {k}");
+        assert!((f32::from(t.encode(mid)) - 127.5).abs() <= 1.0, "k {k}");
+        assert!(l.windows(2).all(|w| w[0] <= w[1]), "not monotonic at k {k}");
+        // Darker below mid grey and lighter above it than the bare encoding.
+        for (i, (&a, &b)) in l.iter().zip(&bare_levels).enumerate() {
+            if b < 120.0 {
+                assert!(a <= b, "k {k}: level {i} {a} > {b}");
+            } else if b > 136.0 {
+                assert!(a >= b, "k {k}: level {i} {a} < {b}");
+            }
+        }
+        // The slope at mid grey, in sRGB levels over sRGB levels, is k / (4 (2 s(k/2) - 1)).
+        let s = |x: f32| 1.0 / (1.0 + (-x).exp());
+        let want = k / (4.0 * (2.0 * s(k / 2.0) - 1.0));
+        let at = |srgb: f32| {
+            // The linear value of an sRGB level.
+            let v = srgb / 255.0;
+            255.0 * ((v + 0.055) / 1.055).powf(2.4)
+        };
+        let slope = (f32::from(t.encode(at(148.0))) - f32::from(t.encode(at(108.0)))) / 40.0;
+        assert!(
+            (slope - want).abs() < 0.08,
+            "k {k}: slope {slope}, want {want}"
+        );
+    }
 }
 
 #[test]
