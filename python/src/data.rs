@@ -17,7 +17,7 @@ use crate::errors::{invalid, to_py};
 /// synth --first-frame`; `merge_datasets` joins shards). Returns the summary `binpick synth
 /// --json` prints. With `cell`, frames are rendered through that cell file's camera and bin
 /// (`binpick synth --cell`), and `width`/`height` are the camera's. `intrinsics` is
-/// `(fx, fy, cx, cy)` (`--intrinsics`); `backdrop` is standard, novel, random or tabletop, and
+/// `(fx, fy, cx, cy)` (`--intrinsics`); `backdrop` is standard, novel, random, tabletop or clutter, and
 /// `no_distractors` / `no_sensor_effects` switch those parts of the randomisation off.
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,

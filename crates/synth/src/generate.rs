@@ -209,25 +209,42 @@ pub enum Backdrop {
     /// camera 0.4-1.5 m from a point among them, 5-90 degrees above the table, at any
     /// azimuth, so that nearer objects hide farther ones, as on LM-O's desk.
     Tabletop,
+    /// A crowded desk: [`Backdrop::Tabletop`]'s frames (the same view, parts and lights for
+    /// the same seed) with clutter added from a stream of its own ([`clutter`]): 4-12 more
+    /// distractors among the parts, larger and of higher contrast; most often a marker board
+    /// under them (a white mat with a ring of black-and-white fiducials, as LM-O's desk has);
+    /// 10-30 boxes and cups standing around them; and up to two walls of random print behind,
+    /// where a low camera would otherwise see empty room.
+    Clutter,
 }
 
 impl Backdrop {
     /// Whether the frame is domain-randomised (table prints, distractors, lights, sensor
-    /// effects): [`Backdrop::Random`] and [`Backdrop::Tabletop`].
+    /// effects): [`Backdrop::Random`], [`Backdrop::Tabletop`] and [`Backdrop::Clutter`].
     pub fn randomised(self) -> bool {
-        matches!(self, Backdrop::Random | Backdrop::Tabletop)
+        matches!(
+            self,
+            Backdrop::Random | Backdrop::Tabletop | Backdrop::Clutter
+        )
     }
 
-    /// `standard`, `novel`, `random` or `tabletop`.
+    /// Whether the parts stand on a desk instead of in a bin: [`Backdrop::Tabletop`] and
+    /// [`Backdrop::Clutter`].
+    pub fn desk(self) -> bool {
+        matches!(self, Backdrop::Tabletop | Backdrop::Clutter)
+    }
+
+    /// `standard`, `novel`, `random`, `tabletop` or `clutter`.
     pub fn parse(s: &str) -> Result<Backdrop> {
         match s {
             "standard" => Ok(Backdrop::Standard),
             "novel" => Ok(Backdrop::Novel),
             "random" => Ok(Backdrop::Random),
             "tabletop" => Ok(Backdrop::Tabletop),
+            "clutter" => Ok(Backdrop::Clutter),
             other => Err(SynthError::param(
                 "backdrop",
-                format!("`{other}`: use standard, novel, random or tabletop"),
+                format!("`{other}`: use standard, novel, random, tabletop or clutter"),
             )),
         }
     }
@@ -675,7 +692,7 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
         cfg.camera()
     };
     let novel = cfg.backdrop == Backdrop::Novel;
-    let desk = cfg.backdrop == Backdrop::Tabletop;
+    let desk = cfg.backdrop.desk();
     // Domain randomisation draws from a stream of its own, as colours do, so that it changes
     // nothing of the other backdrops' frames.
     let mut dr = Rng::new(key(&[seed, 0xD0_4A_17]));
@@ -718,6 +735,13 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     } else {
         Vec::new()
     };
+    let n_desk_distractors = distractors.len();
+    // The crowded desk's own stream: what it adds changes nothing drawn before it.
+    let mut cl = Rng::new(key(&[seed, 0xC1_077E]));
+    let crowded = cfg.backdrop == Backdrop::Clutter && !cfg.ablation.no_distractors;
+    if crowded {
+        distractors.extend(crowded_distractors(&mut cl)?);
+    }
     if cfg.ablation.no_distractors {
         distractors.clear();
     }
@@ -744,13 +768,20 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     for (k, pose) in &pile.objects {
         let mi = which[*k];
         if mi >= cfg.models.len() {
-            let (material, texture) = random_surface(&mut dr);
+            // The crowded desk's own distractors draw their surfaces from its stream.
+            let (material, texture, tint) = if mi - cfg.models.len() >= n_desk_distractors {
+                let (m, t) = contrasty_surface(&mut cl);
+                (m, t, random_tint(&mut cl, 1.0))
+            } else {
+                let (m, t) = random_surface(&mut dr);
+                (m, t, random_tint(&mut dr, 0.9))
+            };
             instances.push(Instance {
                 model: distractors[mi - cfg.models.len()].clone(),
                 pose: bin_pose * pose,
                 material,
                 texture,
-                tint: random_tint(&mut dr, 0.9),
+                tint,
                 role: Role::Distractor,
             });
             continue;
@@ -794,6 +825,9 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
             tint,
             role: Role::Object(id),
         });
+    }
+    if crowded {
+        clutter(&mut instances, &bin_pose, region, &mut cl)?;
     }
     let env = environment(&mut rng, novel);
     let mut light = Vector3::new(rng.range(0.1, 0.2), rng.range(-0.08, 0.08), 0.0);
@@ -1078,6 +1112,197 @@ fn distractor_models(rng: &mut Rng) -> Result<Vec<Arc<Model>>> {
             Ok(Arc::new(m))
         })
         .collect()
+}
+
+/// The crowded desk's extra distractors among the parts ([`Backdrop::Clutter`]): 4-12 boxes
+/// (1-8 cm a half side; a third of them flat, like phones and books), balls (1.5-5 cm radius)
+/// and cups (2-6 cm radius, 4-15 cm tall).
+fn crowded_distractors(rng: &mut Rng) -> Result<Vec<Arc<Model>>> {
+    let n = 4 + rng.below(9);
+    (0..n)
+        .map(|_| {
+            let m = match rng.below(4) {
+                0 => Model::cuboid("distractor", [0; 3].map(|_| rng.range(0.01, 0.08) as f32))?,
+                1 => Model::cuboid(
+                    "distractor",
+                    [
+                        rng.range(0.02, 0.08) as f32,
+                        rng.range(0.02, 0.05) as f32,
+                        rng.range(0.004, 0.015) as f32,
+                    ],
+                )?,
+                2 => Model::ball("distractor", rng.range(0.015, 0.05) as f32)?,
+                _ => {
+                    let r = rng.range(0.02, 0.06) as f32;
+                    Model::cup("distractor", r, rng.range(0.04, 0.15) as f32, 0.004)?
+                }
+            };
+            Ok(Arc::new(m))
+        })
+        .collect()
+}
+
+/// A clutter object's surface ([`Backdrop::Clutter`]): plastic, metal or paper, dark
+/// (albedo 0.03-0.2), bright (0.7-0.95) or anything between, with a print whose two tones may
+/// span black to white.
+fn contrasty_surface(rng: &mut Rng) -> (Material, Texture) {
+    let albedo = match rng.below(3) {
+        0 => rng.range(0.03, 0.2),
+        1 => rng.range(0.7, 0.95),
+        _ => rng.range(0.03, 0.95),
+    } as f32;
+    let material = match rng.below(3) {
+        0 => Material::plastic(albedo),
+        1 => Material::metal(albedo),
+        _ => Material::paper(albedo),
+    };
+    let (a, b) = (rng.range(0.05, 1.0) as f32, rng.range(0.05, 1.0) as f32);
+    let texture = match rng.below(5) {
+        0 => Texture::Plain,
+        1 => Texture::Checker {
+            size: rng.range(0.005, 0.04) as f32,
+            a,
+            b,
+        },
+        2 => Texture::Stripes {
+            period: rng.range(0.005, 0.04) as f32,
+            a,
+            b,
+        },
+        3 => Texture::Blobs {
+            freq: rng.range(20.0, 120.0) as f32,
+            a,
+            b,
+            seed: rng.next_u64(),
+        },
+        _ => Texture::Noise {
+            amp: rng.range(0.3, 0.9) as f32,
+            freq: rng.range(20.0, 200.0) as f32,
+            seed: rng.next_u64(),
+        },
+    };
+    (material, texture)
+}
+
+/// The crowded desk's surroundings ([`Backdrop::Clutter`]), added to `instances` (all
+/// [`Role::Distractor`], so background in the masks), drawn from `rng`, in the table frame
+/// `table` (camera from table) about the parts' `region` (half extents):
+/// - three times in four, a marker board ([`Texture::Markers`], fiducials of 3.5-6 cm) 0.9-1.2
+///   times the region plus its ring, lying on the table under the parts, its inside plain or
+///   printed;
+/// - 10-30 boxes (1-12 cm a half side across, 0.5-15 cm tall) and cups standing on the table
+///   outside the board, up to 0.9 m from its centre, with no two footprints overlapping;
+/// - one or two walls 1.5 m tall, 3 m wide, 0.8-1.6 m beyond the centre on the far side from
+///   the camera (within 60 degrees of straight behind), with a random print.
+fn clutter(
+    instances: &mut Vec<Instance>,
+    table: &Isometry3<f64>,
+    region: [f32; 2],
+    rng: &mut Rng,
+) -> Result<()> {
+    let surface = |rng: &mut Rng| {
+        let (material, texture) = contrasty_surface(rng);
+        (material, texture, random_tint(rng, 1.0))
+    };
+    let mut keep_out = [region[0] as f64 + 0.02, region[1] as f64 + 0.02];
+    if rng.unit() < 0.75 {
+        let cell = rng.range(0.035, 0.06) as f32;
+        let grow = rng.range(0.9, 1.2) as f32;
+        let half = region.map(|r| r * grow + 1.5 * cell);
+        let inner = if rng.unit() < 0.5 {
+            Texture::Plain
+        } else {
+            random_print(rng)
+        };
+        let board = Arc::new(Model::cuboid("board", [half[0], half[1], 0.0005])?);
+        keep_out = half.map(|h| h as f64 + 0.01);
+        instances.push(Instance {
+            model: board,
+            // Its top 0.1 mm above the table, under the parts' footing.
+            pose: table * Isometry3::translation(0.0, 0.0, -0.0004),
+            material: Material::paper(rng.range(0.8, 0.95) as f32),
+            texture: Texture::Markers {
+                half,
+                cell,
+                seed: rng.next_u64(),
+                inner: Box::new(inner),
+            },
+            tint: random_tint(rng, 0.1),
+            role: Role::Distractor,
+        });
+    }
+    let n = 10 + rng.below(21);
+    let mut placed: Vec<([f64; 2], f64)> = Vec::new();
+    for _ in 0..n {
+        let cup = rng.unit() < 0.3;
+        let (model, foot, h) = if cup {
+            let r = rng.range(0.03, 0.06);
+            let h = rng.range(0.06, 0.15);
+            (Model::cup("clutter", r as f32, h as f32, 0.004)?, r, 0.0)
+        } else {
+            let (hx, hy) = (rng.range(0.01, 0.12), rng.range(0.01, 0.12));
+            let hz = (0.005f64.ln() + rng.unit() * 30f64.ln()).exp() / 2.0;
+            (
+                Model::cuboid("clutter", [hx as f32, hy as f32, hz as f32])?,
+                hx.hypot(hy),
+                hz,
+            )
+        };
+        let spot = (0..20).find_map(|_| {
+            let ang = rng.range(0.0, std::f64::consts::TAU);
+            let d = rng.range(0.1, 0.9);
+            let p = [d * ang.cos(), d * ang.sin()];
+            let clear = p[0].abs() > keep_out[0] + foot || p[1].abs() > keep_out[1] + foot;
+            (clear
+                && placed
+                    .iter()
+                    .all(|(q, rq)| (p[0] - q[0]).hypot(p[1] - q[1]) > foot + rq))
+            .then_some(p)
+        });
+        let yaw = rng.range(0.0, std::f64::consts::TAU);
+        let (material, texture, tint) = surface(rng);
+        let Some(p) = spot else { continue };
+        placed.push((p, foot));
+        instances.push(Instance {
+            model: Arc::new(model),
+            pose: table
+                * Isometry3::from_parts(
+                    Translation3::new(p[0], p[1], h),
+                    UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+                ),
+            material,
+            texture,
+            tint,
+            role: Role::Distractor,
+        });
+    }
+    // The camera's place on the table, seen from above: the walls stand beyond the centre.
+    let eye = table.inverse() * nalgebra::Point3::origin();
+    let away = f64::atan2(-eye.y, -eye.x);
+    for _ in 0..1 + rng.below(2) {
+        let dir = away + rng.range(-60f64.to_radians(), 60f64.to_radians());
+        let d = Vector3::new(dir.cos(), dir.sin(), 0.0);
+        let dist = rng.range(0.8, 1.6);
+        // The wall's face (the model's x-y plane) upright, its normal towards the centre.
+        let stand =
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), f64::atan2(-d.x, d.y));
+        let wall = Arc::new(Model::cuboid("wall", [1.5, 0.75, 0.005])?);
+        let (material, texture, tint) = surface(rng);
+        instances.push(Instance {
+            model: wall,
+            pose: table
+                * Isometry3::from_parts(
+                    Translation3::from(d * dist + Vector3::z() * 0.7),
+                    turn * stand,
+                ),
+            material,
+            texture,
+            tint,
+            role: Role::Distractor,
+        });
+    }
+    Ok(())
 }
 
 /// A random colour of luminance 1 (so the grey images do not change), saturation up to

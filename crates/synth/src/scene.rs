@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
 use crate::model::Model;
-use crate::rng::fbm;
+use crate::rng::{fbm, hash_unit, key};
 
 /// The rendering camera: a pinhole in OpenCV's frame (x right, y down, z forward; the camera at
 /// the origin), the same type the cell and the pipeline use.
@@ -177,7 +177,24 @@ pub enum Texture {
         /// Seed.
         seed: u64,
     },
+    /// A marker board in the model's x-y plane, `[-hx, hx] x [-hy, hy]`: white, with a ring of
+    /// square fiducials along its edge (black squares of side `cell`, a gap of a quarter
+    /// `cell` between them and to the edge, each holding a random 4 x 4 pattern of white
+    /// bits inside a black border one bit wide), and `inner` within the ring.
+    Markers {
+        /// The board's half extents, m.
+        half: [f32; 2],
+        /// A fiducial's side, m.
+        cell: f32,
+        /// Seed of the bit patterns.
+        seed: u64,
+        /// The board's print inside the ring.
+        inner: Box<Texture>,
+    },
 }
+
+/// The albedo factor of a marker board's black ink ([`Texture::Markers`]).
+pub const MARKER_INK: f32 = 0.04;
 
 impl Texture {
     /// The factor at a model-frame point.
@@ -204,6 +221,39 @@ impl Texture {
                 } else {
                     *b
                 }
+            }
+            Texture::Markers {
+                half,
+                cell,
+                seed,
+                inner,
+            } => {
+                let gap = 0.25 * cell;
+                let pitch = cell + gap;
+                // From the board's corner; cells counted from the corner, ring = first or last.
+                let (u, v) = (p.x + half[0] - gap, p.y + half[1] - gap);
+                let (ni, nj) = (
+                    ((2.0 * half[0] - gap) / pitch).floor().max(1.0),
+                    ((2.0 * half[1] - gap) / pitch).floor().max(1.0),
+                );
+                let (i, j) = ((u / pitch).floor(), (v / pitch).floor());
+                let (fu, fv) = (u - i * pitch, v - j * pitch);
+                let on_board = u >= 0.0 && v >= 0.0 && i < ni && j < nj;
+                let ring = i == 0.0 || j == 0.0 || i == ni - 1.0 || j == nj - 1.0;
+                if !(on_board && ring) {
+                    let inside = i > 0.0 && j > 0.0 && i < ni - 1.0 && j < nj - 1.0;
+                    return if inside { inner.factor(p) } else { 1.0 };
+                }
+                if fu >= *cell || fv >= *cell {
+                    return 1.0;
+                }
+                // Six bits a side: the outer ring black, the 4 x 4 inside random.
+                let (bx, by) = ((fu / cell * 6.0) as i64, (fv / cell * 6.0) as i64);
+                if bx == 0 || by == 0 || bx >= 5 || by >= 5 {
+                    return MARKER_INK;
+                }
+                let h = key(&[*seed, i as u64, j as u64, (bx * 8 + by) as u64]);
+                if hash_unit(h) < 0.5 { MARKER_INK } else { 1.0 }
             }
             Texture::Image(s) => {
                 let u = (p.x / s.half[0] * 0.5 + 0.5) * s.width as f32;

@@ -1194,3 +1194,154 @@ fn ablation_switches_drop_distractors_and_sensor_effects_and_nothing_else() {
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+#[test]
+fn the_clutter_backdrop_keeps_the_desks_view_and_crowds_it_with_background_only() {
+    use binpick_synth::generate::Backdrop;
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![fandisk()]).expect("config");
+    cfg.width = 160;
+    cfg.height = 120;
+    cfg.objects = 6;
+    let (mut boards, mut walls) = (0, 0);
+    for f in 0..6 {
+        cfg.backdrop = Backdrop::Tabletop;
+        let desk = build_frame(&cfg, f).unwrap();
+        cfg.backdrop = Backdrop::Clutter;
+        let crowded = build_frame(&cfg, f).unwrap();
+        // The same view and parts: clutter draws from a stream of its own.
+        assert_eq!(desk.bin_pose, crowded.bin_pose, "frame {f}: the view");
+        assert_eq!(
+            desk.objects.iter().map(|o| o.2).collect::<Vec<_>>(),
+            crowded.objects.iter().map(|o| o.2).collect::<Vec<_>>(),
+            "frame {f}: the parts"
+        );
+        assert_eq!(
+            desk.scene.light, crowded.scene.light,
+            "frame {f}: the light"
+        );
+        let count = |fs: &binpick_synth::generate::FrameScene, r: Role| {
+            fs.scene.instances.iter().filter(|i| i.role == r).count()
+        };
+        let extra = count(&crowded, Role::Distractor) - count(&desk, Role::Distractor);
+        assert!(extra >= 10, "frame {f}: {extra} more distractors");
+        // Every part is still an object (in the masks); nothing added is.
+        assert_eq!(count(&desk, Role::Table), count(&crowded, Role::Table));
+        let names = |n: &str| {
+            crowded
+                .scene
+                .instances
+                .iter()
+                .filter(|i| i.model.name == n && i.role == Role::Distractor)
+                .count()
+        };
+        boards += names("board");
+        walls += names("wall");
+        assert!((1..=2).contains(&names("wall")), "frame {f}: walls");
+        // The walls stand behind the parts: no line of sight from the camera to a part's
+        // centre crosses one (a slab test in the wall's frame).
+        let hits = |w: &Instance, to: Point3<f64>| {
+            let inv = w.pose.inverse();
+            let (o, e) = (inv * Point3::origin(), inv * to);
+            let half = [1.5, 0.75, 0.005];
+            let (mut t0, mut t1) = (0.0f64, 1.0f64);
+            for a in 0..3 {
+                let d = e[a] - o[a];
+                if d.abs() < 1e-12 {
+                    if o[a].abs() > half[a] {
+                        return false;
+                    }
+                    continue;
+                }
+                let (ta, tb) = ((-half[a] - o[a]) / d, (half[a] - o[a]) / d);
+                t0 = t0.max(ta.min(tb));
+                t1 = t1.min(ta.max(tb));
+            }
+            t0 <= t1
+        };
+        for w in crowded
+            .scene
+            .instances
+            .iter()
+            .filter(|i| i.model.name == "wall")
+        {
+            for &(k, _, _) in &crowded.objects {
+                let c = crowded.scene.instances[k].pose * Point3::origin();
+                assert!(!hits(w, c), "frame {f}: a wall hides part {k}");
+            }
+        }
+        // Seeded.
+        assert_eq!(
+            crowded.scene.instances.len(),
+            build_frame(&cfg, f).unwrap().scene.instances.len()
+        );
+    }
+    assert!(
+        (2..6).contains(&boards),
+        "{boards} marker boards in 6 frames"
+    );
+    assert!(walls >= 6, "{walls} walls");
+    // The masks show the parts only: rendering the crowded frame, no pixel of instances.png
+    // names anything but a part.
+    let fs = build_frame(&cfg, 0).unwrap();
+    let r = render(&fs.scene, &RenderOptions::default());
+    let ids: std::collections::BTreeSet<u16> = fs.objects.iter().map(|o| o.1).collect();
+    assert!(r.ids.iter().all(|&v| v == 0 || ids.contains(&v)));
+    assert!(r.ids.iter().any(|&v| v != 0), "parts in view");
+}
+
+#[test]
+fn a_marker_board_is_white_at_its_edge_black_framed_fiducials_in_its_ring_and_its_print_inside() {
+    let inner = Texture::Checker {
+        size: 0.01,
+        a: 0.5,
+        b: 0.25,
+    };
+    let (cell, half) = (0.04f32, [0.2f32, 0.15]);
+    let t = Texture::Markers {
+        half,
+        cell,
+        seed: 7,
+        inner: Box::new(inner.clone()),
+    };
+    let at = |x: f32, y: f32| t.factor(&Vector3::new(x, y, 0.0));
+    let gap = cell / 4.0;
+    // The margin to the edge is white paper.
+    assert_eq!(at(-half[0] + gap / 2.0, 0.0), 1.0);
+    assert_eq!(at(0.0, half[1] - gap / 2.0), 1.0);
+    // A fiducial's outer bit is ink, all the way round its first cell in the corner.
+    let (x0, y0) = (-half[0] + gap, -half[1] + gap);
+    for k in 0..12 {
+        let s = (k as f32 + 0.5) / 12.0 * cell;
+        for (x, y) in [(x0 + 0.02 * cell, y0 + s), (x0 + s, y0 + 0.02 * cell)] {
+            assert_eq!(at(x, y), binpick_synth::scene::MARKER_INK, "({x}, {y})");
+        }
+    }
+    // Between two fiducials of the ring: a white gap.
+    assert_eq!(at(x0 + cell + gap / 2.0, y0 + cell / 2.0), 1.0);
+    // Its 4 x 4 bits are both colours across the ring, and seeded.
+    let bit = |t: &Texture, i: usize, b: usize| {
+        let x = x0 + i as f32 * (cell + gap) + (1.5 + (b % 4) as f32) * cell / 6.0;
+        let y = y0 + (1.5 + (b / 4) as f32) * cell / 6.0;
+        t.factor(&Vector3::new(x, y, 0.0))
+    };
+    let bits: Vec<f32> = (0..6)
+        .flat_map(|i| (0..16).map(move |b| (i, b)))
+        .map(|(i, b)| bit(&t, i, b))
+        .collect();
+    let white = bits.iter().filter(|&&v| v == 1.0).count();
+    assert!(white > 20 && white < 76, "{white} of 96 bits white");
+    let other = Texture::Markers {
+        half,
+        cell,
+        seed: 8,
+        inner: Box::new(inner.clone()),
+    };
+    let other_bits: Vec<f32> = (0..6)
+        .flat_map(|i| (0..16).map(move |b| (i, b)))
+        .map(|(i, b)| bit(&other, i, b))
+        .collect();
+    assert_ne!(bits, other_bits, "another seed, other patterns");
+    // Inside the ring, the board's own print.
+    let p = Vector3::new(0.003, 0.004, 0.0);
+    assert_eq!(t.factor(&p), inner.factor(&p));
+}

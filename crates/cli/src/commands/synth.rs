@@ -44,7 +44,9 @@ pub struct SynthArgs {
     /// shown or not, distractors, lights, viewpoint tilted up to 50 degrees, sensor effects);
     /// or tabletop: random's randomisation on a desk instead of a bin (parts and distractors
     /// close together on the table, 60 % standing upright, the camera 0.4-1.5 m away and 5-90
-    /// degrees above the table).
+    /// degrees above the table); or clutter: tabletop's frames crowded as a real desk is (more
+    /// and contrastier distractors among the parts, most often a marker board under them,
+    /// 10-30 boxes and cups around, walls of random print behind).
     #[arg(long, default_value = "standard")]
     backdrop: String,
     /// Seed (the same seed writes the same bytes).
@@ -63,17 +65,17 @@ pub struct SynthArgs {
     cell: Option<PathBuf>,
     /// The camera's intrinsics, `FX,FY,CX,CY` in pixels (OpenCV's convention, as BOP's
     /// `cam_K`), instead of the built-in camera's or the cell's; the resolution stays. The
-    /// randomised backdrops (random, tabletop) draw each frame's about them.
+    /// randomised backdrops (random, tabletop, clutter) draw each frame's about them.
     #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     intrinsics: Option<Intrinsics>,
     /// No sensor noise on the images and no scanner noise, dropouts or outliers.
     #[arg(long)]
     no_noise: bool,
-    /// With --backdrop random or tabletop: no distractors (an ablation; the view and the table
-    /// stay as drawn).
+    /// With --backdrop random, tabletop or clutter: no distractors (an ablation; the view and
+    /// the table stay as drawn; clutter adds nothing).
     #[arg(long)]
     no_distractors: bool,
-    /// With --backdrop random or tabletop: no sensor effects on rgb.png (exposure, white
+    /// With --backdrop random, tabletop or clutter: no sensor effects on rgb.png (exposure, white
     /// balance, vignetting, blur, gamma; an ablation).
     #[arg(long)]
     no_sensor_effects: bool,
