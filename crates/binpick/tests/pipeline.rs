@@ -421,3 +421,68 @@ fn pick_traced_returns_the_same_pick_and_keeps_what_each_try_saw() {
     );
     assert_eq!(untimed(plain), untimed(traced));
 }
+
+#[test]
+fn a_cells_stated_symmetries_replace_the_found_ones_and_a_wrong_one_is_refused() {
+    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
+    let part = Arc::new(Model::from_mesh("box", extrude(&b, (0.045, 0.085), 0.04)).unwrap());
+    let dir = tmp("stated-symmetries");
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![part]).unwrap();
+    cfg.objects = 1;
+    cfg.width = 160;
+    cfg.height = 120;
+    write_dataset(&dir, &cfg, 1, &mut |_, _| {}).unwrap();
+    let text = std::fs::read_to_string(dir.join("cell.toml")).unwrap();
+    assert!(text.contains("[models.box]\n"), "{text}");
+    let path = dir.join("cell.toml").display().to_string();
+    let with = |syms: &str| {
+        text.replacen(
+            "[models.box]\n",
+            &format!("[models.box]\nsymmetries = {syms}\n"),
+            1,
+        )
+    };
+    let symmetries = |t: &str| {
+        let cell = Cell::from_toml(t, &path).unwrap();
+        Pipeline::from_cell(&cell).map(|p| p.models[0].model.symmetries.clone())
+    };
+    // Found from the mesh: a box's three half turns.
+    let found = symmetries(&text).unwrap();
+    assert_eq!(found.len(), 3);
+    // Stated as none: none, though the mesh has them.
+    assert!(symmetries(&with("[]")).unwrap().is_empty());
+    // Stated: a half turn about the box's vertical axis only (say its top and bottom differ in
+    // ways the mesh does not show), and it is what the pipeline uses. The mesh's frame has a
+    // corner at its origin, so the axis goes through the box's centre.
+    let c = "point = [0.045, 0.085, 0.02]";
+    let z = symmetries(&with(&format!(
+        "[{{ axis = [0.0, 0.0, 1.0], order = 2, {c} }}]"
+    )))
+    .unwrap();
+    assert_eq!(z.len(), 1);
+    assert!((z[0].rotation.angle() - std::f64::consts::PI).abs() < 1e-9);
+    assert!(z[0].rotation.axis().unwrap().z.abs() > 1.0 - 1e-9);
+    assert!(
+        (z[0] * nalgebra::Point3::new(0.045, 0.085, 0.0)
+            - nalgebra::Point3::new(0.045, 0.085, 0.0))
+        .norm()
+            < 1e-9
+    );
+    // The same turn about the frame's origin (a corner), and a quarter turn about the centre
+    // (no symmetry of a 9 x 17 cm box), are refused, naming the key.
+    let e = symmetries(&with("[{ axis = [0.0, 0.0, 1.0], order = 2 }]"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no symmetry of this part"), "{e}");
+    let e = symmetries(&with(&format!(
+        "[{{ axis = [0.0, 0.0, 1.0], order = 4, {c} }}]"
+    )))
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("`models.box.symmetries`") && e.contains("no symmetry of this part"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -181,3 +181,87 @@ fn a_cell_written_as_toml_reads_back_to_the_same_values() {
         assert_eq!(back.file.to_toml().unwrap(), text, "{f}");
     }
 }
+
+#[test]
+fn a_models_stated_symmetries_close_into_their_group_and_bad_ones_name_their_key() {
+    use nalgebra::Point3;
+    let text = example();
+    let with = |syms: &str| {
+        text.replacen(
+            "[models.box]\n",
+            &format!("[models.box]\nsymmetries = {syms}\n"),
+            1,
+        )
+    };
+    // Unstated: none resolved (the pipeline finds them from the mesh).
+    assert!(cell().symmetries.is_empty());
+    // Stated as none: an empty group.
+    let c = Cell::from_toml(&with("[]"), "c.toml").unwrap();
+    assert_eq!(c.symmetries["box"], vec![]);
+    // A box: half turns about z and x generate the half turn about y too (3 besides the identity).
+    let c = Cell::from_toml(
+        &with("[{ axis = [0.0, 0.0, 1.0], order = 2 }, { axis = [1.0, 0.0, 0.0], order = 2 }]"),
+        "c.toml",
+    )
+    .unwrap();
+    let g = &c.symmetries["box"];
+    assert_eq!(g.len(), 3, "{g:?}");
+    let y_half = g.iter().any(|s| {
+        s.rotation.axis_angle().is_some_and(|(a, t)| {
+            (a.y.abs() - 1.0).abs() < 1e-9 && (t - std::f64::consts::PI).abs() < 1e-9
+        })
+    });
+    assert!(y_half, "{g:?}");
+    // Every product stays in the group (closed), and each keeps the axis' point fixed.
+    let c = Cell::from_toml(
+        &with("[{ axis = [0.0, 0.0, 1.0], order = 4, point = [0.01, 0.0, 0.0] }, { axis = [1.0, 0.0, 0.0], order = 2, point = [0.01, 0.0, 0.0] }]"),
+        "c.toml",
+    )
+    .unwrap();
+    let g = &c.symmetries["box"];
+    assert_eq!(g.len(), 7, "the dihedral group of order 8");
+    let p = Point3::new(0.01, 0.0, 0.0);
+    for a in g {
+        assert!((a * p - p).norm() < 1e-12);
+        for b in g {
+            let ab = a * b;
+            let identity = ab.rotation.angle() < 1e-9 && ab.translation.vector.norm() < 1e-9;
+            let member = g.iter().any(|s| {
+                s.rotation.angle_to(&ab.rotation) < 1e-9
+                    && (s.translation.vector - ab.translation.vector).norm() < 1e-9
+            });
+            assert!(identity || member, "closed");
+        }
+    }
+    // A lathe part sampled every 10 degrees, flipped end over end: 72 poses.
+    let c = Cell::from_toml(
+        &with("[{ axis = [0.0, 0.0, 1.0], continuous = true, step_deg = 10 }, { axis = [0.0, 1.0, 0.0], order = 2 }]"),
+        "c.toml",
+    )
+    .unwrap();
+    assert_eq!(c.symmetries["box"].len(), 71);
+    // Bad input names the key.
+    for (syms, want) in [
+        (
+            "[{ axis = [0.0, 0.0, 0.0], order = 2 }]",
+            "`models.box.symmetries[0].axis`",
+        ),
+        (
+            "[{ axis = [0.0, 0.0, 1.0] }]",
+            "`models.box.symmetries[0]`: give `order = N`",
+        ),
+        (
+            "[{ axis = [0.0, 0.0, 1.0], order = 2, point = [0.0, nan, 0.0] }]",
+            "`models.box.symmetries[0].point`",
+        ),
+        // Two 5-fold turns about axes 30 degrees apart generate no finite group.
+        (
+            "[{ axis = [0.0, 0.0, 1.0], order = 5 }, { axis = [0.5, 0.0, 0.866], order = 5 }]",
+            "`models.box.symmetries`: these rotations generate more than 720",
+        ),
+    ] {
+        let e = err(&with(syms));
+        assert!(e.contains(want), "want {want:?} in: {e}");
+        assert!(!e.contains('\n'), "{e}");
+    }
+}

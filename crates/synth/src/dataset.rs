@@ -575,6 +575,7 @@ pub fn write_models_and_cell(root: &Path, cfg: &SynthConfig) -> Result<()> {
             ModelEntry {
                 mesh: Some(format!("models/{file}")),
                 mesh_scale: 1.0,
+                symmetries: None,
                 grasps,
             },
         );

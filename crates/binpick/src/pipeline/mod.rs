@@ -142,7 +142,10 @@ impl Pipeline {
             .file
             .models
             .iter()
-            .map(|(name, entry)| PreparedModel::prepare(name, entry, dir, &settings, &cell.path))
+            .map(|(name, entry)| {
+                let given = cell.symmetries.get(name).map(Vec::as_slice);
+                PreparedModel::prepare(name, entry, given, dir, &settings, &cell.path)
+            })
             .collect::<Result<Vec<_>>>()?;
         if models.is_empty() {
             return Err(PipelineError::Settings {

@@ -1,5 +1,6 @@
 //! The cell's models, ready to register: sampled from their meshes once, with features at the
-//! registration voxel and at 0.6 of it, their rotational symmetries (found from the points),
+//! registration voxel and at 0.6 of it, their rotational symmetries (the cell's, checked
+//! against the mesh, or found from the points),
 //! the point-pair feature table and the ICP target.
 
 use std::path::Path;
@@ -15,7 +16,59 @@ use binpick_pose::register::PrincipalBox;
 use binpick_pose::register::{Icp, IcpMethod, IcpTarget, PpfModel, PpfParams};
 use binpick_pose::symmetry::detect_rotational_symmetries;
 
+use binpick_cloud::KdTree;
+use nalgebra::Isometry3;
+
 use super::{PipelineError, PipelineSettings, PoseMethod, Result};
+
+/// How far a stated symmetry may move the mesh's points off its surface: the mean distance
+/// from each moved point to the nearest point, as a share of the diameter (on top of the
+/// sampling's spacing). Loose enough for a part whose small features (a logo, a thread)
+/// break its symmetry, tight enough to refuse a wrong axis or order.
+pub const SYMMETRY_TOLERANCE: f64 = 0.03;
+
+/// Checks that each of `symmetries` maps `points` onto themselves within
+/// [`SYMMETRY_TOLERANCE`]; the error says which does not, and by how much.
+fn check_symmetries(
+    points: &[Point],
+    symmetries: &[Isometry3<f64>],
+    spacing: f32,
+    diameter: f64,
+) -> std::result::Result<(), String> {
+    let tree = KdTree::build(points).map_err(|e| e.to_string())?;
+    let probe: Vec<Point> = points
+        .iter()
+        .step_by((points.len() / 500).max(1))
+        .copied()
+        .collect();
+    let tol = SYMMETRY_TOLERANCE * diameter + spacing as f64;
+    for s in symmetries {
+        let r = s.cast::<f32>();
+        let mean = probe
+            .iter()
+            .map(|p| tree.nearest_one(&(r * p)).dist2.sqrt() as f64)
+            .sum::<f64>()
+            / probe.len().max(1) as f64;
+        if mean > tol {
+            let (axis, angle) = s
+                .rotation
+                .axis_angle()
+                .map(|(a, t)| (a.into_inner(), t.to_degrees()))
+                .unwrap_or((nalgebra::Vector3::z(), 0.0));
+            return Err(format!(
+                "the turn by {angle:.1} degrees about ({:.3}, {:.3}, {:.3}) moves the mesh's \
+                 points {:.1} mm off its surface on average (more than {:.1} mm): it is no \
+                 symmetry of this part, and would merge poses that differ",
+                axis.x,
+                axis.y,
+                axis.z,
+                mean * 1e3,
+                tol * 1e3
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// A model ready to register.
 #[derive(Debug, Clone)]
@@ -47,10 +100,12 @@ pub struct PreparedModel {
 
 impl PreparedModel {
     /// Reads `entry`'s mesh (relative to `dir`, the cell's folder), samples it and builds its
-    /// features. `cell_path` names the cell in errors.
+    /// features. `given` are the symmetries the cell states ([`binpick_grasp::cell::Cell::
+    /// symmetries`]; found from the mesh when `None`). `cell_path` names the cell in errors.
     pub fn prepare(
         name: &str,
         entry: &ModelEntry,
+        given: Option<&[Isometry3<f64>]>,
         dir: &Path,
         settings: &PipelineSettings,
         cell_path: &str,
@@ -106,10 +161,18 @@ impl PreparedModel {
             )
         };
         let spacing = (area / samples.len().max(1) as f64).sqrt() as f32;
-        // The part's rotational symmetries, found from its points, so that equivalent pose
-        // hypotheses merge instead of competing.
-        let symmetries =
-            detect_rotational_symmetries(&samples.points, spacing.max(0.005 * diameter as f32));
+        // The part's rotational symmetries, so that equivalent pose hypotheses merge instead
+        // of competing: the cell's, checked against the mesh, or found from its points.
+        let symmetries = match given {
+            Some(given) => {
+                check_symmetries(&samples.points, given, spacing, diameter)
+                    .map_err(|msg| bad(format!("`models.{name}.symmetries`: {msg}")))?;
+                given.to_vec()
+            }
+            None => {
+                detect_rotational_symmetries(&samples.points, spacing.max(0.005 * diameter as f32))
+            }
+        };
         let (model, fine) = (
             at(voxel)?.with_symmetries(symmetries.clone()),
             at(0.6 * voxel)?.with_symmetries(symmetries),

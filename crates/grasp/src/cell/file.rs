@@ -307,9 +307,10 @@ impl Default for Weights {
     }
 }
 
-/// A symmetry that expands one taught grasp into equivalent ones, about an axis through a point
-/// of the object frame: `order` rotations by `360° / order`, or with `continuous`, one every
-/// `step_deg` degrees.
+/// A rotational symmetry about an axis through a point of the object frame: `order` rotations
+/// by `360° / order`, or with `continuous`, one every `step_deg` degrees. It expands one taught
+/// grasp into equivalent ones ([`TaughtGrasp::symmetry`]), or states the part's own symmetries
+/// ([`ModelEntry::symmetries`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspSymmetry {
@@ -353,6 +354,12 @@ pub struct ModelEntry {
     /// Scale applied to the mesh (0.001 for millimetres).
     #[serde(default = "one")]
     pub mesh_scale: f32,
+    /// The part's rotational symmetries (object frame, metres; a box: a half turn about each
+    /// of two axes), under which poses look the same and merge instead of competing. The
+    /// poses they generate are closed into a group. Unset, the pipeline finds them from the
+    /// mesh; an empty list says the part has none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub symmetries: Option<Vec<GraspSymmetry>>,
     /// Taught grasps.
     pub grasps: Vec<TaughtGrasp>,
 }

@@ -27,8 +27,10 @@ pub use file::{
     Bin, CameraIntrinsics, CellFile, Checks, GraspSymmetry, Gripper, ModelEntry, OtherTable,
     PoseSpec, Robot, TaughtGrasp, Weights,
 };
+pub use validate::MAX_SYMMETRIES;
 use validate::{
-    check_checks, check_gripper, check_robot, check_weights, expand_grasps, positive, unit,
+    check_checks, check_gripper, check_robot, check_weights, expand_grasps, model_symmetries,
+    positive, unit,
 };
 
 /// A grasp in its object's frame after symmetry expansion, ready to be moved by a pose.
@@ -55,6 +57,9 @@ pub struct Cell {
     pub up: Unit<Vector3<f64>>,
     /// Expanded grasps per model.
     pub grasps: BTreeMap<String, Vec<ObjectGrasp>>,
+    /// Per model that states them ([`ModelEntry::symmetries`]), its symmetries closed into a
+    /// group, the identity left out (object frame).
+    pub symmetries: BTreeMap<String, Vec<Isometry3<f64>>>,
 }
 
 /// The poses a robot controller moves its tool through for one grasp, in the robot's base
@@ -182,14 +187,19 @@ impl Cell {
             });
         }
         let mut grasps = BTreeMap::new();
+        let mut symmetries = BTreeMap::new();
         for (name, m) in &file.models {
             grasps.insert(name.clone(), expand_grasps(path, name, m)?);
+            if let Some(s) = model_symmetries(path, name, m)? {
+                symmetries.insert(name.clone(), s);
+            }
         }
         Ok(Cell {
             bin_pose,
             base_pose,
             up,
             grasps,
+            symmetries,
             path: path.to_string(),
             file,
         })

@@ -173,6 +173,62 @@ pub(super) fn check_weights(path: &str, w: &Weights) -> Result<()> {
     Ok(())
 }
 
+/// The most distinct poses a model's stated symmetries may generate.
+pub const MAX_SYMMETRIES: usize = 720;
+
+/// Model `name`'s stated symmetries ([`ModelEntry::symmetries`]) closed into their group: every
+/// product of their rotations, the identity left out; `None` when the model states none.
+pub(super) fn model_symmetries(
+    path: &str,
+    name: &str,
+    m: &ModelEntry,
+) -> Result<Option<Vec<Isometry3<f64>>>> {
+    let Some(given) = &m.symmetries else {
+        return Ok(None);
+    };
+    let key = format!("models.{name}.symmetries");
+    let mut generators = Vec::new();
+    for (k, s) in given.iter().enumerate() {
+        let rots = symmetry_rotations(path, &format!("{key}[{k}]"), s)?;
+        if !s.point.iter().all(|v| v.is_finite()) {
+            return Err(GraspError::Invalid {
+                path: path.into(),
+                key: format!("{key}[{k}].point"),
+                msg: format!("{:?} is not a finite point", s.point),
+            });
+        }
+        generators.extend(rots.into_iter().skip(1));
+    }
+    let same = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+        a.rotation.angle_to(&b.rotation) < 1e-6
+            && (a.translation.vector - b.translation.vector).norm() < 1e-7
+    };
+    let mut group = vec![Isometry3::identity()];
+    let mut next = 0;
+    while next < group.len() {
+        let g = group[next];
+        next += 1;
+        for s in &generators {
+            let h = g * s;
+            if !group.iter().any(|e| same(e, &h)) {
+                if group.len() == MAX_SYMMETRIES {
+                    return Err(GraspError::Invalid {
+                        path: path.into(),
+                        key,
+                        msg: format!(
+                            "these rotations generate more than {MAX_SYMMETRIES} distinct poses \
+                             (axes at an angle that is no symmetry of a solid, or steps too \
+                             fine); state the part's symmetries about perpendicular axes"
+                        ),
+                    });
+                }
+                group.push(h);
+            }
+        }
+    }
+    Ok(Some(group.into_iter().skip(1).collect()))
+}
+
 /// Model `name`'s taught grasps as tool frames (z along the approach), each symmetric copy
 /// named `name#k`.
 pub(super) fn expand_grasps(path: &str, name: &str, m: &ModelEntry) -> Result<Vec<ObjectGrasp>> {
