@@ -5,7 +5,10 @@
 # PARTS are names below (default: all). Data is rendered once into OUT/<part>; reports go to
 # OUT/<part>/report-<method>/; the table is printed by summarize.py. With Open3D importable by
 # $PY (default python3; benches/peers/install.sh installs it), the same frames are picked by
-# the Open3D glue too (benches/peers/glue_open3d.py), into OUT/<part>/glue.json.
+# the Open3D glue too (benches/peers/glue_open3d.py), into OUT/<part>/glue.json. SIZE=WxH
+# (e.g. SIZE=1920x1080) renders the frames at that resolution instead of 640 x 480, the
+# camera's focal length scaled with it (the large parts, which need cell-large.toml's camera,
+# are skipped then). METHODS (default "ppf fpfh-ransac") picks which of the two run.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=${1:?usage: run.sh OUT [FRAMES] [OBJECTS] [PARTS...]}
@@ -37,10 +40,14 @@ for row in $ALL; do
     cell=(); objects=$OBJECTS
     if [ -n "${size:-}" ]; then objects=$(( (OBJECTS + 1) / 2 )); fi
     if [ "${size:-}" = large ]; then cell=(--cell benches/poses/cell-large.toml); fi
+    if [ -n "${SIZE:-}" ]; then
+      if [ "${size:-}" = large ]; then echo "$name: skipped at SIZE=$SIZE (needs cell-large.toml's camera)"; continue; fi
+      cell=(--width "${SIZE%x*}" --height "${SIZE#*x}")
+    fi
     $B synth --mesh "$mesh" --mesh-scale "$scale" --count "$FRAMES" --objects "$objects" \
       --seed "$seed" "${cell[@]}" --out "$D" >/dev/null
   fi
-  for method in ppf fpfh-ransac; do
+  for method in ${METHODS:-ppf fpfh-ransac}; do
     cp "$D/cell.toml" "$D/cell-$method.toml"
     printf '\n[pipeline]\nmethod = "%s"\n' "$method" >>"$D/cell-$method.toml"
     $B eval --cell "$D/cell-$method.toml" --dataset "$D" --report "$D/report-$method" >/dev/null

@@ -63,6 +63,7 @@ fn synth<'py>(
         ablation: binpick::synth::generate::Ablation {
             no_distractors,
             no_sensor_effects,
+            ..Default::default()
         },
     };
     let json = py.detach(|| -> PyResult<String> {

@@ -184,6 +184,10 @@ pub struct Ablation {
     pub no_distractors: bool,
     /// No sensor effects on `rgb.png` (exposure, white balance, vignetting, blur, gamma).
     pub no_sensor_effects: bool,
+    /// [`Backdrop::Clutter`] without its objects (the distractors it adds among the parts and
+    /// the boxes and cups around them): only its marker board and walls.
+    #[serde(default)]
+    pub no_clutter_objects: bool,
 }
 
 /// What surrounds the pile.
@@ -739,7 +743,7 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
     // The crowded desk's own stream: what it adds changes nothing drawn before it.
     let mut cl = Rng::new(key(&[seed, 0xC1_077E]));
     let crowded = cfg.backdrop == Backdrop::Clutter && !cfg.ablation.no_distractors;
-    if crowded {
+    if crowded && !cfg.ablation.no_clutter_objects {
         distractors.extend(crowded_distractors(&mut cl)?);
     }
     if cfg.ablation.no_distractors {
@@ -827,7 +831,8 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
         });
     }
     if crowded {
-        clutter(&mut instances, &bin_pose, region, &mut cl)?;
+        let objects = !cfg.ablation.no_clutter_objects;
+        clutter(&mut instances, &bin_pose, region, objects, &mut cl)?;
     }
     let env = environment(&mut rng, novel);
     let mut light = Vector3::new(rng.range(0.1, 0.2), rng.range(-0.08, 0.08), 0.0);
@@ -1190,14 +1195,15 @@ fn contrasty_surface(rng: &mut Rng) -> (Material, Texture) {
 /// - three times in four, a marker board ([`Texture::Markers`], fiducials of 3.5-6 cm) 0.9-1.2
 ///   times the region plus its ring, lying on the table under the parts, its inside plain or
 ///   printed;
-/// - 10-30 boxes (1-12 cm a half side across, 0.5-15 cm tall) and cups standing on the table
-///   outside the board, up to 0.9 m from its centre, with no two footprints overlapping;
+/// - with `objects`, 10-30 boxes (1-12 cm a half side across, 0.5-15 cm tall) and cups standing
+///   on the table outside the board, up to 0.9 m from its centre, no two footprints overlapping;
 /// - one or two walls 1.5 m tall, 3 m wide, 0.8-1.6 m beyond the centre on the far side from
 ///   the camera (within 60 degrees of straight behind), with a random print.
 fn clutter(
     instances: &mut Vec<Instance>,
     table: &Isometry3<f64>,
     region: [f32; 2],
+    objects: bool,
     rng: &mut Rng,
 ) -> Result<()> {
     let surface = |rng: &mut Rng| {
@@ -1231,7 +1237,7 @@ fn clutter(
             role: Role::Distractor,
         });
     }
-    let n = 10 + rng.below(21);
+    let n = if objects { 10 + rng.below(21) } else { 0 };
     let mut placed: Vec<([f64; 2], f64)> = Vec::new();
     for _ in 0..n {
         let cup = rng.unit() < 0.3;

@@ -1169,7 +1169,7 @@ fn ablation_switches_drop_distractors_and_sensor_effects_and_nothing_else() {
     let with = build_frame(&cfg, 0).unwrap();
     cfg.ablation = Ablation {
         no_distractors: true,
-        no_sensor_effects: false,
+        ..Ablation::default()
     };
     let without = build_frame(&cfg, 0).unwrap();
     let count = |f: &binpick_synth::generate::FrameScene| {
@@ -1280,6 +1280,31 @@ fn the_clutter_backdrop_keeps_the_desks_view_and_crowds_it_with_background_only(
         "{boards} marker boards in 6 frames"
     );
     assert!(walls >= 6, "{walls} walls");
+    // Without its objects: the desk's distractors, and only the board and walls besides.
+    cfg.ablation.no_clutter_objects = true;
+    for f in 0..6 {
+        let bare = build_frame(&cfg, f).unwrap();
+        cfg.backdrop = Backdrop::Tabletop;
+        let desk = build_frame(&cfg, f).unwrap();
+        cfg.backdrop = Backdrop::Clutter;
+        let names = |fs: &binpick_synth::generate::FrameScene| {
+            let mut n: Vec<&str> = fs
+                .scene
+                .instances
+                .iter()
+                .filter(|i| {
+                    i.role == Role::Distractor
+                        && !["board", "wall"].contains(&i.model.name.as_str())
+                })
+                .map(|i| i.model.name.as_str())
+                .collect();
+            n.sort();
+            n.join(",")
+        };
+        assert_eq!(names(&bare), names(&desk), "frame {f}");
+        assert!(bare.scene.instances.iter().any(|i| i.model.name == "wall"));
+    }
+    cfg.ablation.no_clutter_objects = false;
     // The masks show the parts only: rendering the crowded frame, no pixel of instances.png
     // names anything but a part.
     let fs = build_frame(&cfg, 0).unwrap();

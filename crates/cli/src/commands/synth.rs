@@ -79,6 +79,10 @@ pub struct SynthArgs {
     /// balance, vignetting, blur, gamma; an ablation).
     #[arg(long)]
     no_sensor_effects: bool,
+    /// With --backdrop clutter: none of its objects (the distractors it adds among the parts,
+    /// the boxes and cups around them), only its marker board and walls (an ablation).
+    #[arg(long)]
+    no_clutter_objects: bool,
     /// Also write each frame's depth.png (16-bit, 0.1 mm a unit) and camera.json (BOP's
     /// convention), as a depth camera gives them; cloud.pcd is then back-projected from that
     /// depth, so both hold the same points.
@@ -132,6 +136,7 @@ impl SynthArgs {
             ablation: generate::Ablation {
                 no_distractors: self.no_distractors,
                 no_sensor_effects: self.no_sensor_effects,
+                no_clutter_objects: self.no_clutter_objects,
             },
         };
         let preset = opts.preset()?;
