@@ -75,6 +75,11 @@ pub struct Visibility {
     pub occluded: f64,
 }
 
+/// The most rendered pixels [`visibility_score`] compares one by one; a part that renders over
+/// more is compared on a regular grid of them (every second pixel each way for up to four
+/// times as many, and so on).
+pub const MAX_COMPARED: usize = 16_000;
+
 /// Renders the posed model's depth with a point z-buffer (its points whose normals face the
 /// camera, each splatted over the pixels half its `spacing`, the mean distance between
 /// neighbouring model points in metres, covers) and compares it with the observed depth: which of the `crop`'s
@@ -83,7 +88,9 @@ pub struct Visibility {
 /// nearer than the model (occluders) count neither way; each rendered pixel is compared with
 /// the observed 3 x 3 around it. Missing readings weigh a quarter of free space: a
 /// structured-light scanner loses the projector's shadows and grazing surfaces of true poses
-/// too. `model` needs normals (model frame).
+/// too. A part rendered over more than [`MAX_COMPARED`] pixels is compared on a regular grid of
+/// them (`visible_pixels` then counts the grid's pixels times the cells they stand for).
+/// `model` needs normals (model frame).
 pub fn visibility_score(
     scene: &OrganizedCloud,
     camera: &CameraIntrinsics,
@@ -92,6 +99,27 @@ pub fn visibility_score(
     crop: &[Point],
     spacing: f32,
     tol: f32,
+) -> Visibility {
+    score_compared(
+        scene,
+        camera,
+        model,
+        model_to_camera,
+        crop,
+        (spacing, tol),
+        MAX_COMPARED,
+    )
+}
+
+/// [`visibility_score`] comparing at most about `max_compared` rendered pixels.
+fn score_compared(
+    scene: &OrganizedCloud,
+    camera: &CameraIntrinsics,
+    model: &PointCloud,
+    model_to_camera: &Isometry3<f64>,
+    crop: &[Point],
+    (spacing, tol): (f32, f32),
+    max_compared: usize,
 ) -> Visibility {
     let (w, h) = (scene.width(), scene.height());
     let pose = model_to_camera.cast::<f32>();
@@ -140,12 +168,20 @@ pub fn visibility_score(
     // a thin part's silhouette is not judged by the background beside it: matched if any
     // reading there matches, occluded if any is nearer, in front if the centre sees farther,
     // unseen if the centre has no reading.
+    // A part that fills much of the image is compared on every `stride`-th pixel each way, a
+    // regular sample of at most about `max_compared` of its pixels: the fractions are what
+    // score, and a large part's 70,000 pixels cost 2 ms a hypothesis.
+    let rendered = zbuf.iter().filter(|z| z.is_finite()).count();
+    let stride = ((rendered as f64 / max_compared.max(1) as f64).sqrt().ceil() as usize).max(1);
     let (mut matched, mut front, mut none, mut hidden) = (0usize, 0usize, 0usize, 0usize);
     for (i, &zm) in zbuf.iter().enumerate() {
         if !zm.is_finite() {
             continue;
         }
         let (u, v) = (u0 + i % ww, v0 + i / ww);
+        if stride > 1 && ((u - u0) % stride != 0 || (v - v0) % stride != 0) {
+            continue;
+        }
         let (mut hit, mut nearer) = (false, false);
         for y in v.saturating_sub(1)..(v + 2).min(h) {
             for x in u.saturating_sub(1)..(u + 2).min(w) {
@@ -200,7 +236,7 @@ pub fn visibility_score(
         explained,
         in_front,
         unseen,
-        visible_pixels: visible,
+        visible_pixels: visible * stride * stride,
         occluded: frac(hidden, visible + hidden),
     }
 }
@@ -302,6 +338,91 @@ mod tests {
         assert_eq!(
             free_space_violation(&scene, &CAM, &square(), &behind_camera, 0.003),
             0.0
+        );
+    }
+
+    #[test]
+    fn a_part_filling_the_image_is_scored_on_a_grid_of_its_pixels_as_on_all_of_them() {
+        // A 400 x 300 camera over a plane at 1 m; the model a 1.2 x 0.9 m sheet of points 3 mm
+        // apart (fills ~97,000 pixels), tilted so that one side stands in front of the plane
+        // and the other behind it, with a hole in the readings and a strip of the plane pushed
+        // back, so that every fraction is neither 0 nor 1.
+        let cam = CameraIntrinsics {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 200.0,
+            cy: 150.0,
+            width: 400,
+            height: 300,
+        };
+        let pts = (0..400 * 300)
+            .map(|i| {
+                let (u, v) = (i % 400, i / 400);
+                if (100..160).contains(&u) && (50..120).contains(&v) {
+                    return Point::new(f32::NAN, f32::NAN, f32::NAN);
+                }
+                let z = if u > 300 { 1.05 } else { 1.0 };
+                Point::new(
+                    (u as f32 + 0.5 - 200.0) * z / 300.0,
+                    (v as f32 + 0.5 - 150.0) * z / 300.0,
+                    z,
+                )
+            })
+            .collect();
+        let scene = OrganizedCloud::new(400, 300, PointCloud::from_points(pts)).unwrap();
+        let (nx, ny) = (400, 300);
+        let mut model = PointCloud::from_points(
+            (0..nx * ny)
+                .map(|i| {
+                    Point::new(
+                        (i % nx) as f32 * 0.003 - 0.6,
+                        (i / nx) as f32 * 0.003 - 0.45,
+                        0.0,
+                    )
+                })
+                .collect(),
+        );
+        model.normals = Some(vec![Vector3::new(0.0, 0.0, -1.0); nx * ny]);
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.0, 0.0, 1.0),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.008, 0.0),
+        );
+        let crop: Vec<Point> = scene
+            .cloud()
+            .points
+            .iter()
+            .filter(|p| p.z.is_finite())
+            .copied()
+            .collect();
+        let all = score_compared(
+            &scene,
+            &cam,
+            &model,
+            &pose,
+            &crop,
+            (0.001, 0.003),
+            usize::MAX,
+        );
+        let grid = visibility_score(&scene, &cam, &model, &pose, &crop, 0.001, 0.003);
+        assert!(all.visible_pixels > 4 * MAX_COMPARED, "{all:?}");
+        for (a, g, what) in [
+            (all.score, grid.score, "score"),
+            (all.explained, grid.explained, "explained"),
+            (all.in_front, grid.in_front, "in front"),
+            (all.unseen, grid.unseen, "unseen"),
+        ] {
+            assert!(
+                a > 0.02 && a < 0.98,
+                "{what} {a}: the case must not be trivial"
+            );
+            assert!((a - g).abs() < 0.01, "{what}: all pixels {a}, a grid {g}");
+        }
+        let ratio = grid.visible_pixels as f64 / all.visible_pixels as f64;
+        assert!(
+            (ratio - 1.0).abs() < 0.05,
+            "visible pixels {} against {}",
+            grid.visible_pixels,
+            all.visible_pixels
         );
     }
 

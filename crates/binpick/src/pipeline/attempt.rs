@@ -504,8 +504,12 @@ impl Pipeline {
                     let t = Instant::now();
                     let p = self.posed(view, k, r, crop);
                     // The hypothesis as given only competes when its refinement is not
-                    // verified.
-                    let p = if p.score.score >= accept {
+                    // verified and moved it (by half a voxel or 2 degrees: less, and the
+                    // two would score alike).
+                    let moved = (r.transform.translation.vector - init.translation.vector).norm()
+                        > 0.5 * self.models[k].voxel as f64
+                        || r.transform.rotation.angle_to(&init.rotation) > MOVED_RAD;
+                    let p = if p.score.score >= accept || !moved {
                         p
                     } else {
                         let raw = self.posed(
@@ -616,6 +620,10 @@ impl Pipeline {
 /// extent is at most this fraction of its second (on curved parts the votes do better, and
 /// the 24 more hypotheses only cost time).
 const FLAT: f64 = 0.25;
+
+/// How far, in radians (2 degrees), the coarse ICP must turn a hypothesis for the hypothesis
+/// as given to be scored too.
+const MOVED_RAD: f64 = 0.035;
 
 /// ICP schedules (gate in voxels, iterations): a PPF hypothesis's first alignment (its
 /// rotation is within an angle bin, 12 degrees), the finish of the best ones, and both at once.
