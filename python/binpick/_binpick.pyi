@@ -215,6 +215,7 @@ def synth(
     intrinsics: Optional[Tuple[float, float, float, float]] = None,
     no_distractors: bool = False,
     no_sensor_effects: bool = False,
+    no_clutter_objects: bool = False,
 ) -> Dict[str, Any]:
     """Renders a data set (or, with `first_frame`, the shard of frames first_frame..
     first_frame+count-1): the same files as `binpick synth`; returns its --json summary.
@@ -222,8 +223,9 @@ def synth(
     cloud.pcd back-projected from that depth. `cell` renders through that cell file's camera
     and bin (`binpick synth --cell`); the image size is then the camera's. `backdrop` is
     "standard", "novel", "random" (domain randomisation for networks meant for photos) or
-    "tabletop" (the same on a desk, no bin); `no_distractors` and `no_sensor_effects` switch
-    those parts of it off. `intrinsics` is (fx, fy, cx, cy) in pixels (`--intrinsics`).
+    "tabletop" (the same on a desk, no bin) or "clutter" (the desk crowded: more distractors, a
+    marker board, boxes and cups around, walls); `no_distractors`, `no_sensor_effects` and
+    `no_clutter_objects` (clutter's board and walls only) switch those parts of it off. `intrinsics` is (fx, fy, cx, cy) in pixels (`--intrinsics`).
     Every frame has rgb.png beside intensity.png."""
 
 def merge_datasets(

@@ -17,13 +17,14 @@ use crate::errors::{invalid, to_py};
 /// synth --first-frame`; `merge_datasets` joins shards). Returns the summary `binpick synth
 /// --json` prints. With `cell`, frames are rendered through that cell file's camera and bin
 /// (`binpick synth --cell`), and `width`/`height` are the camera's. `intrinsics` is
-/// `(fx, fy, cx, cy)` (`--intrinsics`); `backdrop` is standard, novel, random, tabletop or clutter, and
-/// `no_distractors` / `no_sensor_effects` switch those parts of the randomisation off.
+/// `(fx, fy, cx, cy)` (`--intrinsics`); `backdrop` is standard, novel, random, tabletop or
+/// clutter, and `no_distractors` / `no_sensor_effects` / `no_clutter_objects` switch those
+/// parts of the randomisation off.
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,
     mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false,
     first_frame=0, depth_png=false, cell=None, intrinsics=None, no_distractors=false,
-    no_sensor_effects=false))]
+    no_sensor_effects=false, no_clutter_objects=false))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
     py: Python<'py>,
@@ -45,6 +46,7 @@ fn synth<'py>(
     intrinsics: Option<[f64; 4]>,
     no_distractors: bool,
     no_sensor_effects: bool,
+    no_clutter_objects: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let opts = SynthOptions {
         meshes,
@@ -63,7 +65,7 @@ fn synth<'py>(
         ablation: binpick::synth::generate::Ablation {
             no_distractors,
             no_sensor_effects,
-            ..Default::default()
+            no_clutter_objects,
         },
     };
     let json = py.detach(|| -> PyResult<String> {

@@ -185,8 +185,9 @@ pub struct Ablation {
     /// No sensor effects on `rgb.png` (exposure, white balance, vignetting, blur, gamma).
     pub no_sensor_effects: bool,
     /// [`Backdrop::Clutter`] without its objects (the distractors it adds among the parts and
-    /// the boxes and cups around them): only its marker board and walls.
-    #[serde(default)]
+    /// the boxes and cups around them): only its marker board and walls. Written to
+    /// `synth.json` only when set, so that earlier data sets' manifests stay what they were.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub no_clutter_objects: bool,
 }
 

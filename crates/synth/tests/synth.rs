@@ -1180,6 +1180,12 @@ fn ablation_switches_drop_distractors_and_sensor_effects_and_nothing_else() {
             .count()
     };
     assert!(count(&with) > 0 && count(&without) == 0);
+    // synth.json records the switch as it always has: the clutter's later switch only when set.
+    let m = binpick_synth::shard::Manifest::new(&cfg, 0, 1);
+    assert_eq!(
+        m.settings["ablation"],
+        serde_json::json!({"no_distractors": true, "no_sensor_effects": false})
+    );
     assert_eq!(with.bin_pose, without.bin_pose, "the same view");
     // Sensor effects touch rgb.png only.
     let (a, b) = (tmp("abl-a"), tmp("abl-b"));
