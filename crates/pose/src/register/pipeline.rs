@@ -210,8 +210,10 @@ pub fn register_model(
         ..Default::default()
     };
     // Scene to model: every scene point of the object has its counterpart on the complete
-    // model, while most model points have none in a partial view.
-    let back = icp(&scene, &model.dense, &start.inverse(), &ip)?;
+    // model, while most model points have none in a partial view. Only the scene near the
+    // posed model can correspond: a whole scan is not queried point by point each iteration.
+    let near = near_model(&scene, model, &start, 4.0 * v as f64);
+    let back = icp(&near, &model.dense, &start.inverse(), &ip)?;
     let fine = IcpResult {
         transform: back.transform.inverse(),
         ..back
@@ -276,9 +278,11 @@ fn register_ppf(
     let t = Instant::now();
     // Hypotheses are sorted out on the scene at the voxel; the winner finishes on all of it.
     let small = grid(scene, params.voxel)?;
+    // Each run on the scene near its start only (a whole scan holds many parts).
     let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
+        let near = near_model(cloud, model, &init.inverse(), (gate + 3.0) * v);
         icp_to(
-            cloud,
+            &near,
             &target,
             init,
             &Icp {
@@ -333,4 +337,90 @@ fn register_ppf(
         icp: fine,
         stages_ms: stages,
     })
+}
+
+/// The scene's points within `margin` metres of the bounding sphere (about the centroid) of
+/// `model`'s dense points posed by `model_to_scene`: the only ones ICP's correspondence gate
+/// can pair while the pose moves by less than the margin. The whole scene when fewer than 3
+/// are near.
+fn near_model(
+    scene: &PointCloud,
+    model: &Model,
+    model_to_scene: &Isometry3<f64>,
+    margin: f64,
+) -> PointCloud {
+    let pts = &model.dense.points;
+    if pts.is_empty() {
+        return PointCloud::from_points(scene.points.clone());
+    }
+    let c = pts.iter().fold(nalgebra::Vector3::<f64>::zeros(), |a, p| {
+        a + p.coords.cast::<f64>()
+    }) / pts.len() as f64;
+    let r = pts
+        .iter()
+        .map(|p| (p.coords.cast::<f64>() - c).norm())
+        .fold(0.0, f64::max);
+    let centre = (model_to_scene * nalgebra::Point3::from(c)).cast::<f32>();
+    let reach = (r + margin) as f32;
+    let near: Vec<_> = scene
+        .points
+        .iter()
+        .filter(|p| (*p - centre).norm_squared() <= reach * reach)
+        .copied()
+        .collect();
+    if near.len() < 3 {
+        PointCloud::from_points(scene.points.clone())
+    } else {
+        PointCloud::from_points(near)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use binpick_cloud::Point;
+
+    /// A 4 cm cube's surface sampled every 2 mm (model frame, centred at the origin).
+    fn cube() -> PointCloud {
+        let mut pts = Vec::new();
+        for i in 0..=20 {
+            for j in 0..=20 {
+                let (a, b) = (i as f32 * 0.002 - 0.02, j as f32 * 0.002 - 0.02);
+                for p in [
+                    [a, b, -0.02],
+                    [a, b, 0.02],
+                    [a, -0.02, b],
+                    [a, 0.02, b],
+                    [-0.02, a, b],
+                    [0.02, a, b],
+                ] {
+                    pts.push(Point::new(p[0], p[1], p[2]));
+                }
+            }
+        }
+        PointCloud::from_points(pts)
+    }
+
+    #[test]
+    fn icp_sees_only_the_scene_near_the_posed_model_and_all_of_a_scene_with_nothing_near() {
+        let model = Model::from_cloud(
+            &cube(),
+            &ModelParams {
+                voxel: 0.004,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let pose = Isometry3::translation(0.3, -0.1, 1.0);
+        // The cube's half diagonal is 3.46 cm, so with a 1 cm margin the reach is 4.46 cm.
+        let at = |d: f32| Point::new(0.3 + d, -0.1, 1.0);
+        let scene = PointCloud::from_points(vec![at(0.0), at(0.02), at(0.044), at(0.046), at(0.5)]);
+        let near = near_model(&scene, &model, &pose, 0.01);
+        assert_eq!(near.points, vec![at(0.0), at(0.02), at(0.044)]);
+        // Nothing near the pose (a wrong hypothesis far off): the whole scene, so that ICP
+        // still has something to reject.
+        let far = Isometry3::translation(5.0, 0.0, 1.0);
+        assert_eq!(near_model(&scene, &model, &far, 0.01).points, scene.points);
+    }
 }
