@@ -369,7 +369,7 @@ mod tests {
                 )
             })
             .collect();
-        let scene = OrganizedCloud::new(400, 300, PointCloud::from_points(pts)).unwrap();
+        let scene = OrganizedCloud::new(400, 300, PointCloud::from_points(pts)).unwrap(); // ok: 400 x 300 points
         let (nx, ny) = (400, 300);
         let mut model = PointCloud::from_points(
             (0..nx * ny)

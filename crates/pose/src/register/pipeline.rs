@@ -411,7 +411,7 @@ mod tests {
                 ..Default::default()
             },
         )
-        .unwrap();
+        .unwrap(); // ok: a 4 mm voxel on a 4 cm cube
         let pose = Isometry3::translation(0.3, -0.1, 1.0);
         // The cube's half diagonal is 3.46 cm, so with a 1 cm margin the reach is 4.46 cm.
         let at = |d: f32| Point::new(0.3 + d, -0.1, 1.0);
