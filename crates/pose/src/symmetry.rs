@@ -84,19 +84,8 @@ pub fn detect_rotational_symmetries(points: &[Point], tol: f32) -> Vec<Isometry3
         .sum::<Matrix3<f64>>()
         / n;
     let eig = SymmetricEigen::new(cov);
-    let probe: Vec<Point> = pts
-        .iter()
-        .step_by((pts.len() / 500).max(1))
-        .copied()
-        .collect();
-    let maps_onto = |r: &Isometry3<f64>| {
-        let r = r.cast::<f32>();
-        let sum: f32 = probe
-            .iter()
-            .map(|p| tree.nearest_one(&(r * p)).dist2.sqrt())
-            .sum();
-        sum / (probe.len() as f32) < tol
-    };
+    let probe = symmetry_probe(&pts);
+    let maps_onto = |r: &Isometry3<f64>| mean_displacement(&tree, &probe, r) < tol;
     let mut out = Vec::new();
     for i in 0..3 {
         let axis = eig.eigenvectors.column(i).into_owned();
@@ -111,6 +100,30 @@ pub fn detect_rotational_symmetries(points: &[Point], tol: f32) -> Vec<Isometry3
         }
     }
     out
+}
+
+/// About 500 of `points`, evenly strided: what [`mean_displacement`] moves.
+pub fn symmetry_probe(points: &[Point]) -> Vec<Point> {
+    points
+        .iter()
+        .step_by((points.len() / 500).max(1))
+        .copied()
+        .collect()
+}
+
+/// The mean distance from each `probe` point moved by `rotation` to the nearest point of
+/// `tree` (metres): near zero when `rotation` maps the points onto themselves. 0 for an empty
+/// probe.
+pub fn mean_displacement(tree: &KdTree, probe: &[Point], rotation: &Isometry3<f64>) -> f32 {
+    if probe.is_empty() {
+        return 0.0;
+    }
+    let r = rotation.cast::<f32>();
+    let sum: f32 = probe
+        .iter()
+        .map(|p| tree.nearest_one(&(r * p)).dist2.sqrt())
+        .sum();
+    sum / probe.len() as f32
 }
 
 /// How far an estimated pose is from the ground truth.

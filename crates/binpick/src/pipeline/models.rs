@@ -14,7 +14,7 @@ use std::sync::Arc;
 use binpick_pose::model::{Model, ModelParams};
 use binpick_pose::register::PrincipalBox;
 use binpick_pose::register::{Icp, IcpMethod, IcpTarget, PpfModel, PpfParams};
-use binpick_pose::symmetry::detect_rotational_symmetries;
+use binpick_pose::symmetry::{detect_rotational_symmetries, mean_displacement, symmetry_probe};
 
 use binpick_cloud::KdTree;
 use nalgebra::Isometry3;
@@ -36,19 +36,10 @@ fn check_symmetries(
     diameter: f64,
 ) -> std::result::Result<(), String> {
     let tree = KdTree::build(points).map_err(|e| e.to_string())?;
-    let probe: Vec<Point> = points
-        .iter()
-        .step_by((points.len() / 500).max(1))
-        .copied()
-        .collect();
+    let probe = symmetry_probe(points);
     let tol = SYMMETRY_TOLERANCE * diameter + spacing as f64;
     for s in symmetries {
-        let r = s.cast::<f32>();
-        let mean = probe
-            .iter()
-            .map(|p| tree.nearest_one(&(r * p)).dist2.sqrt() as f64)
-            .sum::<f64>()
-            / probe.len().max(1) as f64;
+        let mean = mean_displacement(&tree, &probe, s) as f64;
         if mean > tol {
             let (axis, angle) = s
                 .rotation

@@ -212,7 +212,7 @@ pub fn register_model(
     // Scene to model: every scene point of the object has its counterpart on the complete
     // model, while most model points have none in a partial view. Only the scene near the
     // posed model can correspond: a whole scan is not queried point by point each iteration.
-    let near = near_model(&scene, model, &start, 4.0 * v as f64);
+    let near = near_model(&scene, bounding_sphere(model), &start, 4.0 * v as f64);
     let back = icp(&near, &model.dense, &start.inverse(), &ip)?;
     let fine = IcpResult {
         transform: back.transform.inverse(),
@@ -279,8 +279,9 @@ fn register_ppf(
     // Hypotheses are sorted out on the scene at the voxel; the winner finishes on all of it.
     let small = grid(scene, params.voxel)?;
     // Each run on the scene near its start only (a whole scan holds many parts).
+    let sphere = bounding_sphere(model);
     let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
-        let near = near_model(cloud, model, &init.inverse(), (gate + 3.0) * v);
+        let near = near_model(cloud, sphere, &init.inverse(), (gate + 3.0) * v);
         icp_to(
             &near,
             &target,
@@ -339,19 +340,12 @@ fn register_ppf(
     })
 }
 
-/// The scene's points within `margin` metres of the bounding sphere (about the centroid) of
-/// `model`'s dense points posed by `model_to_scene`: the only ones ICP's correspondence gate
-/// can pair while the pose moves by less than the margin. The whole scene when fewer than 3
-/// are near.
-fn near_model(
-    scene: &PointCloud,
-    model: &Model,
-    model_to_scene: &Isometry3<f64>,
-    margin: f64,
-) -> PointCloud {
+/// The bounding sphere of `model`'s dense points about their centroid (model frame): centre
+/// and radius, metres; `None` for a model without points.
+fn bounding_sphere(model: &Model) -> Option<(nalgebra::Point3<f64>, f64)> {
     let pts = &model.dense.points;
     if pts.is_empty() {
-        return PointCloud::from_points(scene.points.clone());
+        return None;
     }
     let c = pts.iter().fold(nalgebra::Vector3::<f64>::zeros(), |a, p| {
         a + p.coords.cast::<f64>()
@@ -360,7 +354,23 @@ fn near_model(
         .iter()
         .map(|p| (p.coords.cast::<f64>() - c).norm())
         .fold(0.0, f64::max);
-    let centre = (model_to_scene * nalgebra::Point3::from(c)).cast::<f32>();
+    Some((nalgebra::Point3::from(c), r))
+}
+
+/// The scene's points within `margin` metres of the model's bounding `sphere`
+/// ([`bounding_sphere`]) posed by `model_to_scene`: the only ones ICP's correspondence gate
+/// can pair while the pose moves by less than the margin. The whole scene when the model has
+/// no points or fewer than 3 are near.
+fn near_model(
+    scene: &PointCloud,
+    sphere: Option<(nalgebra::Point3<f64>, f64)>,
+    model_to_scene: &Isometry3<f64>,
+    margin: f64,
+) -> PointCloud {
+    let Some((c, r)) = sphere else {
+        return PointCloud::from_points(scene.points.clone());
+    };
+    let centre = (model_to_scene * c).cast::<f32>();
     let reach = (r + margin) as f32;
     let near: Vec<_> = scene
         .points
@@ -416,11 +426,12 @@ mod tests {
         // The cube's half diagonal is 3.46 cm, so with a 1 cm margin the reach is 4.46 cm.
         let at = |d: f32| Point::new(0.3 + d, -0.1, 1.0);
         let scene = PointCloud::from_points(vec![at(0.0), at(0.02), at(0.044), at(0.046), at(0.5)]);
-        let near = near_model(&scene, &model, &pose, 0.01);
+        let sphere = bounding_sphere(&model);
+        let near = near_model(&scene, sphere, &pose, 0.01);
         assert_eq!(near.points, vec![at(0.0), at(0.02), at(0.044)]);
         // Nothing near the pose (a wrong hypothesis far off): the whole scene, so that ICP
         // still has something to reject.
         let far = Isometry3::translation(5.0, 0.0, 1.0);
-        assert_eq!(near_model(&scene, &model, &far, 0.01).points, scene.points);
+        assert_eq!(near_model(&scene, sphere, &far, 0.01).points, scene.points);
     }
 }
