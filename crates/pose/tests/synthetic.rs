@@ -406,3 +406,51 @@ fn a_model_saved_with_its_ppf_table_loads_identically_and_one_without_says_how_t
     // With an initial pose, PPF is not needed: ICP starts there.
     assert!(register_model(&plain, &scene, &p, Some(Rng(5).pose())).is_ok());
 }
+
+/// FNV-1a, the `.bpm` checksum, so that a test can hand the parser a mutated body.
+fn with_checksum(body: &[u8]) -> Vec<u8> {
+    let sum = body.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| {
+        (h ^ x as u64).wrapping_mul(0x0100_0000_01b3)
+    });
+    let mut b = body.to_vec();
+    b.extend_from_slice(&sum.to_le_bytes());
+    b
+}
+
+/// Regression (CI's fuzz run at stop 35, `fuzz/artifacts/bpm/crash-1a546d29`): a PPF table
+/// whose step is far below its diameter quantised its distances into `u32::MAX` bins and
+/// overflowed (a panic in debug builds, a wrapped, wrong table size in release ones) before
+/// the step was checked at all.
+#[test]
+fn regression_a_ppf_table_with_an_absurd_step_is_refused_before_it_is_quantised() {
+    let m = model()
+        .with_ppf(&binpick_pose::register::PpfParams::default())
+        .unwrap();
+    let good = m.ppf.clone().unwrap();
+    assert!(good.validate().is_ok());
+    for (diameter, step) in [
+        (good.diameter, 1e-30),
+        (1e30, good.step),
+        (good.diameter, f32::NAN),
+        (f32::INFINITY, good.step),
+        (good.diameter, 0.0),
+        (good.diameter, good.step * 2.0),
+    ] {
+        let mut t = good.clone();
+        (t.diameter, t.step) = (diameter, step);
+        let e = t.validate().unwrap_err();
+        assert!(e.contains("out of range"), "{diameter} {step}: {e}");
+    }
+    // The fuzzer's input itself, with a checksum that passes outside fuzzing builds.
+    let crash: [u8; 182] = [
+        66, 80, 77, 79, 68, 69, 76, 0, 2, 0, 0, 0, 26, 0, 0, 0, 0, 0, 0, 0, 13, 10, 10, 10, 13, 91,
+        13, 13, 13, 13, 13, 13, 13, 10, 10, 10, 93, 10, 10, 10, 10, 10, 13, 13, 13, 13, 0, 0, 0, 0,
+        0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 26,
+        0, 0, 0, 0, 0, 0, 0, 13, 10, 10, 10, 13, 91, 13, 13, 13, 13, 13, 13, 13, 10, 10, 10, 93,
+        10, 10, 10, 10, 10, 13, 13, 13, 13, 13, 13, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+        0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 26, 0, 0, 0, 0, 0, 0, 0, 13, 10, 10, 10,
+        13, 91, 13, 13, 13, 13, 13, 13, 13, 10, 10, 10, 93, 10, 10, 10, 10, 10, 13, 13, 0, 0,
+    ];
+    let e = Model::from_bytes(&with_checksum(&crash), "crash.bpm").unwrap_err();
+    assert!(e.to_string().starts_with("crash.bpm: "), "{e}");
+}

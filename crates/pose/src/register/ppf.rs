@@ -353,10 +353,20 @@ impl PpfModel {
 
     /// Checks the table's internal consistency (for a table read from a file).
     pub fn validate(&self) -> std::result::Result<(), String> {
-        let q = self.quant();
-        if !(self.step > 0.0 && self.diameter > 0.0) || self.params.check().is_err() {
-            return Err("the PPF parameters are out of range".into());
+        // The step is the diameter's `distance_step` fraction, as `build` makes it; anything
+        // else (a zero, a NaN, a step far below the diameter) would quantise into a table of
+        // billions of keys, so it is refused before the quantisation is worked out.
+        let built_step = self.params.distance_step * self.diameter;
+        if self.params.check().is_err()
+            || !(self.diameter.is_finite() && self.diameter > 0.0)
+            || !(self.step.is_finite() && (self.step - built_step).abs() <= 1e-3 * built_step)
+        {
+            return Err(format!(
+                "the PPF parameters are out of range (diameter {}, step {}, distance_step {})",
+                self.diameter, self.step, self.params.distance_step
+            ));
         }
+        let q = self.quant();
         if self.offsets.len() != q.keys() + 1 {
             return Err(format!(
                 "the PPF table has {} rows, its parameters give {}",
