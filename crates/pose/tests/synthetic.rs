@@ -435,6 +435,10 @@ fn regression_a_ppf_table_with_an_absurd_step_is_refused_before_it_is_quantised(
         (f32::INFINITY, good.step),
         (good.diameter, 0.0),
         (good.diameter, good.step * 2.0),
+        // A subnormal diameter: its step underflows to the zero that `distance_step` times it
+        // gives, and its bins to infinity (the fuzzer's second input).
+        (1e-44, 0.0),
+        (1e-44, 1e-45),
     ] {
         let mut t = good.clone();
         (t.diameter, t.step) = (diameter, step);

@@ -356,10 +356,14 @@ impl PpfModel {
         // The step is the diameter's `distance_step` fraction, as `build` makes it; anything
         // else (a zero, a NaN, a step far below the diameter) would quantise into a table of
         // billions of keys, so it is refused before the quantisation is worked out.
+        // The bins are `diameter / step`: checked as the ratio too, since a subnormal diameter
+        // makes a zero step that matches its zero product.
         let built_step = self.params.distance_step * self.diameter;
+        let bins = self.diameter / self.step;
         if self.params.check().is_err()
             || !(self.diameter.is_finite() && self.diameter > 0.0)
             || !(self.step.is_finite() && (self.step - built_step).abs() <= 1e-3 * built_step)
+            || !(bins.is_finite() && bins * self.params.distance_step <= 1.01)
         {
             return Err(format!(
                 "the PPF parameters are out of range (diameter {}, step {}, distance_step {})",
