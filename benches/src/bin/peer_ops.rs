@@ -10,7 +10,13 @@
 //! peer_ops gen-lidar OUT.pcd [SEED]                 sparse LiDAR-like scan: 64 rings x 1800, 2-60 m
 //! peer_ops with-outlier IN OUT.pcd X Y Z             IN (NaN dropped) plus one far point
 //! peer_ops nlm IN.png H REPS [OUT.png]               NLM (template 7, search 21) of an 8- or 16-bit PNG
+//! peer_ops icp SRC TGT VOXEL GT.txt ITERS REPS       point-to-plane ICP, exactly ITERS iterations
 //! ```
+//!
+//! `icp` is `bench_open3d.py icp`'s twin: both clouds voxelized at VOXEL with normals (hybrid,
+//! 2 x VOXEL, 30), ICP from the truth perturbed in the source frame by 5 degrees about the
+//! source's centroid and (1, -1, 0.5) x VOXEL, correspondences within 1.5 x VOXEL, no convergence test; the time includes
+//! the target's kd-tree, as Open3D's `registration_icp` builds its own per call.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::Instant;
@@ -281,9 +287,98 @@ fn main() {
                 json!({"file": a[2], "width": out.width, "height": out.height, "h": h, "template": 7, "search": 21}),
             );
         }
+        Some("icp") => icp_bench(&a),
         _ => {
             eprintln!("usage: see the doc comment at the top of benches/src/bin/peer_ops.rs");
             std::process::exit(2);
         }
     }
+}
+
+/// `peer_ops icp SRC TGT VOXEL GT.txt ITERS REPS` (see the module doc).
+fn icp_bench(a: &[String]) {
+    use binpick_pose::register::{Icp, IcpMethod, IcpTarget, icp, icp_to};
+    use nalgebra::{Isometry3, Matrix4, Translation3, Unit, UnitQuaternion, Vector3};
+    let v: f32 = a[4].parse().unwrap();
+    let iters: usize = a[6].parse().unwrap();
+    let reps: usize = a[7].parse().unwrap();
+    let prep = |path: &str| {
+        let c = xyz_only(&io::read_cloud(path).unwrap().cloud);
+        let d = voxel_grid(
+            &c,
+            &VoxelGrid {
+                leaf: v,
+                min_points: 1,
+            },
+        )
+        .unwrap();
+        let ne = NormalEstimation {
+            neighbourhood: Neighbourhood::Hybrid {
+                k: 30,
+                radius: 2.0 * v,
+            },
+            ..Default::default()
+        };
+        estimate_normals(&d, &ne).unwrap()
+    };
+    let (src, tgt) = (prep(&a[2]), prep(&a[3]));
+    let text = std::fs::read_to_string(&a[5]).unwrap();
+    let g: Vec<f64> = text
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let gm = Matrix4::from_row_slice(&g);
+    let rot = nalgebra::Rotation3::from_matrix(&gm.fixed_view::<3, 3>(0, 0).into_owned());
+    let gt = Isometry3::from_parts(
+        Translation3::new(gm[(0, 3)], gm[(1, 3)], gm[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    );
+    let axis = Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0));
+    // About the source's centroid, so that a model in scene coordinates moves as a centred one.
+    let c = src
+        .points
+        .iter()
+        .fold(Vector3::zeros(), |s, p| s + p.coords.cast::<f64>())
+        / src.len() as f64;
+    let rot = UnitQuaternion::from_axis_angle(&axis, 5f64.to_radians());
+    let perturb = Isometry3::from_parts(
+        Translation3::from(c - rot * c + Vector3::new(1.0, -1.0, 0.5) * v as f64),
+        rot,
+    );
+    let init = gt * perturb;
+    let params = Icp {
+        method: IcpMethod::PointToPlane,
+        max_correspondence_distance: 1.5 * v as f64,
+        max_iterations: iters,
+        rotation_epsilon: 0.0,
+        translation_epsilon: 0.0,
+        fitness_change: 0.0,
+        rmse_change: 0.0,
+        ..Default::default()
+    };
+    let err = |t: &Isometry3<f64>| {
+        let r = (t.rotation.inverse() * gt.rotation).angle().to_degrees();
+        let d = (t.translation.vector - gt.translation.vector).norm();
+        (r, d)
+    };
+    let (ts, res) = time(reps, || icp(&src, &tgt, &init, &params).unwrap());
+    let (r, d) = err(&res.transform);
+    let med = median(ts.clone());
+    emit(
+        "icp_point_to_plane_fixed",
+        &ts,
+        json!({"src": src.len(), "tgt": tgt.len(), "iterations": res.iterations,
+            "ms_per_iteration": med / res.iterations.max(1) as f64, "rot_err_deg": r,
+            "trans_err": d, "fitness": res.fitness, "inlier_rmse": res.inlier_rmse}),
+    );
+    let (ts, target) = time(reps, || IcpTarget::new(&tgt, &params).unwrap());
+    emit("icp_target_build", &ts, json!({"tgt": tgt.len()}));
+    let (ts, res) = time(reps, || icp_to(&src, &target, &init, &params).unwrap());
+    let med = median(ts.clone());
+    emit(
+        "icp_point_to_plane_fixed_prepared",
+        &ts,
+        json!({"iterations": res.iterations,
+            "ms_per_iteration": med / res.iterations.max(1) as f64}),
+    );
 }
