@@ -4,6 +4,7 @@ RANSAC, PCL 1.13's PPFRegistration and Open3D's FPFH + RANSAC, each finished by 
 ICP, in one run.
 
   python3 compare_crops.py OUT DATASET... [--binpick target/release/binpick] [--pcl pcl_bench]
+      [--methods "binpick ppf,open3d fpfh-ransac"]
 
 Each DATASET is a `binpick synth` folder (as benches/poses/run.sh renders): per frame, the crop is
 the pixels of the object nearest the camera (the 10th percentile of its depths) by the true
@@ -128,7 +129,10 @@ def main():
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--binpick", default="target/release/binpick")
     ap.add_argument("--pcl", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "pcl_bench"))
+    ap.add_argument("--methods", default="binpick ppf,binpick fpfh-ransac,pcl PPFRegistration,open3d fpfh-ransac",
+                    help="comma-separated: which of the four to run (default all)")
     a = ap.parse_args()
+    want = set(m.strip() for m in a.methods.split(","))
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     print("| part | method | success (ADD-S < 10 %) | median ms | p90 ms |")
     print("|---|---|---|---|---|")
@@ -138,12 +142,13 @@ def main():
         os.makedirs(out, exist_ok=True)
         mesh, scale, mp, diameter, crops = export(ds, out, a.frames)
         v, step = diameter / 40, 0.05 * diameter
-        runs = {
-            "binpick ppf": binpick(a.binpick, mesh, scale, out, v, crops, "ppf"),
-            "binpick fpfh-ransac": binpick(a.binpick, mesh, scale, out, v, crops, "fpfh-ransac"),
-            "pcl PPFRegistration": pcl(a.pcl, out, step, v, crops),
-            "open3d fpfh-ransac": open3d(out, v, crops),
+        runners = {
+            "binpick ppf": lambda: binpick(a.binpick, mesh, scale, out, v, crops, "ppf"),
+            "binpick fpfh-ransac": lambda: binpick(a.binpick, mesh, scale, out, v, crops, "fpfh-ransac"),
+            "pcl PPFRegistration": lambda: pcl(a.pcl, out, step, v, crops),
+            "open3d fpfh-ransac": lambda: open3d(out, v, crops),
         }
+        runs = {name: f() for name, f in runners.items() if name in want}
         for name, rows in runs.items():
             ok, ms = 0, []
             for (_, gt), r in zip(crops, rows):

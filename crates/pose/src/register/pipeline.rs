@@ -22,6 +22,7 @@ use crate::model::{Model, ModelParams, voxel_with_normals};
 use crate::register::icp::{IcpTarget, icp_to};
 use crate::register::ppf::{PpfMatch, PpfParams};
 use crate::timing::{StageTimes, ms_since as ms};
+use rayon::prelude::*;
 
 /// How the initial pose is found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -278,6 +279,10 @@ fn register_ppf(
     let t = Instant::now();
     // Hypotheses are sorted out on the scene at the voxel; the winner finishes on all of it.
     let small = grid(scene, params.voxel)?;
+    // The coarse runs only rank the hypotheses: twice the voxel is enough for that, and a
+    // quarter of the points (the nearest-neighbour queries into the model's dense tree are
+    // most of a registration's time).
+    let coarse_scene = grid(&small, 2.0 * params.voxel)?;
     // Each run on the scene near its start only (a whole scan holds many parts).
     let sphere = bounding_sphere(model);
     let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
@@ -299,9 +304,13 @@ fn register_ppf(
         )
     };
     // Scene to model throughout, as `register_model`'s ICP.
+    // In parallel over the hypotheses (each small run is serial), collected in their order.
     let mut coarse: Vec<IcpResult> = hyps
-        .iter()
-        .filter_map(|h| run(&small, &h.pose.inverse(), 3.0, 10).ok())
+        .par_iter()
+        .map(|h| run(&coarse_scene, &h.pose.inverse(), 3.0, 10).ok())
+        .collect::<Vec<_>>()
+        .into_iter()
+        .flatten()
         .collect();
     coarse.sort_by(|a, b| b.fitness.total_cmp(&a.fitness));
     let mut best: Option<IcpResult> = None;
