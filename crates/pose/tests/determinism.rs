@@ -1,4 +1,4 @@
-//! FPFH is bit-identical on 1 and 3 threads.
+//! FPFH and registration (RANSAC and PPF) are bit-identical on 1 and 3 threads.
 #![allow(clippy::unwrap_used)]
 
 use binpick_cloud::filter::{VoxelGrid, voxel_grid};
@@ -76,4 +76,30 @@ fn registration_is_identical_on_1_and_3_threads_for_every_icp_metric() {
             b.ransac.map(|r| (r.inliers, r.iterations))
         );
     }
+}
+
+/// `register` by point-pair features refines its hypotheses in parallel; the pose is the same
+/// on 1 and 3 threads.
+#[test]
+fn ppf_registration_is_identical_on_1_and_3_threads() {
+    use binpick_pose::register::{GlobalMethod, RegisterParams, register};
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/pcl/");
+    let src = io::read_cloud(format!("{dir}bun0.pcd")).unwrap().cloud;
+    let tgt = io::read_cloud(format!("{dir}bun4.pcd")).unwrap().cloud;
+    let p = RegisterParams {
+        voxel: 0.01,
+        method: GlobalMethod::Ppf,
+        ..Default::default()
+    };
+    let run = |t| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .unwrap()
+            .install(|| register(&src, &tgt, &p, None).unwrap())
+    };
+    let (a, b) = (run(1), run(3));
+    assert_eq!(a.transform, b.transform);
+    assert_eq!(a.icp.iterations, b.icp.iterations);
+    assert_eq!(a.icp.fitness, b.icp.fitness);
 }
