@@ -6,6 +6,15 @@ use binpick_cloud::io;
 use binpick_cloud::normals::{Neighbourhood, NormalEstimation, estimate_normals};
 use binpick_pose::features::{FpfhParams, compute_fpfh};
 
+/// `f` run in a rayon pool of `t` threads.
+fn on_threads<R: Send>(t: usize, f: impl FnOnce() -> R + Send) -> R {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(t)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
 #[test]
 fn fpfh_identical_on_1_and_3_threads() {
     let path = concat!(
@@ -29,11 +38,9 @@ fn fpfh_identical_on_1_and_3_threads() {
     )
     .unwrap();
     let run = |t| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(t)
-            .build()
-            .unwrap()
-            .install(|| compute_fpfh(&c, &FpfhParams { radius: 0.05 }).unwrap())
+        on_threads(t, || {
+            compute_fpfh(&c, &FpfhParams { radius: 0.05 }).unwrap()
+        })
     };
     let bits = |f: Vec<[f32; 33]>| {
         f.iter()
@@ -61,13 +68,7 @@ fn registration_is_identical_on_1_and_3_threads_for_every_icp_metric() {
             kernel: RobustKernel::Huber(0.005),
             ..Default::default()
         };
-        let run = |t| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(t)
-                .build()
-                .unwrap()
-                .install(|| register(&src, &tgt, &p, None).unwrap())
-        };
+        let run = |t| on_threads(t, || register(&src, &tgt, &p, None).unwrap());
         let (a, b) = (run(1), run(3));
         assert_eq!(a.transform, b.transform, "{icp:?}");
         assert_eq!(a.icp.iterations, b.icp.iterations);
@@ -91,13 +92,7 @@ fn ppf_registration_is_identical_on_1_and_3_threads() {
         method: GlobalMethod::Ppf,
         ..Default::default()
     };
-    let run = |t| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(t)
-            .build()
-            .unwrap()
-            .install(|| register(&src, &tgt, &p, None).unwrap())
-    };
+    let run = |t| on_threads(t, || register(&src, &tgt, &p, None).unwrap());
     let (a, b) = (run(1), run(3));
     assert_eq!(a.transform, b.transform);
     assert_eq!(a.icp.iterations, b.icp.iterations);
