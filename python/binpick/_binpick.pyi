@@ -216,6 +216,7 @@ def synth(
     no_distractors: bool = False,
     no_sensor_effects: bool = False,
     no_clutter_objects: bool = False,
+    upright: Optional[float] = None,
 ) -> Dict[str, Any]:
     """Renders a data set (or, with `first_frame`, the shard of frames first_frame..
     first_frame+count-1): the same files as `binpick synth`; returns its --json summary.
@@ -226,6 +227,7 @@ def synth(
     "tabletop" (the same on a desk, no bin) or "clutter" (the desk crowded: more distractors, a
     marker board, boxes and cups around, walls); `no_distractors`, `no_sensor_effects` and
     `no_clutter_objects` (clutter's board and walls only) switch those parts of it off. `intrinsics` is (fx, fy, cx, cy) in pixels (`--intrinsics`).
+    `upright` is the share of a desk's objects set down standing (`--upright`, default 0.6).
     Every frame has rgb.png beside intensity.png."""
 
 def merge_datasets(

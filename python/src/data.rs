@@ -19,12 +19,13 @@ use crate::errors::{invalid, to_py};
 /// (`binpick synth --cell`), and `width`/`height` are the camera's. `intrinsics` is
 /// `(fx, fy, cx, cy)` (`--intrinsics`); `backdrop` is standard, novel, random, tabletop or
 /// clutter, and `no_distractors` / `no_sensor_effects` / `no_clutter_objects` switch those
-/// parts of the randomisation off.
+/// parts of the randomisation off; `upright` is the share of a desk's objects set down standing
+/// (`--upright`, default 0.6).
 #[pyfunction]
 #[pyo3(signature = (out, meshes=vec![], count=1, seed=1, objects=8, width=640, height=480,
     mesh_scale=1.0, preset=None, spoofs=None, backdrop="standard", no_noise=false,
     first_frame=0, depth_png=false, cell=None, intrinsics=None, no_distractors=false,
-    no_sensor_effects=false, no_clutter_objects=false))]
+    no_sensor_effects=false, no_clutter_objects=false, upright=None))]
 #[allow(clippy::too_many_arguments)]
 fn synth<'py>(
     py: Python<'py>,
@@ -47,6 +48,7 @@ fn synth<'py>(
     no_distractors: bool,
     no_sensor_effects: bool,
     no_clutter_objects: bool,
+    upright: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let opts = SynthOptions {
         meshes,
@@ -67,6 +69,7 @@ fn synth<'py>(
             no_sensor_effects,
             no_clutter_objects,
         },
+        upright,
     };
     let json = py.detach(|| -> PyResult<String> {
         let preset = opts.preset().map_err(to_py)?;

@@ -74,6 +74,21 @@ def test_synth_clutter_and_its_switch_write_the_cli_bytes(cli, tmp_path):
     assert manifest["settings"]["ablation"]["no_clutter_objects"] is True
 
 
+
+def test_synth_upright_share_writes_the_cli_bytes_and_is_refused_for_a_bin(cli, tmp_path):
+    mesh = FIX / "meshes" / "fandisk.obj"
+    cli("synth", "--mesh", mesh, "--mesh-scale", "0.02", "--count", "1", "--seed", "7",
+        "--objects", "3", "--width", "96", "--height", "72", "--backdrop", "tabletop",
+        "--upright", "0.9", "--out", tmp_path / "cli", "--json")
+    binpick.synth(meshes=[mesh], out=tmp_path / "py", count=1, seed=7, objects=3, width=96,
+                  height=72, mesh_scale=0.02, backdrop="tabletop", upright=0.9)
+    assert _tree(tmp_path / "cli") == _tree(tmp_path / "py")
+    manifest = json.loads((tmp_path / "py" / "synth.json").read_text())
+    assert manifest["settings"]["upright"] == 0.9
+    with pytest.raises(ValueError, match="tabletop"):
+        binpick.synth(meshes=[mesh], out=tmp_path / "bin", count=1, objects=3, width=96,
+                      height=72, mesh_scale=0.02, upright=0.9)
+
 def test_synth_procedural_without_meshes(tmp_path):
     s = binpick.synth(out=tmp_path / "d", count=1, seed=1, width=96, height=64, objects=3)
     assert s["preset"] == "procedural" and (tmp_path / "d" / "coco.json").exists()

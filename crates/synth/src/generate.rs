@@ -100,6 +100,10 @@ pub struct SynthConfig {
     pub intrinsics: Option<[f64; 4]>,
     /// Parts of the randomised backdrops switched off, for ablations.
     pub ablation: Ablation,
+    /// On a desk ([`Backdrop::desk`]): the share of the objects set down standing in their
+    /// model's upright pose (z up, any turn about it); the rest lie as they fall from a random
+    /// orientation. `None`: [`SynthConfig::DESK_UPRIGHT`].
+    pub upright: Option<f64>,
 }
 
 /// What a rendered frame takes from a user's cell file (`binpick synth --cell`): the bin's
@@ -210,7 +214,8 @@ pub enum Backdrop {
     Random,
     /// A desk, not a bin: [`Backdrop::Random`]'s randomisation, with the parts and distractors
     /// scattered close together on the table ([`crate::pile::scatter_on_table`]: 60 % of them
-    /// standing in their model's upright pose, z up, the rest lying as they fall), and a
+    /// standing in their model's upright pose, z up, the rest lying as they fall; `--upright`
+    /// sets the share), and a
     /// camera 0.4-1.5 m from a point among them, 5-90 degrees above the table, at any
     /// azimuth, so that nearer objects hide farther ones, as on LM-O's desk.
     Tabletop,
@@ -237,6 +242,17 @@ impl Backdrop {
     /// [`Backdrop::Clutter`].
     pub fn desk(self) -> bool {
         matches!(self, Backdrop::Tabletop | Backdrop::Clutter)
+    }
+
+    /// The name [`Backdrop::parse`] reads (and `synth.json` writes).
+    pub fn name(self) -> &'static str {
+        match self {
+            Backdrop::Standard => "standard",
+            Backdrop::Novel => "novel",
+            Backdrop::Random => "random",
+            Backdrop::Tabletop => "tabletop",
+            Backdrop::Clutter => "clutter",
+        }
     }
 
     /// `standard`, `novel`, `random`, `tabletop` or `clutter`.
@@ -289,6 +305,8 @@ pub struct SynthOptions {
     pub intrinsics: Option<[f64; 4]>,
     /// Parts of the randomisation switched off ([`SynthConfig::ablation`]).
     pub ablation: Ablation,
+    /// The desk's upright share ([`SynthConfig::upright`]).
+    pub upright: Option<f64>,
 }
 
 impl Default for SynthOptions {
@@ -308,6 +326,7 @@ impl Default for SynthOptions {
             cell: None,
             intrinsics: None,
             ablation: Ablation::default(),
+            upright: None,
         }
     }
 }
@@ -339,6 +358,7 @@ impl SynthOptions {
         cfg.depth_png = self.depth_png;
         cfg.intrinsics = self.intrinsics;
         cfg.ablation = self.ablation;
+        cfg.upright = self.upright;
         if self.no_noise {
             cfg.render.image_noise = false;
             cfg.render.scanner_noise = false;
@@ -386,8 +406,12 @@ impl SynthConfig {
             cell: None,
             intrinsics: None,
             ablation: Ablation::default(),
+            upright: None,
         })
     }
+
+    /// The share of a desk's objects set down upright when [`SynthConfig::upright`] is unset.
+    pub const DESK_UPRIGHT: f64 = 0.6;
 
     /// Renders through a user's cell: its bin, its bin pose and its camera (the image size
     /// becomes the camera's). The cell is checked: the camera must see the bin.
@@ -457,6 +481,24 @@ impl SynthConfig {
                         "the image is {} x {} but the cell's camera is {} x {}; the cell sets \
                          the resolution",
                         self.width, self.height, c.camera.width, c.camera.height
+                    ),
+                ));
+            }
+        }
+        if let Some(u) = self.upright {
+            if !(0.0..=1.0).contains(&u) {
+                return Err(SynthError::param(
+                    "upright",
+                    format!("a share of {u}; give one in [0, 1]"),
+                ));
+            }
+            if !self.backdrop.desk() {
+                return Err(SynthError::param(
+                    "upright",
+                    format!(
+                        "sets how many objects stand on a desk, but the backdrop `{}` drops \
+                         them into a bin; use --backdrop tabletop or clutter",
+                        self.backdrop.name()
                     ),
                 ));
             }
@@ -758,7 +800,14 @@ pub fn build_frame(cfg: &SynthConfig, frame: usize) -> Result<FrameScene> {
         .map(|m| m.as_ref())
         .collect();
     let pile = if desk {
-        scatter_on_table(&models, &which, region, 0.6, &cfg.pile, rng.next_u64())?
+        scatter_on_table(
+            &models,
+            &which,
+            region,
+            cfg.upright.unwrap_or(SynthConfig::DESK_UPRIGHT),
+            &cfg.pile,
+            rng.next_u64(),
+        )?
     } else {
         drop_pile(
             &models,

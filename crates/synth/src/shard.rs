@@ -108,6 +108,9 @@ impl Manifest {
         if let Some(k) = cfg.intrinsics {
             settings.insert("intrinsics".into(), json!(k));
         }
+        if let Some(u) = cfg.upright {
+            settings.insert("upright".into(), json!(u));
+        }
         Manifest {
             first_frame: first,
             count,

@@ -1055,6 +1055,49 @@ fn the_tabletop_backdrop_stands_and_lays_parts_on_the_table_seen_from_all_height
     );
 }
 
+/// `--upright`: every tall box stands on its end at a share of 1; at 0 they fall from random
+/// orientations and most lie; a share outside [0, 1], or one given for a bin, is refused.
+#[test]
+fn the_desks_upright_share_stands_every_part_at_one_and_is_refused_for_a_bin() {
+    use binpick_synth::generate::Backdrop;
+    let tall = Arc::new(Model::cuboid("tall", [0.02, 0.015, 0.04]).expect("box"));
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![tall]).expect("config");
+    cfg.width = 160;
+    cfg.height = 120;
+    cfg.objects = 6;
+    cfg.backdrop = Backdrop::Tabletop;
+    let standing = |cfg: &SynthConfig| {
+        let (mut up, mut all) = (0, 0);
+        for f in 0..4 {
+            let fs = build_frame(cfg, f).expect("frame");
+            let table_from_cam = fs.bin_pose.inverse();
+            for &(k, _, _) in &fs.objects {
+                let pose = table_from_cam * fs.scene.instances[k].pose;
+                all += 1;
+                if (pose.rotation * Vector3::z()).dot(&Vector3::z()) > 0.995 {
+                    up += 1;
+                }
+            }
+        }
+        (up, all)
+    };
+    cfg.upright = Some(1.0);
+    let (up, all) = standing(&cfg);
+    assert!(all >= 12 && up == all, "{up} of {all} standing at 1");
+    cfg.upright = Some(0.0);
+    let (up, all) = standing(&cfg);
+    assert!(all >= 12 && up * 2 < all, "{up} of {all} standing at 0");
+    for bad in [-0.1, 1.5, f64::NAN] {
+        cfg.upright = Some(bad);
+        let e = build_frame(&cfg, 0).map(|_| ()).expect_err("refused");
+        assert!(e.to_string().contains("[0, 1]"), "{e}");
+    }
+    cfg.upright = Some(0.5);
+    cfg.backdrop = Backdrop::Random;
+    let e = build_frame(&cfg, 0).map(|_| ()).expect_err("a bin");
+    assert!(e.to_string().contains("tabletop"), "{e}");
+}
+
 #[test]
 fn a_crowded_table_leaves_out_what_has_no_room_and_nothing_overlaps() {
     use binpick_synth::pile::{PileParams, scatter_on_table};

@@ -79,6 +79,11 @@ pub struct SynthArgs {
     /// balance, vignetting, blur, gamma; an ablation).
     #[arg(long)]
     no_sensor_effects: bool,
+    /// With --backdrop tabletop or clutter: the share of the objects set down standing in
+    /// their model's upright pose (z up, any turn about it), the rest lying as they fall
+    /// (default 0.6).
+    #[arg(long, value_name = "SHARE")]
+    upright: Option<f64>,
     /// With --backdrop clutter: none of its objects (the distractors it adds among the parts,
     /// the boxes and cups around them), only its marker board and walls (an ablation).
     #[arg(long)]
@@ -138,6 +143,7 @@ impl SynthArgs {
                 no_sensor_effects: self.no_sensor_effects,
                 no_clutter_objects: self.no_clutter_objects,
             },
+            upright: self.upright,
         };
         let preset = opts.preset()?;
         let cfg = opts.config()?;
