@@ -73,6 +73,12 @@ pub struct Visibility {
     /// not in the score and the pipeline does not rank by it (on rendered box piles it did not
     /// tell wrong poses from right ones).
     pub occluded: f64,
+    /// The fraction of the model's camera-facing points that fall outside the image (or
+    /// behind the camera): how much of the posed part the camera cannot see at all. Reported
+    /// and not in the score (the true pose of a part cut by the image's edge hangs out as far
+    /// as a wrong one; on rendered box piles, holding such poses back from being picked at
+    /// once did not pick better).
+    pub out_of_view: f64,
 }
 
 /// The most rendered pixels [`visibility_score`] compares one by one; a part that renders over
@@ -129,6 +135,7 @@ fn score_compared(
     // observed depth is compared over); the window is their pixel bounds.
     let focal = camera.fx.max(camera.fy) as f32;
     let mut hits: Vec<(usize, usize, f32, usize)> = Vec::with_capacity(model.len() / 2);
+    let mut facing = 0usize;
     for (k, p) in model.points.iter().enumerate() {
         let q = pose * p;
         if let Some(n) = normals.and_then(|n| n.get(k))
@@ -136,6 +143,7 @@ fn score_compared(
         {
             continue;
         }
+        facing += 1;
         if let Some((u, v)) = camera.pixel(&q, w, h) {
             let k = (0.5 * spacing.max(0.0) * focal / q.z)
                 .round()
@@ -144,8 +152,12 @@ fn score_compared(
         }
     }
     if hits.is_empty() {
-        return Visibility::default();
+        return Visibility {
+            out_of_view: if facing > 0 { 1.0 } else { 0.0 },
+            ..Visibility::default()
+        };
     }
+    let out_of_view = (facing - hits.len()) as f64 / facing as f64;
     let (mut u0, mut v0, mut u1, mut v1) = (usize::MAX, usize::MAX, 0, 0);
     for &(u, v, _, k) in &hits {
         u0 = u0.min(u.saturating_sub(k));
@@ -238,6 +250,7 @@ fn score_compared(
         unseen,
         visible_pixels: visible * stride * stride,
         occluded: frac(hidden, visible + hidden),
+        out_of_view,
     }
 }
 
@@ -498,6 +511,36 @@ mod tests {
                 behind.occluded
             ),
             (0.0, 0.0, 0, 1.0)
+        );
+    }
+
+    /// `out_of_view`: none of a model in the image, half of one across its right edge, all of
+    /// one beside it (which then renders and scores nothing).
+    #[test]
+    fn a_model_across_the_images_edge_reports_the_share_the_camera_cannot_see() {
+        let scene = wall(1.0, |_, _| false);
+        let crop = crop_of(&scene, 1.0);
+        let m = square_model();
+        let at = |x: f64| {
+            visibility_score(
+                &scene,
+                &CAM,
+                &m,
+                &Isometry3::translation(x, 0.0, 1.0),
+                &crop,
+                0.001,
+                0.003,
+            )
+        };
+        assert_eq!(at(0.0).out_of_view, 0.0);
+        // Columns at x + 0..0.019 m land on pixel 100 x + 20; the image ends at pixel 40.
+        let half = at(0.2 - 0.0095);
+        assert!((half.out_of_view - 0.5).abs() <= 0.05, "{half:?}");
+        assert!(half.visible_pixels > 0);
+        let beside = at(1.0);
+        assert_eq!(
+            (beside.out_of_view, beside.score, beside.visible_pixels),
+            (1.0, 0.0, 0)
         );
     }
 
