@@ -314,6 +314,62 @@ fn regression_masks_segmenter_in_a_cell_reads_each_frames_ids() {
     assert_eq!(r.status, Status::Picked, "{:?}", r.attempts);
 }
 
+/// When none of the closest `max_attempts` instances can be picked, the next ones are tried
+/// (`fallback_attempts`) instead of ending "nothing to pick" with parts in view. Here the
+/// nearest instance is a speck of 25 pixels (the frame's 25 nearest readings, too few points
+/// to register), and `max_attempts = 1`.
+#[test]
+fn when_the_closest_instances_fail_the_next_ones_are_tried_before_nothing_to_pick() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk");
+    let text = std::fs::read_to_string(fixtures.join("cell.toml")).unwrap();
+    let frame = Frame::load(fixtures.join("frames/000000")).unwrap();
+    let mut ids = binpick::image::image::read_png(fixtures.join("frames/000000/instances.png"))
+        .unwrap()
+        .image;
+    let pts = &frame.cloud.cloud().points;
+    let mut near: Vec<usize> = (0..pts.len())
+        .filter(|&i| ids.data[i] > 0.0 && pts[i].z.is_finite())
+        .collect();
+    near.sort_by(|&a, &b| pts[a].z.total_cmp(&pts[b].z));
+    let speck = ids.data.iter().fold(0.0f32, |a, &b| a.max(b)) + 1.0;
+    for &i in &near[..25] {
+        ids.data[i] = speck;
+    }
+    let frame = frame.with_instances(ids).unwrap();
+    let pick = |fallback: usize| {
+        let text = format!(
+            "{text}\n[pipeline]\nsegmenter = \"masks\"\nmax_attempts = 1\nfallback_attempts = {fallback}\n"
+        );
+        let cell =
+            Cell::from_toml(&text, &fixtures.join("cell.toml").display().to_string()).unwrap();
+        Pipeline::from_cell(&cell).unwrap().pick(&frame).unwrap()
+    };
+    let alone = pick(0);
+    assert_eq!(
+        alone.status,
+        Status::NothingGraspable,
+        "{:?}",
+        alone.attempts
+    );
+    assert_eq!(alone.attempts.len(), 1);
+    assert!(
+        alone.attempts[0]
+            .outcome
+            .to_string()
+            .contains("points after filtering"),
+        "{:?}",
+        alone.attempts
+    );
+    let on = pick(8);
+    assert_eq!(on.status, Status::Picked, "{:?}", on.attempts);
+    assert!(on.attempts.len() >= 2 && on.instance_id() != Some(alone.attempts[0].instance_id));
+    // It stops at the first that can be picked.
+    assert!(matches!(
+        on.attempts.last().map(|a| &a.outcome),
+        Some(binpick::pipeline::Outcome::Picked { .. })
+    ));
+}
+
 #[test]
 fn frame_new_checks_that_its_parts_fit() {
     use binpick::cloud::{OrganizedCloud, PointCloud};

@@ -19,9 +19,10 @@
 //! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. The closest instances are
 //! tried nearest first (up to `max_attempts`): one whose pose scores `accept_pose_score` or more
 //! against what the camera sees ([`binpick_pose::verify::visibility_score`]) and has a feasible
-//! grasp is picked at once; otherwise the best-scoring feasible one of those tried. An instance
-//! fails on too few points, a pose scoring below `min_pose_score`, or no feasible grasp. An empty bin is a result ([`Status::NoInstances`]),
-//! not an error.
+//! grasp is picked at once; otherwise the best-scoring feasible one of those tried. When none of
+//! them can be picked, the next ones are tried in turn (up to `fallback_attempts`) and the first
+//! that can be is. An instance fails on too few points, a pose scoring below `min_pose_score`,
+//! or no feasible grasp. An empty bin is a result ([`Status::NoInstances`]), not an error.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -229,7 +230,17 @@ impl Pipeline {
             .or_else(|| CameraIntrinsics::fit_organized(&frame.cloud, 0.5));
         let mut attempts = Vec::new();
         let mut picked: Option<Picked> = None;
-        for cand in ranked.iter().take(s.max_attempts) {
+        // The closest `max_attempts` compete; when none can be picked, the next ones are
+        // tried in turn (up to `fallback_attempts`) and the first that can is.
+        let first = s.max_attempts.min(ranked.len());
+        for (k, cand) in ranked
+            .iter()
+            .take(s.max_attempts + s.fallback_attempts)
+            .enumerate()
+        {
+            if k >= first && picked.is_some() {
+                break;
+            }
             let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
             let tried = self.attempt(
                 frame,

@@ -18,6 +18,9 @@ pub enum RankBy {
     /// The mean depth of all the instance's pixels (the default: a window at the centre of a
     /// fragment or a hollow part measures little of the object).
     Mean,
+    /// The 10th percentile of the instance's pixels' depths: its nearest surface (a part
+    /// leaning on others ranks by its top).
+    Near,
 }
 
 /// How a crop's initial poses are found.
@@ -71,6 +74,10 @@ pub struct PipelineSettings {
     pub max_attempts: usize,
     /// See `max_attempts`; a hypothesis scoring this ends the search for an instance's pose.
     pub accept_pose_score: f64,
+    /// When none of the closest `max_attempts` registers with a feasible grasp, up to this many
+    /// more are tried, nearest first, and the first that does is picked: a frame ends
+    /// "nothing to pick" only when nothing in it can be picked (0: never look further).
+    pub fallback_attempts: usize,
     /// Crops with fewer points are skipped.
     pub min_points: usize,
     /// Statistical outlier removal on the crop: neighbours (0 = off).
@@ -101,6 +108,7 @@ impl Default for PipelineSettings {
             min_pose_score: 0.4,
             max_attempts: 3,
             accept_pose_score: 0.8,
+            fallback_attempts: 8,
             min_points: 60,
             sor_k: 20,
             sor_std: 2.0,
@@ -147,6 +155,7 @@ impl PipelineSettings {
                 same_instance_only: true,
             }),
             RankBy::Mean => DepthRule::Mean,
+            RankBy::Near => DepthRule::Near,
         }
     }
 }
@@ -187,6 +196,7 @@ struct PipelineFile {
     min_pose_score: f64,
     max_attempts: usize,
     accept_pose_score: f64,
+    fallback_attempts: usize,
     /// Replaced by `min_pose_score` (refused with a message that says so).
     #[serde(skip_serializing)]
     min_fitness: Option<f64>,
@@ -254,6 +264,7 @@ impl TryFrom<PipelineFile> for PipelineSettings {
             min_pose_score: f.min_pose_score,
             max_attempts: f.max_attempts,
             accept_pose_score: f.accept_pose_score,
+            fallback_attempts: f.fallback_attempts,
             min_points: f.min_points,
             sor_k: f.sor_k,
             sor_std: f.sor_std,
@@ -284,6 +295,7 @@ impl From<PipelineSettings> for PipelineFile {
             min_pose_score: s.min_pose_score,
             max_attempts: s.max_attempts,
             accept_pose_score: s.accept_pose_score,
+            fallback_attempts: s.fallback_attempts,
             min_fitness: None,
             accept_fitness: None,
             max_violation: None,
