@@ -224,6 +224,10 @@ pub enum DepthRule {
     /// window, it measures a fragment or a hollow part (a ring, a cup seen from above) by the
     /// object itself. The reported `centre` is still the box centre.
     Mean,
+    /// The 10th percentile of the instance's own valid depths: its nearest surface, robust
+    /// to a few stray readings. A part leaning on others ranks by its top, where the mean puts
+    /// it behind flat neighbours it stands above. Reported as `mean_z`, with the box centre.
+    Near,
 }
 
 /// Every instance's depth by `rule`, in id order.
@@ -234,6 +238,23 @@ pub fn instance_depths_by(
 ) -> Result<Vec<InstanceDepth>> {
     let mean_of_pixels = match rule {
         DepthRule::Window(params) => return instance_depths(cloud, ids, params),
+        DepthRule::Near => {
+            check_shapes(cloud, ids)?;
+            let mut zs: std::collections::BTreeMap<u32, Vec<f32>> = Default::default();
+            for (&id, p) in ids.ids.iter().zip(&cloud.cloud().points) {
+                if id > 0 && is_finite(p) && p.z > 0.0 {
+                    zs.entry(id).or_default().push(p.z);
+                }
+            }
+            zs.into_iter()
+                .map(|(id, mut z)| {
+                    // Stored as (sum, count) like the mean's: the count stays `valid`.
+                    let (k, n) = (z.len() / 10, z.len());
+                    let (_, near, _) = z.select_nth_unstable_by(k, f32::total_cmp);
+                    (id, (f64::from(*near) * n as f64, n))
+                })
+                .collect()
+        }
         DepthRule::Mean => {
             check_shapes(cloud, ids)?;
             let mut acc: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();

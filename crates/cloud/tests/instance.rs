@@ -228,3 +228,46 @@ fn the_mean_rule_measures_a_ring_by_its_own_pixels_where_the_window_sees_its_hol
     assert_eq!(win.len(), 1);
     assert_eq!(win[0].id, 2);
 }
+
+/// `DepthRule::Near`: a part leaning out of a layer (its top 2.5 cm nearer than the flat part
+/// beside it, its lower end 3.5 cm farther) ranks first by its nearest surface, where the mean of its
+/// pixels puts it behind the flat part; the depth is the 10th percentile of the instance's
+/// finite pixels, as a sort finds it.
+#[test]
+fn the_near_rule_ranks_a_leaning_part_by_its_top() {
+    let (w, h) = (40, 20);
+    // Columns 0-19: a slab tilted from 0.82 m (column 0) to 0.88 m (column 19), its mean
+    // 0.85 m; 20-39: flat at 0.845 m, with a hole.
+    let cloud = grid(w, h, |c, r| {
+        if c < 20 {
+            0.82 + 0.06 * c as f32 / 19.0
+        } else if c == 30 && r == 5 {
+            f32::NAN
+        } else {
+            0.845
+        }
+    });
+    let ids: Vec<u32> = (0..w * h).map(|i| if i % w < 20 { 1 } else { 2 }).collect();
+    let ids = InstanceImage::new(w, h, ids).unwrap();
+    let mean = rank_by_depth(instance_depths_by(&cloud, &ids, &DepthRule::Mean).unwrap());
+    assert_eq!(mean[0].id, 2, "by the mean the flat part is nearer");
+    let near = instance_depths_by(&cloud, &ids, &DepthRule::Near).unwrap();
+    for d in &near {
+        let mut zs: Vec<f32> = (0..w * h)
+            .filter(|&i| ids.ids()[i] == d.id)
+            .map(|i| cloud.cloud().points[i].z)
+            .filter(|z| z.is_finite())
+            .collect();
+        zs.sort_by(f32::total_cmp);
+        assert_eq!(d.valid, zs.len());
+        assert!(
+            (d.mean_z.unwrap() - zs[zs.len() / 10]).abs() < 1e-6,
+            "{d:?}"
+        );
+    }
+    assert_eq!(
+        rank_by_depth(near)[0].id,
+        1,
+        "by its top the leaning part is nearer"
+    );
+}
