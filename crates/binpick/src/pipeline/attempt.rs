@@ -119,6 +119,16 @@ impl Serialize for Outcome {
     }
 }
 
+/// How hard an instance's pose is searched for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Search {
+    /// The PPF hypotheses (and, on a flat crop, the principal box's) only: no FPFH and RANSAC,
+    /// no half turns. The pick's first pass over the closest instances.
+    Quick,
+    /// Everything [`Pipeline::estimate_pose`] tries.
+    Full,
+}
+
 /// What a pose is scored against: the frame and the camera it was taken with.
 struct View<'a> {
     frame: &'a Frame,
@@ -147,6 +157,7 @@ impl Pipeline {
         ids: &InstanceImage,
         cand: &InstanceDepth,
         scene: &[Point],
+        search: Search,
         stages: &mut StageTimes,
         attempts: &mut Vec<Attempt>,
         traced: &mut Option<TracedTry>,
@@ -172,7 +183,7 @@ impl Pipeline {
         }
         let t = Instant::now();
         let view = View { frame, camera };
-        let posed = self.estimate_pose(&view, &crop, stages, &mut log);
+        let posed = self.estimate_pose(&view, &crop, search, stages, &mut log);
         stages.add_since("pose", t);
         let Some(Posed {
             model,
@@ -302,11 +313,13 @@ impl Pipeline {
     /// FPFH-RANSAC, coarse then fine voxel and further seeds. Either stops as soon as a pose
     /// scores `accept_pose_score`. If the best still scores below it, it is tried
     /// turned half a turn about each principal axis of the crop's plane (a one-face crop fits
-    /// a flange or a lid upside down as well).
+    /// a flange or a lid upside down as well). [`Search::Quick`] stops before FPFH and RANSAC
+    /// and the half turns.
     fn estimate_pose(
         &self,
         view: &View<'_>,
         crop: &PointCloud,
+        search: Search,
         stages: &mut StageTimes,
         log: &mut dyn FnMut(Outcome),
     ) -> Option<Posed> {
@@ -405,6 +418,9 @@ impl Pipeline {
                     // No PPF hypothesis verified: FPFH and RANSAC's best competes, ranked by
                     // the same score (on the bushing of the acceptance test this brings 7 of
                     // 10 frames to 8; called only below `min_pose_score`, it does not).
+                    if search == Search::Quick {
+                        continue;
+                    }
                     let t = Instant::now();
                     let params = RegisterParams {
                         voxel: m.voxel,
@@ -463,7 +479,7 @@ impl Pipeline {
         }
         let flip_from = best
             .as_ref()
-            .filter(|b| b.score.score < s.accept_pose_score)
+            .filter(|b| search == Search::Full && b.score.score < s.accept_pose_score)
             .map(|b| (b.model, b.pose));
         if let Some((k, pose)) = flip_from
             && let Ok(small) = subsample(crop, self.models[k].voxel)

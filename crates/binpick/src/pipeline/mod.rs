@@ -19,7 +19,8 @@
 //! [`Pipeline::pick`] then turns one [`Frame`] into a [`PickResult`]. The closest instances are
 //! tried nearest first (up to `max_attempts`): one whose pose scores `accept_pose_score` or more
 //! against what the camera sees ([`binpick_pose::verify::visibility_score`]) and has a feasible
-//! grasp is picked at once; otherwise the best-scoring feasible one of those tried. When none of
+//! grasp is picked at once; otherwise the best-scoring feasible one of those tried (with PPF, a
+//! quick pass over them by their PPF hypotheses alone comes first). When none of
 //! them can be picked, the next ones are tried in turn (up to `fallback_attempts`) and the first
 //! that can be is. An instance fails on too few points, a pose scoring below `min_pose_score`,
 //! or no feasible grasp. An empty bin is a result ([`Status::NoInstances`]), not an error.
@@ -29,6 +30,8 @@ use std::time::Instant;
 
 use binpick_cloud::camera::CameraIntrinsics;
 use binpick_cloud::instance::{InstanceImage, instance_depths_by, rank_by_depth};
+
+use attempt::Search;
 use binpick_grasp::Cell;
 use binpick_pose::timing::{StageTimes, ms_since};
 use binpick_seg2d::segment::{self, Segmenter, SegmenterConfig};
@@ -230,14 +233,45 @@ impl Pipeline {
             .or_else(|| CameraIntrinsics::fit_organized(&frame.cloud, 0.5));
         let mut attempts = Vec::new();
         let mut picked: Option<Picked> = None;
+        let first = s.max_attempts.min(ranked.len());
+        // A quick pass first: the closest `max_attempts`, each by its PPF hypotheses only (no
+        // FPFH and RANSAC, no half turns). The first verified one is picked; when none is, its
+        // tries are set aside and the full search below runs.
+        if s.method == PoseMethod::Ppf && first > 1 {
+            let (mut quick, mut quick_traces) = (Vec::new(), Vec::new());
+            for cand in ranked.iter().take(first) {
+                let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
+                let tried = self.attempt(
+                    frame,
+                    camera.as_ref(),
+                    &ids,
+                    cand,
+                    &scene,
+                    Search::Quick,
+                    &mut stages,
+                    &mut quick,
+                    &mut traced,
+                );
+                quick_traces.extend(traced);
+                let p = tried?.filter(|p| p.score.score >= s.accept_pose_score);
+                if p.is_some() {
+                    if let Some(tr) = trace.as_deref_mut() {
+                        tr.tries.append(&mut quick_traces);
+                    }
+                    attempts = quick;
+                    picked = p;
+                    break;
+                }
+            }
+        }
         // The closest `max_attempts` compete; when none can be picked, the next ones are
         // tried in turn (up to `fallback_attempts`) and the first that can is.
-        let first = s.max_attempts.min(ranked.len());
-        for (k, cand) in ranked
-            .iter()
-            .take(s.max_attempts + s.fallback_attempts)
-            .enumerate()
-        {
+        let todo = if picked.is_some() {
+            0
+        } else {
+            s.max_attempts.saturating_add(s.fallback_attempts)
+        };
+        for (k, cand) in ranked.iter().take(todo).enumerate() {
             if k >= first && picked.is_some() {
                 break;
             }
@@ -248,6 +282,7 @@ impl Pipeline {
                 &ids,
                 cand,
                 &scene,
+                Search::Full,
                 &mut stages,
                 &mut attempts,
                 &mut traced,

@@ -15,11 +15,12 @@ use super::{PipelineError, Result};
 pub enum RankBy {
     /// Paper 2: the mean depth of a window at the box centre (`window_radius`).
     Window,
-    /// The mean depth of all the instance's pixels (the default: a window at the centre of a
-    /// fragment or a hollow part measures little of the object).
+    /// The mean depth of all the instance's pixels (a window at the centre of a fragment or a
+    /// hollow part measures little of the object).
     Mean,
-    /// The 10th percentile of the instance's pixels' depths: its nearest surface (a part
-    /// leaning on others ranks by its top).
+    /// The default: the 10th percentile of the instance's pixels' depths, its nearest surface
+    /// (a part leaning on others ranks by its top, where the mean puts it behind the flat
+    /// parts beside it).
     Near,
 }
 
@@ -112,7 +113,7 @@ impl Default for PipelineSettings {
             min_points: 60,
             sor_k: 20,
             sor_std: 2.0,
-            rank_by: RankBy::Mean,
+            rank_by: RankBy::Near,
             window_radius: 8,
             model_points: 20_000,
             alternatives: 4,
