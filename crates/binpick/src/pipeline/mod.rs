@@ -30,11 +30,11 @@ use std::time::Instant;
 
 use binpick_cloud::camera::CameraIntrinsics;
 use binpick_cloud::instance::{InstanceImage, instance_depths_by, rank_by_depth};
-
-use attempt::Search;
 use binpick_grasp::Cell;
 use binpick_pose::timing::{StageTimes, ms_since};
 use binpick_seg2d::segment::{self, Segmenter, SegmenterConfig};
+
+use attempt::Search;
 
 pub mod attempt;
 pub mod frame;
