@@ -236,7 +236,8 @@ impl Pipeline {
         let first = s.max_attempts.min(ranked.len());
         // A quick pass first: the closest `max_attempts`, each by its PPF hypotheses only (no
         // FPFH and RANSAC, no half turns). The first verified one is picked; when none is, its
-        // tries are set aside and the full search below runs.
+        // tries are set aside and the full search below runs. (With one instance to try, the
+        // quick pass would only repeat the start of its full search.)
         if s.method == PoseMethod::Ppf && first > 1 {
             let (mut quick, mut quick_traces) = (Vec::new(), Vec::new());
             for cand in ranked.iter().take(first) {
