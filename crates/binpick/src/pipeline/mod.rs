@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use binpick_cloud::camera::CameraIntrinsics;
-use binpick_cloud::instance::{InstanceImage, instance_depths_by, rank_by_depth};
+use binpick_cloud::instance::{InstanceDepth, InstanceImage, instance_depths_by, rank_by_depth};
 use binpick_grasp::Cell;
 use binpick_pose::timing::{StageTimes, ms_since};
 use binpick_seg2d::segment::{self, Segmenter, SegmenterConfig};
@@ -234,6 +234,22 @@ impl Pipeline {
         let mut attempts = Vec::new();
         let mut picked: Option<Picked> = None;
         let first = s.max_attempts.min(ranked.len());
+        let mut try_one = |cand: &InstanceDepth,
+                           search: Search,
+                           log: &mut Vec<Attempt>,
+                           traced: &mut Option<TracedTry>| {
+            self.attempt(
+                frame,
+                camera.as_ref(),
+                &ids,
+                cand,
+                &scene,
+                search,
+                &mut stages,
+                log,
+                traced,
+            )
+        };
         // A quick pass first: the closest `max_attempts`, each by its PPF hypotheses only (no
         // FPFH and RANSAC, no half turns). The first verified one is picked; when none is, its
         // tries are set aside and the full search below runs. (With one instance to try, the
@@ -242,17 +258,7 @@ impl Pipeline {
             let (mut quick, mut quick_traces) = (Vec::new(), Vec::new());
             for cand in ranked.iter().take(first) {
                 let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
-                let tried = self.attempt(
-                    frame,
-                    camera.as_ref(),
-                    &ids,
-                    cand,
-                    &scene,
-                    Search::Quick,
-                    &mut stages,
-                    &mut quick,
-                    &mut traced,
-                );
+                let tried = try_one(cand, Search::Quick, &mut quick, &mut traced);
                 quick_traces.extend(traced);
                 let p = tried?.filter(|p| p.score.score >= s.accept_pose_score);
                 if p.is_some() {
@@ -277,17 +283,7 @@ impl Pipeline {
                 break;
             }
             let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
-            let tried = self.attempt(
-                frame,
-                camera.as_ref(),
-                &ids,
-                cand,
-                &scene,
-                Search::Full,
-                &mut stages,
-                &mut attempts,
-                &mut traced,
-            );
+            let tried = try_one(cand, Search::Full, &mut attempts, &mut traced);
             if let (Some(t), Some(tr)) = (traced, trace.as_deref_mut()) {
                 tr.tries.push(t);
             }
