@@ -215,9 +215,8 @@ pub enum Backdrop {
     /// A desk, not a bin: [`Backdrop::Random`]'s randomisation, with the parts and distractors
     /// scattered close together on the table ([`crate::pile::scatter_on_table`]: 60 % of them
     /// standing in their model's upright pose, z up, the rest lying as they fall; `--upright`
-    /// sets the share), and a
-    /// camera 0.4-1.5 m from a point among them, 5-90 degrees above the table, at any
-    /// azimuth, so that nearer objects hide farther ones, as on LM-O's desk.
+    /// sets the share), and a camera 0.4-1.5 m from a point among them, 5-90 degrees above
+    /// the table, at any azimuth, so that nearer objects hide farther ones, as on LM-O's desk.
     Tabletop,
     /// A crowded desk: [`Backdrop::Tabletop`]'s frames (the same view, parts and lights for
     /// the same seed) with clutter added from a stream of its own ([`clutter`]): 4-12 more
@@ -255,19 +254,21 @@ impl Backdrop {
         }
     }
 
-    /// `standard`, `novel`, `random`, `tabletop` or `clutter`.
+    /// `standard`, `novel`, `random`, `tabletop` or `clutter` ([`Backdrop::name`]).
     pub fn parse(s: &str) -> Result<Backdrop> {
-        match s {
-            "standard" => Ok(Backdrop::Standard),
-            "novel" => Ok(Backdrop::Novel),
-            "random" => Ok(Backdrop::Random),
-            "tabletop" => Ok(Backdrop::Tabletop),
-            "clutter" => Ok(Backdrop::Clutter),
-            other => Err(SynthError::param(
+        const ALL: [Backdrop; 5] = [
+            Backdrop::Standard,
+            Backdrop::Novel,
+            Backdrop::Random,
+            Backdrop::Tabletop,
+            Backdrop::Clutter,
+        ];
+        ALL.into_iter().find(|b| b.name() == s).ok_or_else(|| {
+            SynthError::param(
                 "backdrop",
-                format!("`{other}`: use standard, novel, random, tabletop or clutter"),
-            )),
-        }
+                format!("`{s}`: use standard, novel, random, tabletop or clutter"),
+            )
+        })
     }
 }
 
