@@ -90,7 +90,8 @@ fn from_pose(p: &Pose) -> Isometry3<f64> {
 }
 
 /// Drops `which.len()` objects (`which[k]` indexes `models`) into the bin. Starting poses are
-/// random (seeded) on a grid of cells one diameter wide above the rim, layer by layer.
+/// random (seeded) on a grid of cells one diameter wide above the rim, layer by layer, each
+/// layer's grid shifted at random within the floor's spare room.
 pub fn drop_pile(
     models: &[&Model],
     which: &[usize],
@@ -155,14 +156,31 @@ pub fn drop_pile(
         ));
     }
     let mut rng = Rng::new(seed);
+    // Each layer's grid is shifted by its own random offset within the floor's spare room
+    // (what the cells leave of the bin's length and width), as parts poured from above land
+    // all over the floor. Unshifted, every layer dropped onto the same spots: a part wider
+    // than half the bin (one cell a layer) fell onto the one below it, and flat parts stacked
+    // into a tower far above the rim (16 boxes of 17 x 9 x 4 cm: 0.78 m). The offsets come from
+    // a stream of their own, so the orientations and the jitter are drawn as before.
+    let mut spread = Rng::new(seed ^ 0x5350_5245_4144_0001);
+    let (room_x, room_y) = (lx - nx as f32 * cell, ly - ny as f32 * cell);
+    let mut offset = (0.0f32, 0.0f32);
     let mut starts = Vec::with_capacity(which.len());
     for k in 0..which.len() {
         let (layer, slot) = (k / (nx * ny), k % (nx * ny));
+        if slot == 0 {
+            offset = (
+                spread.range(0.0, room_x as f64) as f32,
+                spread.range(0.0, room_y as f64) as f32,
+            );
+        }
         let (i, j) = (slot % nx, slot / nx);
         // Bounding spheres (radius diameter / 2) never overlap at the start.
         let slack = cell / 1.1 * 0.1;
-        let x = -lx / 2.0 + cell * (i as f32 + 0.5) + rng.range(-0.5, 0.5) as f32 * slack;
-        let y = -ly / 2.0 + cell * (j as f32 + 0.5) + rng.range(-0.5, 0.5) as f32 * slack;
+        let x =
+            -lx / 2.0 + offset.0 + cell * (i as f32 + 0.5) + rng.range(-0.5, 0.5) as f32 * slack;
+        let y =
+            -ly / 2.0 + offset.1 + cell * (j as f32 + 0.5) + rng.range(-0.5, 0.5) as f32 * slack;
         let z = lz + cell * (layer as f32 + 0.6);
         let q = rng.quaternion();
         let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));

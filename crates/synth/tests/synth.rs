@@ -1419,3 +1419,32 @@ fn a_marker_board_is_white_at_its_edge_black_framed_fiducials_in_its_ring_and_it
     let p = Vector3::new(0.003, 0.004, 0.0);
     assert_eq!(t.factor(&p), inner.factor(&p));
 }
+
+/// Regression: every layer of a pile was dropped onto the same grid, so a part wider than half
+/// the bin (one grid cell a layer) fell onto the one before it: piles of 16 sugar boxes stood
+/// 0.6-0.8 m tall in a 0.2 m deep bin. Each layer now lands at its own random place on the
+/// floor. 8 such boxes (their flat footprints about cover the floor) over 4 seeds: the highest
+/// centre was 0.307 m above the floor, now 0.209 (the rim is at 0.2).
+#[test]
+fn a_pile_of_parts_wider_than_half_the_bin_spreads_over_the_floor_instead_of_a_tower() {
+    let sugar = Arc::new(Model::cuboid("sugar", [0.085, 0.045, 0.02]).expect("box"));
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![sugar]).expect("config");
+    cfg.objects = 8;
+    cfg.width = 64;
+    cfg.height = 48;
+    let bin_from_cam = cfg.bin_pose().inverse();
+    let mut top = 0.0f64;
+    for seed in 1..=4 {
+        cfg.seed = seed;
+        let fs = build_frame(&cfg, 0).expect("frame");
+        assert_eq!(fs.objects.len(), 8, "seed {seed}: a box left the bin");
+        for &(k, _, _) in &fs.objects {
+            let c = bin_from_cam * Point3::from(fs.scene.instances[k].pose.translation.vector);
+            top = top.max(c.z);
+        }
+    }
+    assert!(
+        top < 0.25,
+        "the highest box centre is {top:.3} m above the floor of a 0.2 m deep bin"
+    );
+}
