@@ -79,6 +79,10 @@ pub struct Visibility {
     /// as a wrong one; on rendered box piles, holding such poses back from being picked at
     /// once did not pick better).
     pub out_of_view: f64,
+    /// The fraction of the crop set aside before scoring, as another part's: the pick's split
+    /// of a crop two touching parts share (what another part's pose explains). 0 from
+    /// [`visibility_score`] itself.
+    pub set_aside: f64,
 }
 
 /// The most rendered pixels [`visibility_score`] compares one by one; a part that renders over
@@ -128,53 +132,23 @@ fn score_compared(
     max_compared: usize,
 ) -> Visibility {
     let (w, h) = (scene.width(), scene.height());
-    let pose = model_to_camera.cast::<f32>();
-    let normals = model.normals.as_deref();
-    // Project the camera-facing points, each a square splat of half the model's point spacing
-    // there (at most 9 x 9 pixels: bleeding past the silhouette stays within the 3 x 3 the
-    // observed depth is compared over); the window is their pixel bounds.
-    let focal = camera.fx.max(camera.fy) as f32;
-    let mut hits: Vec<(usize, usize, f32, usize)> = Vec::with_capacity(model.len() / 2);
-    let mut facing = 0usize;
-    for (k, p) in model.points.iter().enumerate() {
-        let q = pose * p;
-        if let Some(n) = normals.and_then(|n| n.get(k))
-            && (pose.rotation * n).dot(&q.coords) >= 0.0
-        {
-            continue;
+    let r = match RenderedDepth::of(camera, model, model_to_camera, spacing, (w, h)) {
+        Ok(r) => r,
+        Err(out_of_view) => {
+            return Visibility {
+                out_of_view,
+                ..Visibility::default()
+            };
         }
-        facing += 1;
-        if let Some((u, v)) = camera.pixel(&q, w, h) {
-            let k = (0.5 * spacing.max(0.0) * focal / q.z)
-                .round()
-                .clamp(0.0, 4.0) as usize;
-            hits.push((u, v, q.z, k));
-        }
-    }
-    if hits.is_empty() {
-        return Visibility {
-            out_of_view: if facing > 0 { 1.0 } else { 0.0 },
-            ..Visibility::default()
-        };
-    }
-    let out_of_view = (facing - hits.len()) as f64 / facing as f64;
-    let (mut u0, mut v0, mut u1, mut v1) = (usize::MAX, usize::MAX, 0, 0);
-    for &(u, v, _, k) in &hits {
-        u0 = u0.min(u.saturating_sub(k));
-        v0 = v0.min(v.saturating_sub(k));
-        u1 = u1.max((u + k).min(w - 1));
-        v1 = v1.max((v + k).min(h - 1));
-    }
-    let ww = u1 - u0 + 1;
-    let mut zbuf = vec![f32::INFINITY; ww * (v1 - v0 + 1)];
-    for &(u, v, z, k) in &hits {
-        for y in v.saturating_sub(k)..=(v + k).min(h - 1) {
-            for x in u.saturating_sub(k)..=(u + k).min(w - 1) {
-                let c = &mut zbuf[(y - v0) * ww + (x - u0)];
-                *c = c.min(z);
-            }
-        }
-    }
+    };
+    let out_of_view = r.out_of_view;
+    let RenderedDepth {
+        ref zbuf,
+        u0,
+        v0,
+        ww,
+        ..
+    } = r;
     let obs = &scene.cloud().points;
     // Each rendered pixel against the observed 3 x 3 around it, so that a pose a pixel off at
     // a thin part's silhouette is not judged by the background beside it: matched if any
@@ -216,25 +190,13 @@ fn score_compared(
         }
     }
     let visible = matched + front + none;
-    // A crop point is explained when the model's depth on its pixel or a neighbour matches.
-    let zat = |u: isize, v: isize| -> f32 {
-        if u < u0 as isize || v < v0 as isize || u > u1 as isize || v > v1 as isize {
-            return f32::INFINITY;
-        }
-        zbuf[(v as usize - v0) * ww + (u as usize - u0)]
-    };
     let mut explained = 0usize;
     let mut counted = 0usize;
     // At most about 4000 of the crop's points: the fraction, not the count, is the score.
     for c in crop.iter().step_by(crop.len().div_ceil(4000).max(1)) {
-        let Some((u, v)) = camera.pixel(c, w, h) else {
-            continue;
-        };
-        counted += 1;
-        let (u, v) = (u as isize, v as isize);
-        let ok = (-1..=1).any(|dv| (-1..=1).any(|du| (zat(u + du, v + dv) - c.z).abs() <= tol));
-        if ok {
-            explained += 1;
+        if let Some(ok) = r.explains(camera, c, tol) {
+            counted += 1;
+            explained += usize::from(ok);
         }
     }
     let frac = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
@@ -251,6 +213,130 @@ fn score_compared(
         visible_pixels: visible * stride * stride,
         occluded: frac(hidden, visible + hidden),
         out_of_view,
+        set_aside: 0.0,
+    }
+}
+
+/// Which of `crop`'s points the posed model explains, as [`visibility_score`] counts them (the
+/// rendered depth on the point's pixel or a neighbour within `tol`), one flag a point (false
+/// for a point outside the image or not finite). The pick splits a crop two parts share with
+/// it: what one pose explains is set aside before the rest is registered.
+pub fn explained_points(
+    camera: &CameraIntrinsics,
+    (width, height): (usize, usize),
+    model: &PointCloud,
+    model_to_camera: &Isometry3<f64>,
+    crop: &[Point],
+    spacing: f32,
+    tol: f32,
+) -> Vec<bool> {
+    match RenderedDepth::of(camera, model, model_to_camera, spacing, (width, height)) {
+        Ok(r) => crop
+            .iter()
+            .map(|c| is_finite(c) && r.explains(camera, c, tol) == Some(true))
+            .collect(),
+        Err(_) => vec![false; crop.len()],
+    }
+}
+
+/// A posed model's depth rendered by a point z-buffer over its pixel window
+/// (`u0..=u1`, `v0..=v1`; infinity where it does not render).
+struct RenderedDepth {
+    zbuf: Vec<f32>,
+    u0: usize,
+    v0: usize,
+    u1: usize,
+    v1: usize,
+    ww: usize,
+    /// The fraction of the camera-facing points outside the image.
+    out_of_view: f64,
+    /// The image's size.
+    size: (usize, usize),
+}
+
+impl RenderedDepth {
+    /// Projects the camera-facing points, each a square splat of half the model's point
+    /// spacing there (at most 9 x 9 pixels: bleeding past the silhouette stays within the
+    /// 3 x 3 the observed depth is compared over); the window is their pixel bounds. `Err`
+    /// holds the out-of-view fraction when no point lands in the image.
+    fn of(
+        camera: &CameraIntrinsics,
+        model: &PointCloud,
+        model_to_camera: &Isometry3<f64>,
+        spacing: f32,
+        (w, h): (usize, usize),
+    ) -> std::result::Result<RenderedDepth, f64> {
+        let pose = model_to_camera.cast::<f32>();
+        let normals = model.normals.as_deref();
+        let focal = camera.fx.max(camera.fy) as f32;
+        let mut hits: Vec<(usize, usize, f32, usize)> = Vec::with_capacity(model.len() / 2);
+        let mut facing = 0usize;
+        for (k, p) in model.points.iter().enumerate() {
+            let q = pose * p;
+            if let Some(n) = normals.and_then(|n| n.get(k))
+                && (pose.rotation * n).dot(&q.coords) >= 0.0
+            {
+                continue;
+            }
+            facing += 1;
+            if let Some((u, v)) = camera.pixel(&q, w, h) {
+                let k = (0.5 * spacing.max(0.0) * focal / q.z)
+                    .round()
+                    .clamp(0.0, 4.0) as usize;
+                hits.push((u, v, q.z, k));
+            }
+        }
+        if hits.is_empty() {
+            return Err(if facing > 0 { 1.0 } else { 0.0 });
+        }
+        let out_of_view = (facing - hits.len()) as f64 / facing as f64;
+        let (mut u0, mut v0, mut u1, mut v1) = (usize::MAX, usize::MAX, 0, 0);
+        for &(u, v, _, k) in &hits {
+            u0 = u0.min(u.saturating_sub(k));
+            v0 = v0.min(v.saturating_sub(k));
+            u1 = u1.max((u + k).min(w - 1));
+            v1 = v1.max((v + k).min(h - 1));
+        }
+        let ww = u1 - u0 + 1;
+        let mut zbuf = vec![f32::INFINITY; ww * (v1 - v0 + 1)];
+        for &(u, v, z, k) in &hits {
+            for y in v.saturating_sub(k)..=(v + k).min(h - 1) {
+                for x in u.saturating_sub(k)..=(u + k).min(w - 1) {
+                    let c = &mut zbuf[(y - v0) * ww + (x - u0)];
+                    *c = c.min(z);
+                }
+            }
+        }
+        Ok(RenderedDepth {
+            zbuf,
+            u0,
+            v0,
+            u1,
+            v1,
+            ww,
+            out_of_view,
+            size: (w, h),
+        })
+    }
+
+    /// The rendered depth at pixel (u, v); infinity off the model.
+    fn at(&self, u: isize, v: isize) -> f32 {
+        if u < self.u0 as isize
+            || v < self.v0 as isize
+            || u > self.u1 as isize
+            || v > self.v1 as isize
+        {
+            return f32::INFINITY;
+        }
+        self.zbuf[(v as usize - self.v0) * self.ww + (u as usize - self.u0)]
+    }
+
+    /// Whether the rendered depth on point `c`'s pixel or a neighbour matches it within
+    /// `tol`; `None` when `c` is outside the image.
+    fn explains(&self, camera: &CameraIntrinsics, c: &Point, tol: f32) -> Option<bool> {
+        let (u, v) = camera.pixel(c, self.size.0, self.size.1)?;
+        let (u, v) = (u as isize, v as isize);
+        Some((-1..=1).any(|dv| (-1..=1).any(|du| (self.at(u + du, v + dv) - c.z).abs() <= tol)))
     }
 }
 
@@ -512,6 +598,34 @@ mod tests {
             ),
             (0.0, 0.0, 0, 1.0)
         );
+    }
+
+    /// `explained_points` flags exactly the crop points the score counts as explained: all of
+    /// the square's own crop on it, none off it; the wall's other points never; the crop's
+    /// points in front of the model neither.
+    #[test]
+    fn explained_points_flag_what_the_score_counts_as_explained() {
+        let scene = wall(1.0, |_, _| false);
+        let crop = crop_of(&scene, 1.0);
+        let all: Vec<Point> = scene.cloud().points.clone();
+        let m = square_model();
+        let on = Isometry3::translation(0.0, 0.0, 1.0);
+        let flags = explained_points(&CAM, (40, 30), &m, &on, &crop, 0.001, 0.003);
+        assert!(flags.iter().all(|&f| f), "{flags:?}");
+        let score = visibility_score(&scene, &CAM, &m, &on, &all, 0.001, 0.003);
+        let flags = explained_points(&CAM, (40, 30), &m, &on, &all, 0.001, 0.003);
+        let share = flags.iter().filter(|&&f| f).count() as f64 / all.len() as f64;
+        assert!(
+            (share - score.explained).abs() < 1e-9 && share > 0.0 && share < 0.2,
+            "{share} against {score:?}"
+        );
+        let before = Isometry3::translation(0.0, 0.0, 0.9);
+        let flags = explained_points(&CAM, (40, 30), &m, &before, &crop, 0.001, 0.003);
+        assert!(flags.iter().all(|&f| !f));
+        let mut bad = crop.clone();
+        bad.push(Point::new(f32::NAN, 0.0, 1.0));
+        let flags = explained_points(&CAM, (40, 30), &m, &on, &bad, 0.001, 0.003);
+        assert_eq!((flags.len(), flags.last()), (bad.len(), Some(&false)));
     }
 
     /// `out_of_view`: none of a model in the image, half of one across its right edge, all of
