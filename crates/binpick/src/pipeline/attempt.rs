@@ -15,7 +15,7 @@ use binpick_pose::register::{
     Icp, IcpResult, PpfMatch, PrincipalBox, icp_to, principal_hypotheses,
 };
 use binpick_pose::timing::StageTimes;
-use binpick_pose::verify::{Visibility, half_turns, visibility_score};
+use binpick_pose::verify::{Visibility, explained_points, half_turns, visibility_score};
 use nalgebra::Isometry3;
 use serde::{Serialize, Serializer};
 
@@ -183,7 +183,9 @@ impl Pipeline {
         }
         let t = Instant::now();
         let view = View { frame, camera };
-        let posed = self.estimate_pose(&view, &crop, search, stages, &mut log);
+        let posed = self
+            .estimate_pose(&view, &crop, search, stages, &mut log)
+            .map(|p| self.split_shared(&view, &crop, p, stages, &mut log));
         stages.add_since("pose", t);
         let Some(Posed {
             model,
@@ -494,6 +496,125 @@ impl Pipeline {
         best
     }
 
+    /// A crop two touching parts share (the segmenter found no edge between them) scores the
+    /// right pose of either part low: the other part's points are unexplained. So, with PPF,
+    /// when the best pose is not verified and leaves at least [`SPLIT_REST`] of the crop (and
+    /// `min_points`) unexplained, the rest is registered on its own (the quick search: tens of
+    /// milliseconds, where FPFH and RANSAC's seeds would double a slow pick). If a pose
+    /// explains it (scoring `min_pose_score` on it) without explaining the first's points too
+    /// (then both are poses of one part), each of the two is scored again on the crop less what
+    /// the other explains. The better (both verified: the nearer) is kept if it beats `first`,
+    /// its score's `set_aside` saying how much of the crop went to the other part. Free space
+    /// and missing readings count as before, so a pose standing where the camera sees through
+    /// it stays low however much of the crop is set aside. Off with `split_shared = false`.
+    fn split_shared(
+        &self,
+        view: &View<'_>,
+        crop: &PointCloud,
+        first: Posed,
+        stages: &mut StageTimes,
+        log: &mut dyn FnMut(Outcome),
+    ) -> Posed {
+        let s = &self.settings;
+        let Some(cam) = view.camera else {
+            return first;
+        };
+        if !s.split_shared
+            || s.method != PoseMethod::Ppf
+            || first.score.score >= s.accept_pose_score
+            || first.score.explained > 1.0 - SPLIT_REST
+        {
+            return first;
+        }
+        let size = (view.frame.cloud.width(), view.frame.cloud.height());
+        let explained = |p: &Posed| {
+            let m = &self.models[p.model];
+            explained_points(
+                cam,
+                size,
+                &m.model.dense,
+                &p.pose,
+                &crop.points,
+                m.spacing,
+                m.voxel.max(0.003),
+            )
+        };
+        let rest_of = |by: &[bool]| -> Vec<Point> {
+            crop.points
+                .iter()
+                .zip(by)
+                .filter(|(_, e)| !**e)
+                .map(|(p, _)| *p)
+                .collect()
+        };
+        let by_first = explained(&first);
+        let rest = PointCloud::from_points(rest_of(&by_first));
+        if rest.len() < s.min_points || (rest.len() as f64) < SPLIT_REST * crop.len() as f64 {
+            return first;
+        }
+        let Some(second) = self.estimate_pose(view, &rest, Search::Quick, stages, log) else {
+            return first;
+        };
+        if second.score.score < s.min_pose_score {
+            return first;
+        }
+        let by_second = explained(&second);
+        // Two poses of one part (the rest was the first's own unexplained end) explain the
+        // same points: no split.
+        let both = by_first
+            .iter()
+            .zip(&by_second)
+            .filter(|(a, b)| **a && **b)
+            .count();
+        let firsts = by_first.iter().filter(|e| **e).count();
+        if both as f64 > SPLIT_OVERLAP * firsts as f64 {
+            return first;
+        }
+        let n = crop.len().max(1) as f64;
+        let rescored = |p: &Posed, other: &[bool]| {
+            let own = rest_of(other);
+            let m = &self.models[p.model];
+            let mut score = visibility_score(
+                &view.frame.cloud,
+                cam,
+                &m.model.dense,
+                &p.pose,
+                &own,
+                m.spacing,
+                m.voxel.max(0.003),
+            );
+            score.set_aside = (crop.len() - own.len()) as f64 / n;
+            Posed { score, ..*p }
+        };
+        let a = rescored(&first, &by_second);
+        let b = rescored(&second, &by_first);
+        // Both verified: the nearer part (the top of what each explains, as instances are
+        // ranked), so that a far part sharing the mask is not picked over a near one.
+        let top = |by: &[bool]| {
+            let mut z: Vec<f32> = crop
+                .points
+                .iter()
+                .zip(by)
+                .filter(|(_, e)| **e)
+                .map(|(p, _)| p.z)
+                .collect();
+            z.sort_by(f32::total_cmp);
+            z.get(z.len() / 10).copied().unwrap_or(f32::INFINITY)
+        };
+        let accept = s.accept_pose_score;
+        let pick = match (a.score.score >= accept, b.score.score >= accept) {
+            (true, true) if top(&by_second) < top(&by_first) => b,
+            (true, true) => a,
+            _ if b.score.score > a.score.score => b,
+            _ => a,
+        };
+        if pick.score.score > first.score.score {
+            pick
+        } else {
+            first
+        }
+    }
+
     /// Each of `inits` (model to camera) refined by the coarse ICP and scored, as refined and
     /// as given (ICP on a crop that pins down few directions, a patch of a tube or a ring, can
     /// slide a right hypothesis away), the better kept, pushed to `out`; true, and stops, once
@@ -636,6 +757,14 @@ impl Pipeline {
 /// extent is at most this fraction of its second (on curved parts the votes do better, and
 /// the 24 more hypotheses only cost time).
 const FLAT: f64 = 0.25;
+
+/// The share of a crop its best pose must leave unexplained for the rest to be registered as
+/// another part's ([`Pipeline::split_shared`]).
+const SPLIT_REST: f64 = 0.2;
+
+/// The most of the first pose's explained points the second may explain too for the two to be
+/// taken as two parts.
+const SPLIT_OVERLAP: f64 = 0.1;
 
 /// How far, in radians (2 degrees), the coarse ICP must turn a hypothesis for the hypothesis
 /// as given to be scored too.

@@ -79,6 +79,10 @@ pub struct PipelineSettings {
     /// more are tried, nearest first, and the first that does is picked: a frame ends
     /// "nothing to pick" only when nothing in it can be picked (0: never look further).
     pub fallback_attempts: usize,
+    /// Split a crop two touching parts share: when an instance's best pose is not verified and
+    /// leaves a fifth or more of its crop unexplained, the rest is registered on its own, and
+    /// each pose is scored on the crop less what the other explains (the score's `set_aside`).
+    pub split_shared: bool,
     /// Crops with fewer points are skipped.
     pub min_points: usize,
     /// Statistical outlier removal on the crop: neighbours (0 = off).
@@ -110,6 +114,7 @@ impl Default for PipelineSettings {
             max_attempts: 3,
             accept_pose_score: 0.8,
             fallback_attempts: 8,
+            split_shared: true,
             min_points: 60,
             sor_k: 20,
             sor_std: 2.0,
@@ -198,6 +203,7 @@ struct PipelineFile {
     max_attempts: usize,
     accept_pose_score: f64,
     fallback_attempts: usize,
+    split_shared: bool,
     /// Replaced by `min_pose_score` (refused with a message that says so).
     #[serde(skip_serializing)]
     min_fitness: Option<f64>,
@@ -266,6 +272,7 @@ impl TryFrom<PipelineFile> for PipelineSettings {
             max_attempts: f.max_attempts,
             accept_pose_score: f.accept_pose_score,
             fallback_attempts: f.fallback_attempts,
+            split_shared: f.split_shared,
             min_points: f.min_points,
             sor_k: f.sor_k,
             sor_std: f.sor_std,
@@ -297,6 +304,7 @@ impl From<PipelineSettings> for PipelineFile {
             max_attempts: s.max_attempts,
             accept_pose_score: s.accept_pose_score,
             fallback_attempts: s.fallback_attempts,
+            split_shared: s.split_shared,
             min_fitness: None,
             accept_fitness: None,
             max_violation: None,
