@@ -419,7 +419,8 @@ fn read_truth(dir: &Path) -> Result<(serde_json::Value, Image)> {
     Ok((gt, truth_ids))
 }
 
-/// The picked object (the true id under most of the chosen mask), its pose error, and whether
+/// The picked object (of the true objects under the chosen mask, the one the pose is nearest
+/// by ADD-S), its pose error, and whether
 /// the chosen grasp is feasible against the true scene and pose, into `fe`.
 fn score_pick(
     pipe: &Pipeline,
@@ -440,26 +441,41 @@ fn score_pick(
             *votes.entry(t).or_insert(0) += 1;
         }
     }
-    let obj = votes.iter().max_by_key(|(_, v)| **v).map(|(k, _)| *k);
-    let truth = obj.and_then(|o| {
-        gt["instances"]
-            .as_array()?
-            .iter()
-            .find(|x| x["id"].as_u64() == Some(o as u64))
-            .cloned()
-    });
     let pm = pipe.models.iter().find(|m| &m.name == model);
-    let (Some(t), Some(pm)) = (truth, pm) else {
+    let Some(pm) = pm else {
         return Ok(());
     };
-    let rows: Option<[[f64; 4]; 4]> = serde_json::from_value(t["pose"].clone()).ok();
-    let same_model = t["model"].as_str() == Some(model.as_str());
-    let (Some(gp), true) = (rows.as_ref().and_then(iso), same_model) else {
+    // Of the true objects of the picked model under the mask (50 pixels or more, or the one
+    // under most of it), the one the pose is of: the least ADD-S. A mask two touching parts
+    // share is judged by the part the pick posed (the pipeline splits such a crop).
+    let most = votes.iter().max_by_key(|(_, v)| **v).map(|(k, _)| *k);
+    let mut best: Option<(f64, u16, Isometry3<f64>)> = None;
+    for (&o, &n) in &votes {
+        if n < 50 && Some(o) != most {
+            continue;
+        }
+        let Some(t) = gt["instances"]
+            .as_array()
+            .and_then(|a| a.iter().find(|x| x["id"].as_u64() == Some(o as u64)))
+        else {
+            continue;
+        };
+        let rows: Option<[[f64; 4]; 4]> = serde_json::from_value(t["pose"].clone()).ok();
+        let same_model = t["model"].as_str() == Some(model.as_str());
+        let (Some(gp), true) = (rows.as_ref().and_then(iso), same_model) else {
+            continue;
+        };
+        let e = add_s(&pm.points, &pose, &gp);
+        if best.as_ref().is_none_or(|b| e < b.0) {
+            best = Some((e, o, gp));
+        }
+    }
+    let Some((e, o, gp)) = best else {
         return Ok(());
     };
+    let obj = Some(o);
     fe.object = obj;
     fe.depth_rank = obj.and_then(|o| depth_rank(frame, truth_ids, o));
-    let e = add_s(&pm.points, &pose, &gp);
     fe.add_s = Some(e);
     fe.pose_ok = e < 0.1 * pm.diameter;
     fe.rotation_deg = Some((pose.rotation.inverse() * gp.rotation).angle().to_degrees());
