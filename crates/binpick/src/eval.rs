@@ -473,9 +473,8 @@ fn score_pick(
     let Some((e, o, gp)) = best else {
         return Ok(());
     };
-    let obj = Some(o);
-    fe.object = obj;
-    fe.depth_rank = obj.and_then(|o| depth_rank(frame, truth_ids, o));
+    fe.object = Some(o);
+    fe.depth_rank = depth_rank(frame, truth_ids, o);
     fe.add_s = Some(e);
     fe.pose_ok = e < 0.1 * pm.diameter;
     fe.rotation_deg = Some((pose.rotation.inverse() * gp.rotation).angle().to_degrees());

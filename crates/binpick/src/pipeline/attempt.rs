@@ -22,7 +22,7 @@ use serde::{Serialize, Serializer};
 use super::frame::Frame;
 use super::result::{GraspOut, Picked};
 use super::trace::{Aligned, TracedTry};
-use super::{Pipeline, PoseMethod, Result};
+use super::{Pipeline, PoseMethod, PreparedModel, Result};
 
 /// One step of trying an instance, in the order it happened.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -536,7 +536,7 @@ impl Pipeline {
                 &p.pose,
                 &crop.points,
                 m.spacing,
-                m.voxel.max(0.003),
+                score_tolerance(m),
             )
         };
         let rest_of = |by: &[bool]| -> Vec<Point> {
@@ -571,23 +571,31 @@ impl Pipeline {
             return first;
         }
         let n = crop.len().max(1) as f64;
-        let rescored = |p: &Posed, other: &[bool]| {
-            let own = rest_of(other);
-            let m = &self.models[p.model];
-            let mut score = visibility_score(
-                &view.frame.cloud,
-                cam,
-                &m.model.dense,
-                &p.pose,
-                &own,
-                m.spacing,
-                m.voxel.max(0.003),
-            );
-            score.set_aside = (crop.len() - own.len()) as f64 / n;
-            Posed { score, ..*p }
+        let own = rest_of(&by_second);
+        let m = &self.models[first.model];
+        let a = Posed {
+            score: Visibility {
+                set_aside: (crop.len() - own.len()) as f64 / n,
+                ..visibility_score(
+                    &view.frame.cloud,
+                    cam,
+                    &m.model.dense,
+                    &first.pose,
+                    &own,
+                    m.spacing,
+                    score_tolerance(m),
+                )
+            },
+            ..first
         };
-        let a = rescored(&first, &by_second);
-        let b = rescored(&second, &by_first);
+        // The second was scored on the rest, which is the crop less what the first explains.
+        let b = Posed {
+            score: Visibility {
+                set_aside: (crop.len() - rest.len()) as f64 / n,
+                ..second.score
+            },
+            ..second
+        };
         // Both verified: the nearer part (the top of what each explains, as instances are
         // ranked), so that a far part sharing the mask is not picked over a near one.
         let top = |by: &[bool]| {
@@ -726,7 +734,7 @@ impl Pipeline {
     /// the fraction of the crop ICP explains).
     fn posed(&self, view: &View<'_>, k: usize, r: IcpResult, crop: &PointCloud) -> Posed {
         let m = &self.models[k];
-        let tol = m.voxel.max(0.003);
+        let tol = score_tolerance(m);
         let score = match view.camera {
             Some(cam) => visibility_score(
                 &view.frame.cloud,
@@ -757,6 +765,12 @@ impl Pipeline {
 /// extent is at most this fraction of its second (on curved parts the votes do better, and
 /// the 24 more hypotheses only cost time).
 const FLAT: f64 = 0.25;
+
+/// How far, in metres, an observed depth may be from the posed model's to agree with it: the
+/// model's voxel, at least 3 mm.
+fn score_tolerance(m: &PreparedModel) -> f32 {
+    m.voxel.max(0.003)
+}
 
 /// The share of a crop its best pose must leave unexplained for the rest to be registered as
 /// another part's ([`Pipeline::split_shared`]).
