@@ -28,10 +28,11 @@ export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 export PIP_NO_CACHE_DIR=1
 disk() { echo "== disk $1: $(df -h . | tail -1 | awk '{print $4}') free, this checkout $(du -sh . 2>/dev/null | cut -f1)"; }
 lean() { [[ -n "${BINPICK_CI_LEAN:-}" ]]; }
-# The debug test executables (~2 GB with and without torch); later stages rebuild what they run.
+# The debug test executables (~2 GB with and without torch; the proc-macro .so files stay);
+# later stages rebuild what they run.
 drop_test_binaries() {
   if lean && [[ -d target/debug/deps ]]; then
-    find target/debug/deps -maxdepth 1 -type f -executable -delete
+    find target/debug/deps -maxdepth 1 -type f -executable ! -name "*.*" -delete
     disk "after dropping the debug test binaries"
   fi
 }
