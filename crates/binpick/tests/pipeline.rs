@@ -562,15 +562,14 @@ fn a_cells_stated_symmetries_replace_the_found_ones_and_a_wrong_one_is_refused()
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Two touching parts in one mask (a segmenter that found no edge between them): the right
-/// pose of either explains only its share of the crop and scores low. With `split_shared`
-/// (the default) the rest of the crop is registered on its own, and the pick's pose, scored on
-/// its own part, is verified and right for one of the two. Here the bundled fandisk frame's
-/// true masks of its two most touching parts are joined and every other part is removed.
-#[test]
-fn a_mask_two_touching_parts_share_is_split_by_their_poses() {
-    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk");
-    let fd = fixtures.join("frames/000000");
+/// Touching parts in one mask (a segmenter that found no edge between them): the right pose
+/// of any explains only its share of the crop and scores low. With `split_shared` (the
+/// default) the rest of the crop is registered on its own, part by part, and the pick's pose,
+/// scored on its own part, is verified and right for one of them. Here the true masks of the
+/// `k` most touching parts of the data set's first frame (the most touching pair, then the
+/// part that touches those most) are joined and every other part is removed.
+fn split_joined_parts(fixtures: &Path, k: usize) {
+    let fd = frame_dir(fixtures, 0);
     let text = std::fs::read_to_string(fixtures.join("cell.toml")).unwrap();
     let frame = Frame::load(&fd).unwrap();
     let gt: FrameTruth =
@@ -579,7 +578,7 @@ fn a_mask_two_touching_parts_share_is_split_by_their_poses() {
         .unwrap()
         .image;
     let (w, len) = (frame.cloud.width(), ids.data.len());
-    // The pair of parts with the most 4-neighbouring pixels.
+    // Pairs of parts by their 4-neighbouring pixels.
     let mut touching = std::collections::BTreeMap::new();
     for i in 0..len {
         for j in [i + 1, i + w] {
@@ -590,14 +589,31 @@ fn a_mask_two_touching_parts_share_is_split_by_their_poses() {
             *touching.entry((a.min(b), a.max(b))).or_insert(0usize) += 1;
         }
     }
-    let (&(a, b), &n) = touching.iter().max_by_key(|(_, n)| **n).unwrap();
-    assert!(
-        n >= 10,
-        "the frame's most touching parts share {n} pixel edges"
-    );
+    let mut joined: Vec<u16> = Vec::new();
+    while joined.len() < k {
+        // The pair (or, once some are joined, the part touching them) sharing the most edges.
+        let next = touching
+            .iter()
+            .filter(|((a, b), _)| joined.is_empty() || joined.contains(a) != joined.contains(b))
+            .max_by_key(|(_, n)| **n)
+            .map(|(&pair, &n)| (pair, n));
+        let Some(((a, b), n)) = next else {
+            panic!("no part touches the {} joined", joined.len());
+        };
+        assert!(n >= 10, "the parts joined share only {n} pixel edges");
+        for o in [a, b] {
+            if !joined.contains(&o) {
+                joined.push(o);
+            }
+        }
+    }
+    joined.truncate(k);
     for v in ids.data.iter_mut() {
-        let id = *v as u16;
-        *v = if id == a || id == b { 1.0 } else { 0.0 };
+        *v = if joined.contains(&(*v as u16)) {
+            1.0
+        } else {
+            0.0
+        };
     }
     let frame = frame.with_instances(ids).unwrap();
     let pick = |split: bool| {
@@ -607,9 +623,9 @@ fn a_mask_two_touching_parts_share_is_split_by_their_poses() {
         let pipe = Pipeline::from_cell(&cell).unwrap();
         let r = pipe.pick(&frame).unwrap();
         let pm = &pipe.models[0];
-        // The pose's error against the nearer of the two parts' true poses.
+        // The pose's error against the nearest of the joined parts' true poses.
         let err = r.picked.as_ref().map(|p| {
-            [a, b]
+            joined
                 .iter()
                 .map(|&o| {
                     let t = gt.instances.iter().find(|x| x.id == o).unwrap();
@@ -620,19 +636,52 @@ fn a_mask_two_touching_parts_share_is_split_by_their_poses() {
         });
         (r, err)
     };
-    let (joined, _) = pick(false);
-    let score = joined.picked.as_ref().map_or(0.0, |p| p.score.score);
+    let (unsplit, _) = pick(false);
+    let score = unsplit.picked.as_ref().map_or(0.0, |p| p.score.score);
     assert!(score < 0.8, "unsplit, the shared mask scores {score:.3}");
     let (split, err) = pick(true);
     let p = split.picked.as_ref().expect("the split crop is picked");
     assert!(
         p.score.score >= 0.8 && p.score.set_aside >= 0.2,
-        "split: {:?}",
+        "{k} parts joined, split: {:?}",
         p.score
     );
     let err = err.unwrap();
     assert!(
         err < 0.1,
-        "ADD-S {err:.3} of the diameter to the nearer part"
+        "ADD-S {err:.3} of the diameter to the nearest part"
     );
+}
+
+/// The bundled fandisk frame's two most touching parts.
+#[test]
+fn a_mask_two_touching_parts_share_is_split_by_their_poses() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/synth/fandisk");
+    split_joined_parts(&fixtures, 2);
+}
+
+/// Regression: the split registered one more part only, so the depth segmenter's mask over
+/// three touching flat T-pieces (benches/poses, frame 16 of the T-piece piles) kept scoring
+/// 0.65 with the best of its two poses, and the pick went to a farther part. Three touching
+/// T-pieces (6 x 4.5 x 1.8 cm) of a rendered pile of 16.
+#[test]
+fn a_mask_three_touching_parts_share_is_split_part_by_part() {
+    let tee = [
+        (-0.0075, 0.0),
+        (0.0075, 0.0),
+        (0.0075, 0.03),
+        (0.03, 0.03),
+        (0.03, 0.045),
+        (-0.03, 0.045),
+        (-0.03, 0.03),
+        (-0.0075, 0.03),
+    ];
+    let part = Arc::new(Model::from_mesh("tpiece", extrude(&tee, (0.0, 0.035), 0.018)).unwrap());
+    let dir = tmp("three-touching");
+    let mut cfg = SynthConfig::new(Preset::Parts, vec![part]).unwrap();
+    cfg.objects = 16;
+    cfg.seed = 202;
+    write_dataset(&dir, &cfg, 1, &mut |_, _| {}).unwrap();
+    split_joined_parts(&dir, 3);
+    let _ = std::fs::remove_dir_all(&dir);
 }

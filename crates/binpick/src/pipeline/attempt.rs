@@ -136,6 +136,7 @@ struct View<'a> {
 }
 
 /// The best pose of a crop: which model, the pose, ICP's fitness and RMSE, and its score.
+#[derive(Clone)]
 struct Posed {
     model: usize,
     pose: Isometry3<f64>,
@@ -496,17 +497,19 @@ impl Pipeline {
         best
     }
 
-    /// A crop two touching parts share (the segmenter found no edge between them) scores the
-    /// right pose of either part low: the other part's points are unexplained. So, with PPF,
-    /// when the best pose is not verified and leaves at least [`SPLIT_REST`] of the crop (and
+    /// A crop touching parts share (the segmenter found no edge between them) scores the right
+    /// pose of any one part low: the other parts' points are unexplained. So, with PPF, when
+    /// the best pose is not verified and leaves at least [`SPLIT_REST`] of the crop (and
     /// `min_points`) unexplained, the rest is registered on its own (the quick search: tens of
     /// milliseconds, where FPFH and RANSAC's seeds would double a slow pick). If a pose
-    /// explains it (scoring `min_pose_score` on it) without explaining the first's points too
-    /// (then both are poses of one part), each of the two is scored again on the crop less what
-    /// the other explains. The better (both verified: the nearer) is kept if it beats `first`,
-    /// its score's `set_aside` saying how much of the crop went to the other part. Free space
-    /// and missing readings count as before, so a pose standing where the camera sees through
-    /// it stays low however much of the crop is set aside. Off with `split_shared = false`.
+    /// explains it (scoring `min_pose_score` on it) without explaining another part's points
+    /// too (then both are poses of one part), it is another part, and what none of the parts
+    /// explains is registered next, up to [`SPLIT_PARTS`] parts. Each part is then scored
+    /// again on the crop less what the others explain. The nearest verified part (none: the
+    /// best scored) is kept if it beats `first`, its score's `set_aside` saying how much of the
+    /// crop went to the others. Free space and missing readings count as before, so a pose
+    /// standing where the camera sees through it stays low however much of the crop is set
+    /// aside. Off with `split_shared = false`.
     fn split_shared(
         &self,
         view: &View<'_>,
@@ -547,57 +550,68 @@ impl Pipeline {
                 .map(|(p, _)| *p)
                 .collect()
         };
+        // Parts found so far, each with the crop points it explains. Each new part is
+        // registered on what none of the others explains, up to SPLIT_PARTS.
+        let mut parts: Vec<(Posed, Vec<bool>)> = Vec::new();
         let by_first = explained(&first);
-        let rest = PointCloud::from_points(rest_of(&by_first));
-        if rest.len() < s.min_points || (rest.len() as f64) < SPLIT_REST * crop.len() as f64 {
+        parts.push((first, by_first));
+        while parts.len() < SPLIT_PARTS {
+            let covered: Vec<bool> = (0..crop.len())
+                .map(|i| parts.iter().any(|(_, by)| by[i]))
+                .collect();
+            let rest = PointCloud::from_points(rest_of(&covered));
+            if rest.len() < s.min_points || (rest.len() as f64) < SPLIT_REST * crop.len() as f64 {
+                break;
+            }
+            let Some(next) = self.estimate_pose(view, &rest, Search::Quick, stages, log) else {
+                break;
+            };
+            if next.score.score < s.min_pose_score {
+                break;
+            }
+            let by_next = explained(&next);
+            // Two poses of one part (the rest was a part's own unexplained end) explain the
+            // same points: no new part.
+            let same = parts.iter().any(|(_, by)| {
+                let both = by.iter().zip(&by_next).filter(|(a, b)| **a && **b).count();
+                let own = by.iter().filter(|e| **e).count();
+                both as f64 > SPLIT_OVERLAP * own as f64
+            });
+            if same {
+                break;
+            }
+            parts.push((next, by_next));
+        }
+        let first = parts[0].0.clone();
+        if parts.len() == 1 {
             return first;
         }
-        let Some(second) = self.estimate_pose(view, &rest, Search::Quick, stages, log) else {
-            return first;
-        };
-        if second.score.score < s.min_pose_score {
-            return first;
-        }
-        let by_second = explained(&second);
-        // Two poses of one part (the rest was the first's own unexplained end) explain the
-        // same points: no split.
-        let both = by_first
-            .iter()
-            .zip(&by_second)
-            .filter(|(a, b)| **a && **b)
-            .count();
-        let firsts = by_first.iter().filter(|e| **e).count();
-        if both as f64 > SPLIT_OVERLAP * firsts as f64 {
-            return first;
-        }
+        // Each part scored on the crop less what the others explain.
         let n = crop.len().max(1) as f64;
-        let own = rest_of(&by_second);
-        let m = &self.models[first.model];
-        let a = Posed {
-            score: Visibility {
+        let mut scored: Vec<(Posed, &[bool])> = Vec::with_capacity(parts.len());
+        for (i, (p, by)) in parts.iter().enumerate() {
+            let others: Vec<bool> = (0..crop.len())
+                .map(|j| parts.iter().enumerate().any(|(k, (_, b))| k != i && b[j]))
+                .collect();
+            let own = rest_of(&others);
+            let m = &self.models[p.model];
+            let score = Visibility {
                 set_aside: (crop.len() - own.len()) as f64 / n,
                 ..visibility_score(
                     &view.frame.cloud,
                     cam,
                     &m.model.dense,
-                    &first.pose,
+                    &p.pose,
                     &own,
                     m.spacing,
                     score_tolerance(m),
                 )
-            },
-            ..first
-        };
-        // The second was scored on the rest, which is the crop less what the first explains.
-        let b = Posed {
-            score: Visibility {
-                set_aside: (crop.len() - rest.len()) as f64 / n,
-                ..second.score
-            },
-            ..second
-        };
-        // Both verified: the nearer part (the top of what each explains, as instances are
-        // ranked), so that a far part sharing the mask is not picked over a near one.
+            };
+            scored.push((Posed { score, ..p.clone() }, by.as_slice()));
+        }
+        // Verified parts: the nearest (the top of what each explains, as instances are
+        // ranked), so that a far part sharing the mask is not picked over a near one. Else
+        // the best scored.
         let top = |by: &[bool]| {
             let mut z: Vec<f32> = crop
                 .points
@@ -610,11 +624,15 @@ impl Pipeline {
             z.get(z.len() / 10).copied().unwrap_or(f32::INFINITY)
         };
         let accept = s.accept_pose_score;
-        let pick = match (a.score.score >= accept, b.score.score >= accept) {
-            (true, true) if top(&by_second) < top(&by_first) => b,
-            (true, true) => a,
-            _ if b.score.score > a.score.score => b,
-            _ => a,
+        let nearest_verified = scored
+            .iter()
+            .filter(|(p, _)| p.score.score >= accept)
+            .min_by(|a, b| top(a.1).total_cmp(&top(b.1)));
+        let best = scored
+            .iter()
+            .max_by(|a, b| a.0.score.score.total_cmp(&b.0.score.score));
+        let Some(pick) = nearest_verified.or(best).map(|(p, _)| p.clone()) else {
+            return first;
         };
         if pick.score.score > first.score.score {
             pick
@@ -776,9 +794,13 @@ fn score_tolerance(m: &PreparedModel) -> f32 {
 /// another part's ([`Pipeline::split_shared`]).
 const SPLIT_REST: f64 = 0.2;
 
-/// The most of the first pose's explained points the second may explain too for the two to be
-/// taken as two parts.
+/// The most of an earlier part's explained points a new part may explain too for the two to
+/// be taken as two parts.
 const SPLIT_OVERLAP: f64 = 0.1;
+
+/// The most parts one crop is split into ([`Pipeline::split_shared`]): three flat T-pieces
+/// in one depth mask are common in their piles.
+const SPLIT_PARTS: usize = 4;
 
 /// How far, in radians (2 degrees), the coarse ICP must turn a hypothesis for the hypothesis
 /// as given to be scored too.
