@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use binpick::cell::Cell;
 use binpick::pipeline::{Frame, Pipeline, PoseMethod, Status};
-use binpick::synth::dataset::{FrameTruth, frame_dir, write_dataset};
+use binpick::synth::dataset::{FrameTruth, frame_dir, write_dataset, write_frames};
 use binpick::synth::generate::{Preset, SynthConfig};
 use binpick::synth::model::{Model, lathe};
 use nalgebra::Matrix4;
@@ -45,18 +45,31 @@ fn pick_bins(
     seed: u64,
     method: PoseMethod,
 ) -> (usize, usize) {
+    pick_frames(name, part, objects, seed, method, 0..10)
+}
+
+/// [`pick_bins`] on the bins `frames` of the data set (as a run of all frames up to their end
+/// renders them).
+fn pick_frames(
+    name: &str,
+    part: Arc<Model>,
+    objects: usize,
+    seed: u64,
+    method: PoseMethod,
+    frames: std::ops::Range<usize>,
+) -> (usize, usize) {
     let dir = tmp(name);
     let mut cfg = SynthConfig::new(Preset::Parts, vec![part]).unwrap();
     cfg.objects = objects;
     cfg.seed = seed;
-    write_dataset(&dir, &cfg, 10, &mut |_, _| {}).unwrap();
+    write_frames(&dir, &cfg, frames.start, frames.len(), &mut |_, _| {}).unwrap();
     let mut cell = Cell::load(dir.join("cell.toml")).unwrap();
     cell.pipeline.method = method;
     let pipe = Pipeline::from_cell(&cell).unwrap();
     let pm = &pipe.models[0];
     let diameter = pm.diameter;
     let (mut good, mut closest) = (0, 0);
-    for f in 0..10 {
+    for f in frames {
         let fd = frame_dir(&dir, f);
         let frame = Frame::load(&fd).unwrap();
         let gt: FrameTruth =
@@ -209,6 +222,90 @@ fn picks_on_piles_of_a_flat_sheet_bracket_are_accurate_and_closest() {
         closest >= 9,
         "{closest} of 10 picks among the 3 closest visible objects"
     );
+}
+
+/// The prism [`extrude`] makes, written as `benches/poses/make_parts.py` writes it (an OBJ in
+/// metres, six decimals) into `dir` and read as `binpick synth --mesh` reads it: piles are
+/// chaotic, and the same part built in memory falls into another pile than the benchmark's.
+fn prism_file(
+    dir: &Path,
+    name: &str,
+    poly: &[(f64, f64)],
+    centre: (f64, f64),
+    depth: f64,
+) -> Arc<Model> {
+    std::fs::create_dir_all(dir).unwrap();
+    let n = poly.len();
+    let mut obj = String::new();
+    for z in [0.0, depth] {
+        for (x, y) in poly {
+            obj += &format!("v {x:.6} {y:.6} {z:.6}\n");
+        }
+    }
+    for z in [0.0, depth] {
+        obj += &format!("v {:.6} {:.6} {z:.6}\n", centre.0, centre.1);
+    }
+    let (cb, ct) = (2 * n, 2 * n + 1);
+    for i in 0..n {
+        let j = (i + 1) % n;
+        for f in [
+            [cb, j, i],
+            [ct, n + i, n + j],
+            [i, j, n + j],
+            [i, n + j, n + i],
+        ] {
+            obj += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        }
+    }
+    let path = dir.join(format!("{name}.obj"));
+    std::fs::write(&path, obj).unwrap();
+    Arc::new(Model::from_mesh_file(&path, 1.0).unwrap())
+}
+
+/// Regression (stop 40): frame 11 of the benchmark's bracket piles (`benches/poses/run.sh`, 16
+/// a frame, seed 201). The nearest bracket's crop voted its true pose below the 8th PPF
+/// cluster; none of the first 8 verified (the best, 11 mm off, scored 0.64) and the pick took
+/// it. The full search's last resort ranks the clusters after the 8th, up to 24, and finds the
+/// true pose (0.5 mm off, 0.93).
+#[test]
+fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
+    let dir = tmp("bracket-11-mesh");
+    let t = 0.004;
+    let l = [
+        (0.0, 0.0),
+        (0.08, 0.0),
+        (0.08, t),
+        (t, t),
+        (t, 0.025),
+        (0.0, 0.025),
+    ];
+    let bracket = prism_file(&dir, "bracket", &l, (t / 2.0, t / 2.0), 0.04);
+    let (good, closest) = pick_frames("bracket-11", bracket, 16, 201, PoseMethod::Ppf, 11..12);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        good, 1,
+        "frame 11's pose is not within 10 % of the diameter (ADD-S)"
+    );
+    assert_eq!(closest, 1, "frame 11's pick is not among the 3 closest");
+}
+
+/// Regression (stop 40): frame 9 of the benchmark's piles of 16 boxes (`run.sh OUT 20 32 box`,
+/// seed 203). With the last resort's clusters verified at `accept_pose_score` like the first
+/// 8, a box 9 cm off and turned over (its visible end fitted, the rest behind other parts)
+/// scored 0.88 in the third-nearest crop and was picked over the nearest box's right pose,
+/// unverified at 0.78. Those clusters now verify only 0.1 higher.
+#[test]
+fn a_box_posed_from_a_late_cluster_does_not_outrank_the_nearest() {
+    let dir = tmp("box-9-mesh");
+    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
+    let part = prism_file(&dir, "box", &b, (0.045, 0.085), 0.04);
+    let (good, closest) = pick_frames("box-9", part, 16, 203, PoseMethod::Ppf, 9..10);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        good, 1,
+        "frame 9's pose is not within 10 % of the diameter (ADD-S)"
+    );
+    assert_eq!(closest, 1, "frame 9's pick is not among the 3 closest");
 }
 
 /// A box no other test uses, 17 x 9 x 4 cm (a sugar box), in piles of 16, at the 9 of

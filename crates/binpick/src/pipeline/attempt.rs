@@ -494,7 +494,86 @@ impl Pipeline {
                 }
             }
         }
+        if search == Search::Full
+            && s.method == PoseMethod::Ppf
+            && best
+                .as_ref()
+                .is_none_or(|b| b.score.score < s.accept_pose_score)
+        {
+            self.deeper(view, crop, stages, &mut fail, &mut best);
+        }
         best
+    }
+
+    /// The last resort of a full PPF search that verified nothing: the clusters after the
+    /// first [`PpfMatch`]'s default count, up to [`DEEP_HYPOTHESES`], each given the coarse ICP
+    /// and a score, the two best refined, as the first were. A flat part seen on its edge (a
+    /// sheet bracket standing up, its mask on its top leg) votes its true pose below the 8th
+    /// cluster; ranking them all from the start let a box's wrong pose verify before the half
+    /// turns found its right one, so they come last.
+    fn deeper(
+        &self,
+        view: &View<'_>,
+        crop: &PointCloud,
+        stages: &mut StageTimes,
+        fail: &mut dyn FnMut(usize, binpick_pose::PoseError),
+        best: &mut Option<Posed>,
+    ) {
+        let first = PpfMatch::default().max_hypotheses;
+        for (k, m) in self.models.iter().enumerate() {
+            let Some(ppf) = &m.ppf else {
+                continue;
+            };
+            let Ok(small) = subsample(crop, m.voxel) else {
+                continue;
+            };
+            let params = PpfMatch {
+                max_hypotheses: DEEP_HYPOTHESES,
+                ..PpfMatch::default()
+            };
+            let t = Instant::now();
+            let found = ppf.match_scene(crop, &params, &m.model.symmetries);
+            stages.add_since("pose_hypotheses", t);
+            let Ok(hyps) = found else {
+                continue;
+            };
+            let more: Vec<Isometry3<f64>> = hyps.iter().skip(first).map(|h| h.pose).collect();
+            let mut coarse = Vec::new();
+            if self.coarse(view, k, &small, crop, &more, stages, fail, &mut coarse) {
+                coarse.drain(..coarse.len() - 1);
+            }
+            coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
+            for c in coarse.into_iter().take(2) {
+                let t = Instant::now();
+                let refined = self.refine(k, &small, &c.pose, FINE);
+                stages.add_since("pose_refine", t);
+                let t = Instant::now();
+                let p = match refined {
+                    Ok(r) => {
+                        let p = self.posed(view, k, r, crop);
+                        if p.score.score >= c.score.score { p } else { c }
+                    }
+                    Err(_) => c,
+                };
+                stages.add_since("pose_score", t);
+                // A cluster this far down got few votes, so verifying it takes more: one that
+                // clears `accept_pose_score` but not the stricter bar is dropped (it would
+                // outrank a nearer part's unverified pose), one below both may still be the
+                // best unverified pose.
+                let accept = self.settings.accept_pose_score;
+                let bar = accept + DEEP_MARGIN;
+                if p.score.score >= accept && p.score.score < bar {
+                    continue;
+                }
+                let done = p.score.score >= bar;
+                if best.as_ref().is_none_or(|b| p.score.score > b.score.score) {
+                    *best = Some(p);
+                }
+                if done {
+                    return;
+                }
+            }
+        }
     }
 
     /// A crop touching parts share (the segmenter found no edge between them) scores the right
@@ -797,6 +876,17 @@ const SPLIT_REST: f64 = 0.2;
 /// The most of an earlier part's explained points a new part may explain too for the two to
 /// be taken as two parts.
 const SPLIT_OVERLAP: f64 = 0.1;
+
+/// The most PPF clusters the last resort of a full search ranks ([`Pipeline::deeper`]).
+const DEEP_HYPOTHESES: usize = 24;
+
+/// How much more than `accept_pose_score` a pose from [`Pipeline::deeper`]'s clusters must
+/// score to verify. On a pile of 16 boxes (`benches/poses`, frame 9), a box 9 cm off and
+/// turned over, its visible end fitted and the rest hidden behind other parts, scored 0.88
+/// from a cluster after the 8th in the third-nearest crop, and was picked over the nearest
+/// box's right pose, unverified at 0.78; the bracket's true pose that these clusters are for
+/// scores 0.93 (frame 11 of its piles).
+const DEEP_MARGIN: f64 = 0.1;
 
 /// The most parts one crop is split into ([`Pipeline::split_shared`]): three flat T-pieces
 /// in one depth mask are common in their piles.
