@@ -14,7 +14,7 @@ use binpick_pose::register::pipeline::{RegisterParams, register_model};
 use binpick_pose::register::{
     Icp, IcpResult, PpfMatch, PrincipalBox, icp_to, principal_hypotheses,
 };
-use binpick_pose::timing::StageTimes;
+use binpick_pose::timing::{StageTimes, ms_since};
 use binpick_pose::verify::{Visibility, explained_points, half_turns, visibility_score};
 use nalgebra::Isometry3;
 use serde::{Serialize, Serializer};
@@ -399,19 +399,7 @@ impl Pipeline {
                         coarse.drain(..coarse.len() - 1);
                     }
                     coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
-                    for c in coarse.into_iter().take(2) {
-                        let t = Instant::now();
-                        let refined = self.refine(k, &small, &c.pose, FINE);
-                        stages.add_since("pose_refine", t);
-                        let t = Instant::now();
-                        let p = match refined {
-                            Ok(r) => {
-                                let p = self.posed(view, k, r, crop);
-                                if p.score.score >= c.score.score { p } else { c }
-                            }
-                            Err(_) => c,
-                        };
-                        stages.add_since("pose_score", t);
+                    for p in self.finish_two(view, k, &small, crop, coarse, stages) {
                         let done = p.score.score >= s.accept_pose_score;
                         keep(p, &mut best);
                         if done {
@@ -543,19 +531,7 @@ impl Pipeline {
                 coarse.drain(..coarse.len() - 1);
             }
             coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
-            for c in coarse.into_iter().take(2) {
-                let t = Instant::now();
-                let refined = self.refine(k, &small, &c.pose, FINE);
-                stages.add_since("pose_refine", t);
-                let t = Instant::now();
-                let p = match refined {
-                    Ok(r) => {
-                        let p = self.posed(view, k, r, crop);
-                        if p.score.score >= c.score.score { p } else { c }
-                    }
-                    Err(_) => c,
-                };
-                stages.add_since("pose_score", t);
+            for p in self.finish_two(view, k, &small, crop, coarse, stages) {
                 // A cluster this far down got few votes, so verifying it takes more: one that
                 // clears `accept_pose_score` but not the stricter bar is dropped (it would
                 // outrank a nearer part's unverified pose), one below both may still be the
@@ -737,49 +713,128 @@ impl Pipeline {
         out: &mut Vec<Posed>,
     ) -> bool {
         let accept = self.settings.accept_pose_score;
-        for init in inits {
+        // Two hypotheses at a time, one a core (a subsampled crop is too small for ICP's own
+        // threads), taken in their order: the result is the one-by-one loop's, and a verified
+        // first one's partner is dropped.
+        for pair in inits.chunks(2) {
             let t = Instant::now();
-            let refined = self.refine(k, small, init, COARSE);
-            stages.add_since("pose_refine", t);
-            match refined {
-                Ok(r) => {
-                    let t = Instant::now();
-                    let p = self.posed(view, k, r, crop);
-                    // The hypothesis as given only competes when its refinement is not
-                    // verified and moved it (by half a voxel or 2 degrees: less, and the
-                    // two would score alike).
-                    let moved = (r.transform.translation.vector - init.translation.vector).norm()
-                        > 0.5 * self.models[k].voxel as f64
-                        || r.transform.rotation.angle_to(&init.rotation) > MOVED_RAD;
-                    let p = if p.score.score >= accept || !moved {
-                        p
-                    } else {
-                        let raw = self.posed(
-                            view,
-                            k,
-                            IcpResult {
-                                transform: *init,
-                                ..r
-                            },
-                            crop,
-                        );
-                        if raw.score.score > p.score.score {
-                            raw
-                        } else {
-                            p
-                        }
-                    };
-                    stages.add_since("pose_score", t);
-                    let done = p.score.score >= accept;
-                    out.push(p);
-                    if done {
-                        return true;
-                    }
+            let done: Vec<Tried> = match pair {
+                [a, b] => {
+                    let (x, y) = rayon::join(
+                        || self.coarse_one(view, k, small, crop, a),
+                        || self.coarse_one(view, k, small, crop, b),
+                    );
+                    vec![x, y]
                 }
-                Err(e) => fail(k, e),
+                _ => pair
+                    .iter()
+                    .map(|i| self.coarse_one(view, k, small, crop, i))
+                    .collect(),
+            };
+            share_wall(stages, t, &done);
+            for tried in done {
+                match tried.posed {
+                    Ok(p) => {
+                        let verified = p.score.score >= accept;
+                        out.push(p);
+                        if verified {
+                            return true;
+                        }
+                    }
+                    Err(e) => fail(k, e),
+                }
             }
         }
         false
+    }
+
+    /// One hypothesis's coarse ICP and score ([`Pipeline::coarse`]).
+    fn coarse_one(
+        &self,
+        view: &View<'_>,
+        k: usize,
+        small: &PointCloud,
+        crop: &PointCloud,
+        init: &Isometry3<f64>,
+    ) -> Tried {
+        let accept = self.settings.accept_pose_score;
+        let t = Instant::now();
+        let refined = self.refine(k, small, init, COARSE);
+        let refine_ms = ms_since(t);
+        let t = Instant::now();
+        let posed = refined.map(|r| {
+            let p = self.posed(view, k, r, crop);
+            // The hypothesis as given only competes when its refinement is not verified and
+            // moved it (by half a voxel or 2 degrees: less, and the two would score alike).
+            let moved = (r.transform.translation.vector - init.translation.vector).norm()
+                > 0.5 * self.models[k].voxel as f64
+                || r.transform.rotation.angle_to(&init.rotation) > MOVED_RAD;
+            if p.score.score >= accept || !moved {
+                return p;
+            }
+            let raw = self.posed(
+                view,
+                k,
+                IcpResult {
+                    transform: *init,
+                    ..r
+                },
+                crop,
+            );
+            if raw.score.score > p.score.score {
+                raw
+            } else {
+                p
+            }
+        });
+        Tried {
+            posed,
+            refine_ms,
+            score_ms: ms_since(t),
+        }
+    }
+
+    /// The best two of `coarse` (sorted, best first) refined to the voxel and scored, both at
+    /// once, one a core; each keeps its coarse pose when the refinement scores lower or fails.
+    fn finish_two(
+        &self,
+        view: &View<'_>,
+        k: usize,
+        small: &PointCloud,
+        crop: &PointCloud,
+        coarse: Vec<Posed>,
+        stages: &mut StageTimes,
+    ) -> Vec<Posed> {
+        let one = |c: Posed| -> Tried {
+            let t = Instant::now();
+            let refined = self.refine(k, small, &c.pose, FINE);
+            let refine_ms = ms_since(t);
+            let t = Instant::now();
+            let p = match refined {
+                Ok(r) => {
+                    let p = self.posed(view, k, r, crop);
+                    if p.score.score >= c.score.score { p } else { c }
+                }
+                Err(_) => c,
+            };
+            Tried {
+                posed: Ok(p),
+                refine_ms,
+                score_ms: ms_since(t),
+            }
+        };
+        let t = Instant::now();
+        let mut best = coarse.into_iter().take(2);
+        let done: Vec<Tried> = match (best.next(), best.next()) {
+            (Some(a), Some(b)) => {
+                let (x, y) = rayon::join(|| one(a), || one(b));
+                vec![x, y]
+            }
+            (Some(a), None) => vec![one(a)],
+            _ => Vec::new(),
+        };
+        share_wall(stages, t, &done);
+        done.into_iter().filter_map(|d| d.posed.ok()).collect()
     }
 
     /// ICP of the (subsampled) crop against model `k`'s prepared dense points from `init`
@@ -887,6 +942,24 @@ const DEEP_HYPOTHESES: usize = 24;
 /// box's right pose, unverified at 0.78; the bracket's true pose that these clusters are for
 /// scores 0.93 (frame 11 of its piles).
 const DEEP_MARGIN: f64 = 0.1;
+
+/// One hypothesis tried on a core of its own: its pose (or why it failed) and its times.
+struct Tried {
+    posed: std::result::Result<Posed, binpick_pose::PoseError>,
+    refine_ms: f64,
+    score_ms: f64,
+}
+
+/// Adds the wall time since `t` to `pose_refine` and `pose_score`, shared as the tries' own
+/// times are (run side by side, their sum would exceed the wall time).
+fn share_wall(stages: &mut StageTimes, t: Instant, tried: &[Tried]) {
+    let wall = ms_since(t);
+    let refine: f64 = tried.iter().map(|d| d.refine_ms).sum();
+    let total = refine + tried.iter().map(|d| d.score_ms).sum::<f64>();
+    let share = if total > 0.0 { refine / total } else { 0.5 };
+    stages.add("pose_refine", wall * share);
+    stages.add("pose_score", wall * (1.0 - share));
+}
 
 /// The most parts one crop is split into ([`Pipeline::split_shared`]): three flat T-pieces
 /// in one depth mask are common in their piles.
