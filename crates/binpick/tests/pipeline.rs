@@ -308,6 +308,25 @@ fn a_box_posed_from_a_late_cluster_does_not_outrank_the_nearest() {
     assert_eq!(closest, 1, "frame 9's pick is not among the 3 closest");
 }
 
+/// Regression (stop 40): frame 11 of piles of 16 boxes with a seed no benchmark uses (1213).
+/// A box posed 81 % outside the image, the 19 % in view fitted to the visible end of the
+/// second-nearest box, scored 0.93 and was picked, 27 mm off: the score judges only what is in
+/// view. A pose with more than half its model out of view is no longer verified; the search
+/// goes on and finds that box's pose 13 mm off (0.82; the bound is 19 mm).
+#[test]
+fn a_pose_mostly_outside_the_image_is_not_verified() {
+    let dir = tmp("box-oov-mesh");
+    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
+    let part = prism_file(&dir, "box", &b, (0.045, 0.085), 0.04);
+    let (good, closest) = pick_frames("box-oov", part, 16, 1213, PoseMethod::Ppf, 11..12);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        good, 1,
+        "frame 11's pose is not within 10 % of the diameter (ADD-S)"
+    );
+    assert_eq!(closest, 1, "frame 11's pick is not among the 3 closest");
+}
+
 /// A box no other test uses, 17 x 9 x 4 cm (a sugar box), in piles of 16, at the 9 of
 /// 10 (19 of 20): 9 of 10 poses (frame 6 is 25 mm off) and 10 of 10 among the 3 closest. Its
 /// floors were 7 and 6 while every layer of a pile fell onto the same grid: 16 such boxes

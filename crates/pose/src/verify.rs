@@ -74,10 +74,11 @@ pub struct Visibility {
     /// tell wrong poses from right ones).
     pub occluded: f64,
     /// The fraction of the model's camera-facing points that fall outside the image (or
-    /// behind the camera): how much of the posed part the camera cannot see at all. Reported
-    /// and not in the score (the true pose of a part cut by the image's edge hangs out as far
-    /// as a wrong one; on rendered box piles, holding such poses back from being picked at
-    /// once did not pick better).
+    /// behind the camera): how much of the posed part the camera cannot see at all. Not in
+    /// the score (the true pose of a part cut by the image's edge hangs out too); the pick
+    /// does not verify a pose with more than half of it out of view (its
+    /// `max_out_of_view`): a box posed 81 % outside the image, its visible end fitted, scored
+    /// 0.93. Stop 37's bar of 2-5 % held back true poses too and did not pick better.
     pub out_of_view: f64,
     /// The fraction of the crop set aside before scoring, as another part's: the pick's split
     /// of a crop two touching parts share (what another part's pose explains). 0 from

@@ -329,7 +329,14 @@ impl Pipeline {
         let s = &self.settings;
         let mut best: Option<Posed> = None;
         let keep = |p: Posed, best: &mut Option<Posed>| {
-            if best.as_ref().is_none_or(|b| p.score.score > b.score.score) {
+            if best.as_ref().is_none_or(|b| {
+                better(
+                    &p.score,
+                    &b.score,
+                    s.accept_pose_score,
+                    self.settings.max_out_of_view,
+                )
+            }) {
                 *best = Some(p);
             }
         };
@@ -398,9 +405,14 @@ impl Pipeline {
                     if accepted {
                         coarse.drain(..coarse.len() - 1);
                     }
-                    coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
+                    coarse.sort_by(|a, b| {
+                        rank(&b.score, s.accept_pose_score, self.settings.max_out_of_view).cmp(
+                            &rank(&a.score, s.accept_pose_score, self.settings.max_out_of_view),
+                        )
+                    });
                     for p in self.finish_two(view, k, &small, crop, coarse, stages) {
-                        let done = p.score.score >= s.accept_pose_score;
+                        let done =
+                            verified(&p.score, s.accept_pose_score, self.settings.max_out_of_view);
                         keep(p, &mut best);
                         if done {
                             break 'models;
@@ -424,7 +436,11 @@ impl Pipeline {
                     match reg {
                         Ok(reg) => {
                             let p = self.posed(view, k, reg.icp, crop);
-                            let done = p.score.score >= s.accept_pose_score;
+                            let done = verified(
+                                &p.score,
+                                s.accept_pose_score,
+                                self.settings.max_out_of_view,
+                            );
                             keep(p, &mut best);
                             if done {
                                 break 'models;
@@ -452,7 +468,11 @@ impl Pipeline {
                                 let p = self.posed(view, k, reg.icp, crop);
                                 let (ok, done) = (
                                     p.score.score >= s.min_pose_score,
-                                    p.score.score >= s.accept_pose_score,
+                                    verified(
+                                        &p.score,
+                                        s.accept_pose_score,
+                                        self.settings.max_out_of_view,
+                                    ),
                                 );
                                 keep(p, &mut best);
                                 if done {
@@ -470,7 +490,10 @@ impl Pipeline {
         }
         let flip_from = best
             .as_ref()
-            .filter(|b| search == Search::Full && b.score.score < s.accept_pose_score)
+            .filter(|b| {
+                search == Search::Full
+                    && !verified(&b.score, s.accept_pose_score, self.settings.max_out_of_view)
+            })
             .map(|b| (b.model, b.pose));
         if let Some((k, pose)) = flip_from
             && let Ok(small) = subsample(crop, self.models[k].voxel)
@@ -484,9 +507,9 @@ impl Pipeline {
         }
         if search == Search::Full
             && s.method == PoseMethod::Ppf
-            && best
-                .as_ref()
-                .is_none_or(|b| b.score.score < s.accept_pose_score)
+            && best.as_ref().is_none_or(|b| {
+                !verified(&b.score, s.accept_pose_score, self.settings.max_out_of_view)
+            })
         {
             self.deeper(view, crop, stages, &mut fail, &mut best);
         }
@@ -530,7 +553,14 @@ impl Pipeline {
             if self.coarse(view, k, &small, crop, &more, stages, fail, &mut coarse) {
                 coarse.drain(..coarse.len() - 1);
             }
-            coarse.sort_by(|a, b| b.score.score.total_cmp(&a.score.score));
+            let accept = self.settings.accept_pose_score;
+            coarse.sort_by(|a, b| {
+                rank(&b.score, accept, self.settings.max_out_of_view).cmp(&rank(
+                    &a.score,
+                    accept,
+                    self.settings.max_out_of_view,
+                ))
+            });
             for p in self.finish_two(view, k, &small, crop, coarse, stages) {
                 // A cluster this far down got few votes, so verifying it takes more: one that
                 // clears `accept_pose_score` but not the stricter bar is dropped (it would
@@ -538,11 +568,15 @@ impl Pipeline {
                 // best unverified pose.
                 let accept = self.settings.accept_pose_score;
                 let bar = accept + DEEP_MARGIN;
-                if p.score.score >= accept && p.score.score < bar {
+                if verified(&p.score, accept, self.settings.max_out_of_view)
+                    && !verified(&p.score, bar, self.settings.max_out_of_view)
+                {
                     continue;
                 }
-                let done = p.score.score >= bar;
-                if best.as_ref().is_none_or(|b| p.score.score > b.score.score) {
+                let done = verified(&p.score, bar, self.settings.max_out_of_view);
+                if best.as_ref().is_none_or(|b| {
+                    better(&p.score, &b.score, accept, self.settings.max_out_of_view)
+                }) {
                     *best = Some(p);
                 }
                 if done {
@@ -579,7 +613,11 @@ impl Pipeline {
         };
         if !s.split_shared
             || s.method != PoseMethod::Ppf
-            || first.score.score >= s.accept_pose_score
+            || verified(
+                &first.score,
+                s.accept_pose_score,
+                self.settings.max_out_of_view,
+            )
             || first.score.explained > 1.0 - SPLIT_REST
         {
             return first;
@@ -681,15 +719,24 @@ impl Pipeline {
         let accept = s.accept_pose_score;
         let nearest_verified = scored
             .iter()
-            .filter(|(p, _)| p.score.score >= accept)
+            .filter(|(p, _)| verified(&p.score, accept, self.settings.max_out_of_view))
             .min_by(|a, b| top(a.1).total_cmp(&top(b.1)));
-        let best = scored
-            .iter()
-            .max_by(|a, b| a.0.score.score.total_cmp(&b.0.score.score));
+        let best = scored.iter().max_by(|a, b| {
+            rank(&a.0.score, accept, self.settings.max_out_of_view).cmp(&rank(
+                &b.0.score,
+                accept,
+                self.settings.max_out_of_view,
+            ))
+        });
         let Some(pick) = nearest_verified.or(best).map(|(p, _)| p.clone()) else {
             return first;
         };
-        if pick.score.score > first.score.score {
+        if better(
+            &pick.score,
+            &first.score,
+            accept,
+            self.settings.max_out_of_view,
+        ) {
             pick
         } else {
             first
@@ -735,7 +782,7 @@ impl Pipeline {
             for tried in done {
                 match tried.posed {
                     Ok(p) => {
-                        let verified = p.score.score >= accept;
+                        let verified = verified(&p.score, accept, self.settings.max_out_of_view);
                         out.push(p);
                         if verified {
                             return true;
@@ -769,7 +816,7 @@ impl Pipeline {
             let moved = (r.transform.translation.vector - init.translation.vector).norm()
                 > 0.5 * self.models[k].voxel as f64
                 || r.transform.rotation.angle_to(&init.rotation) > MOVED_RAD;
-            if p.score.score >= accept || !moved {
+            if verified(&p.score, accept, self.settings.max_out_of_view) || !moved {
                 return p;
             }
             let raw = self.posed(
@@ -942,6 +989,41 @@ const DEEP_HYPOTHESES: usize = 24;
 /// box's right pose, unverified at 0.78; the bracket's true pose that these clusters are for
 /// scores 0.93 (frame 11 of its piles).
 const DEEP_MARGIN: f64 = 0.1;
+
+/// Whether a pose's score verifies it: at least `accept`, with at most `max_out_of_view` of
+/// the model's camera-facing surface outside the image (the score judges only what is in
+/// view; `PipelineSettings::max_out_of_view`).
+pub(super) fn verified(v: &Visibility, accept: f64, max_out_of_view: f64) -> bool {
+    v.score >= accept && v.out_of_view <= max_out_of_view
+}
+
+/// Verified first, then by score.
+pub(super) fn rank(v: &Visibility, accept: f64, max_out_of_view: f64) -> (bool, OrderedScore) {
+    (verified(v, accept, max_out_of_view), OrderedScore(v.score))
+}
+
+/// Whether `a` ranks above `b` ([`rank`]).
+pub(super) fn better(a: &Visibility, b: &Visibility, accept: f64, max_out_of_view: f64) -> bool {
+    rank(a, accept, max_out_of_view) > rank(b, accept, max_out_of_view)
+}
+
+/// A score ordered by `total_cmp`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct OrderedScore(f64);
+
+impl Eq for OrderedScore {}
+
+impl PartialOrd for OrderedScore {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+impl Ord for OrderedScore {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&o.0)
+    }
+}
 
 /// One hypothesis tried on a core of its own: its pose (or why it failed) and its times.
 struct Tried {

@@ -260,7 +260,9 @@ impl Pipeline {
                 let mut traced = trace.is_some().then(|| TracedTry::new(cand.id));
                 let tried = try_one(cand, Search::Quick, &mut quick, &mut traced);
                 quick_traces.extend(traced);
-                let p = tried?.filter(|p| p.score.score >= s.accept_pose_score);
+                let p = tried?.filter(|p| {
+                    attempt::verified(&p.score, s.accept_pose_score, self.settings.max_out_of_view)
+                });
                 if p.is_some() {
                     if let Some(tr) = trace.as_deref_mut() {
                         tr.tries.append(&mut quick_traces);
@@ -290,11 +292,16 @@ impl Pipeline {
             let Some(p) = tried? else {
                 continue;
             };
-            let done = p.score.score >= s.accept_pose_score;
-            if picked
-                .as_ref()
-                .is_none_or(|c| p.score.score > c.score.score)
-            {
+            let done =
+                attempt::verified(&p.score, s.accept_pose_score, self.settings.max_out_of_view);
+            if picked.as_ref().is_none_or(|c| {
+                attempt::better(
+                    &p.score,
+                    &c.score,
+                    s.accept_pose_score,
+                    self.settings.max_out_of_view,
+                )
+            }) {
                 picked = Some(p);
             }
             if done {

@@ -75,6 +75,11 @@ pub struct PipelineSettings {
     pub max_attempts: usize,
     /// See `max_attempts`; a hypothesis scoring this ends the search for an instance's pose.
     pub accept_pose_score: f64,
+    /// A pose with more of its model's camera-facing surface outside the image than this
+    /// fraction is not verified, whatever it scores: the score judges only what is in view (a
+    /// box posed 81 % outside the image, its visible end fitted, scored 0.93 and was 27 mm
+    /// off). It still competes as the best unverified pose. 1 switches the check off.
+    pub max_out_of_view: f64,
     /// When none of the closest `max_attempts` registers with a feasible grasp, up to this many
     /// more are tried, nearest first, and the first that does is picked: a frame ends
     /// "nothing to pick" only when nothing in it can be picked (0: never look further).
@@ -113,6 +118,7 @@ impl Default for PipelineSettings {
             min_pose_score: 0.4,
             max_attempts: 3,
             accept_pose_score: 0.8,
+            max_out_of_view: 0.5,
             fallback_attempts: 8,
             split_shared: true,
             min_points: 60,
@@ -202,6 +208,7 @@ struct PipelineFile {
     min_pose_score: f64,
     max_attempts: usize,
     accept_pose_score: f64,
+    max_out_of_view: f64,
     fallback_attempts: usize,
     split_shared: bool,
     /// Replaced by `min_pose_score` (refused with a message that says so).
@@ -253,6 +260,12 @@ impl TryFrom<PipelineFile> for PipelineSettings {
                 f.max_attempts, f.min_pose_score, f.accept_pose_score
             ));
         }
+        if !unit(f.max_out_of_view) {
+            return Err(format!(
+                "max_out_of_view {} must be a fraction of the model in [0, 1] (1: off)",
+                f.max_out_of_view
+            ));
+        }
         if !(f.ppf_step.is_finite() && (0.01..=0.2).contains(&f.ppf_step)) {
             return Err(format!(
                 "ppf_step {} must be a fraction of the diameter in [0.01, 0.2]",
@@ -271,6 +284,7 @@ impl TryFrom<PipelineFile> for PipelineSettings {
             min_pose_score: f.min_pose_score,
             max_attempts: f.max_attempts,
             accept_pose_score: f.accept_pose_score,
+            max_out_of_view: f.max_out_of_view,
             fallback_attempts: f.fallback_attempts,
             split_shared: f.split_shared,
             min_points: f.min_points,
@@ -303,6 +317,7 @@ impl From<PipelineSettings> for PipelineFile {
             min_pose_score: s.min_pose_score,
             max_attempts: s.max_attempts,
             accept_pose_score: s.accept_pose_score,
+            max_out_of_view: s.max_out_of_view,
             fallback_attempts: s.fallback_attempts,
             split_shared: s.split_shared,
             min_fitness: None,
@@ -376,6 +391,8 @@ mod tests {
             ("min_fitness = 0.3", "set `min_pose_score` instead"),
             ("max_violation = 0.1", "`max_violation` is gone"),
             ("voxel = -1.0", "voxel -1"),
+            ("max_out_of_view = 1.5", "max_out_of_view 1.5"),
+            ("max_out_of_view = nan", "max_out_of_view NaN"),
             ("vox = 0.1", "vox"),
         ] {
             let e = parse(text).unwrap_err();
