@@ -159,6 +159,7 @@ impl Pipeline {
         cand: &InstanceDepth,
         scene: &[Point],
         search: Search,
+        memo: &mut PpfMemo,
         stages: &mut StageTimes,
         attempts: &mut Vec<Attempt>,
         traced: &mut Option<TracedTry>,
@@ -185,7 +186,7 @@ impl Pipeline {
         let t = Instant::now();
         let view = View { frame, camera };
         let posed = self
-            .estimate_pose(&view, &crop, search, stages, &mut log)
+            .estimate_pose(&view, &crop, search, memo, stages, &mut log)
             .map(|p| self.split_shared(&view, &crop, p, stages, &mut log));
         stages.add_since("pose", t);
         let Some(Posed {
@@ -323,9 +324,12 @@ impl Pipeline {
         view: &View<'_>,
         crop: &PointCloud,
         search: Search,
+        memo: &mut PpfMemo,
         stages: &mut StageTimes,
         log: &mut dyn FnMut(Outcome),
     ) -> Option<Posed> {
+        memo.0.resize(self.models.len(), None);
+        let memo = &mut memo.0;
         let s = &self.settings;
         let mut best: Option<Posed> = None;
         let keep = |p: Posed, best: &mut Option<Posed>| {
@@ -349,68 +353,23 @@ impl Pipeline {
         'models: for (k, m) in self.models.iter().enumerate() {
             match (s.method, &m.ppf) {
                 (PoseMethod::Ppf, Some(ppf)) => {
-                    let small = match subsample(crop, m.voxel) {
-                        Ok(c) => c,
-                        Err(e) => {
-                            fail(k, e);
-                            continue;
+                    // The quick pass's PPF stage on this crop, when it ran without an error, is
+                    // not run again: it is deterministic, and the full search resumes after it.
+                    let kept = match memo.get(k).and_then(Option::as_ref) {
+                        Some(kept) => kept.clone(),
+                        None => {
+                            let mut failed = false;
+                            let kept = self.ppf_stage(view, k, ppf, crop, stages, &mut |k, e| {
+                                failed = true;
+                                fail(k, e)
+                            });
+                            if !failed && let Some(slot) = memo.get_mut(k) {
+                                *slot = Some(kept.clone());
+                            }
+                            kept
                         }
                     };
-                    let t = Instant::now();
-                    let found = ppf.match_scene(crop, &PpfMatch::default(), &m.model.symmetries);
-                    stages.add_since("pose_hypotheses", t);
-                    let hyps = match found {
-                        Ok(h) => h,
-                        Err(e) => {
-                            fail(k, e);
-                            continue;
-                        }
-                    };
-                    // Every hypothesis gets a coarse ICP and a score; the two best are refined
-                    // to the voxel and scored again.
-                    // One that scores `accept_pose_score` already is finished at once. When
-                    // none does, the model's principal box laid on the crop's gives more (a
-                    // face seen alone, where every pair of points looks the same).
-                    let mut coarse: Vec<Posed> = Vec::new();
-                    let voted: Vec<Isometry3<f64>> = hyps.iter().map(|h| h.pose).collect();
-                    let mut accepted = self.coarse(
-                        view,
-                        k,
-                        &small,
-                        crop,
-                        &voted,
-                        stages,
-                        &mut fail,
-                        &mut coarse,
-                    );
-                    if !accepted
-                        && let (Some(mb), Some(cb)) =
-                            (&m.principal, PrincipalBox::of(&small.points))
-                        && cb.half.z <= FLAT * cb.half.y
-                    {
-                        let t = Instant::now();
-                        let laid = principal_hypotheses(mb, &cb, &m.model.symmetries);
-                        stages.add_since("pose_hypotheses", t);
-                        accepted = self.coarse(
-                            view,
-                            k,
-                            &small,
-                            crop,
-                            &laid,
-                            stages,
-                            &mut fail,
-                            &mut coarse,
-                        );
-                    }
-                    if accepted {
-                        coarse.drain(..coarse.len() - 1);
-                    }
-                    coarse.sort_by(|a, b| {
-                        rank(&b.score, s.accept_pose_score, self.settings.max_out_of_view).cmp(
-                            &rank(&a.score, s.accept_pose_score, self.settings.max_out_of_view),
-                        )
-                    });
-                    for p in self.finish_two(view, k, &small, crop, coarse, stages) {
+                    for p in kept {
                         let done =
                             verified(&p.score, s.accept_pose_score, self.settings.max_out_of_view);
                         keep(p, &mut best);
@@ -586,6 +545,65 @@ impl Pipeline {
         }
     }
 
+    /// PPF's stage of a pose search on one model: the hypotheses voted on the crop, each given
+    /// a coarse ICP and a score (when none verifies and the crop is flat, the model's principal
+    /// box laid on the crop's too), and the two best refined to the voxel: what
+    /// [`Pipeline::finish_two`] returns, best first.
+    fn ppf_stage(
+        &self,
+        view: &View<'_>,
+        k: usize,
+        ppf: &binpick_pose::register::ppf::PpfModel,
+        crop: &PointCloud,
+        stages: &mut StageTimes,
+        fail: &mut dyn FnMut(usize, binpick_pose::PoseError),
+    ) -> Vec<Posed> {
+        let m = &self.models[k];
+        let small = match subsample(crop, m.voxel) {
+            Ok(c) => c,
+            Err(e) => {
+                fail(k, e);
+                return Vec::new();
+            }
+        };
+        let t = Instant::now();
+        let found = ppf.match_scene(crop, &PpfMatch::default(), &m.model.symmetries);
+        stages.add_since("pose_hypotheses", t);
+        let hyps = match found {
+            Ok(h) => h,
+            Err(e) => {
+                fail(k, e);
+                return Vec::new();
+            }
+        };
+        // Every hypothesis gets a coarse ICP and a score; the two best are refined
+        // to the voxel and scored again.
+        // One that scores `accept_pose_score` already is finished at once. When
+        // none does, the model's principal box laid on the crop's gives more (a
+        // face seen alone, where every pair of points looks the same).
+        let mut coarse: Vec<Posed> = Vec::new();
+        let voted: Vec<Isometry3<f64>> = hyps.iter().map(|h| h.pose).collect();
+        let mut accepted = self.coarse(view, k, &small, crop, &voted, stages, fail, &mut coarse);
+        if !accepted
+            && let (Some(mb), Some(cb)) = (&m.principal, PrincipalBox::of(&small.points))
+            && cb.half.z <= FLAT * cb.half.y
+        {
+            let t = Instant::now();
+            let laid = principal_hypotheses(mb, &cb, &m.model.symmetries);
+            stages.add_since("pose_hypotheses", t);
+            accepted = self.coarse(view, k, &small, crop, &laid, stages, fail, &mut coarse);
+        }
+        if accepted {
+            coarse.drain(..coarse.len() - 1);
+        }
+        let (accept, oov) = (
+            self.settings.accept_pose_score,
+            self.settings.max_out_of_view,
+        );
+        coarse.sort_by(|a, b| rank(&b.score, accept, oov).cmp(&rank(&a.score, accept, oov)));
+        self.finish_two(view, k, &small, crop, coarse, stages)
+    }
+
     /// A crop touching parts share (the segmenter found no edge between them) scores the right
     /// pose of any one part low: the other parts' points are unexplained. So, with PPF, when
     /// the best pose is not verified and leaves at least [`SPLIT_REST`] of the crop (and
@@ -656,7 +674,14 @@ impl Pipeline {
             if rest.len() < s.min_points || (rest.len() as f64) < SPLIT_REST * crop.len() as f64 {
                 break;
             }
-            let Some(next) = self.estimate_pose(view, &rest, Search::Quick, stages, log) else {
+            let Some(next) = self.estimate_pose(
+                view,
+                &rest,
+                Search::Quick,
+                &mut PpfMemo::default(),
+                stages,
+                log,
+            ) else {
                 break;
             };
             if next.score.score < s.min_pose_score {
@@ -1024,6 +1049,12 @@ impl Ord for OrderedScore {
         self.0.total_cmp(&o.0)
     }
 }
+
+/// What PPF's stage of a search found on one instance's crop, per model
+/// ([`Pipeline::ppf_stage`]'s poses; `None`: not run, or it failed): the full search on a crop
+/// the quick pass tried resumes after it instead of voting and refining again.
+#[derive(Default)]
+pub(super) struct PpfMemo(Vec<Option<Vec<Posed>>>);
 
 /// One hypothesis tried on a core of its own: its pose (or why it failed) and its times.
 struct Tried {

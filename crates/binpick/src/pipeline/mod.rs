@@ -234,6 +234,9 @@ impl Pipeline {
         let mut attempts = Vec::new();
         let mut picked: Option<Picked> = None;
         let first = s.max_attempts.min(ranked.len());
+        // What the quick pass's PPF stage found on each crop, for the full search to resume from.
+        let mut memos: std::collections::HashMap<u32, attempt::PpfMemo> =
+            std::collections::HashMap::new();
         let mut try_one = |cand: &InstanceDepth,
                            search: Search,
                            log: &mut Vec<Attempt>,
@@ -245,6 +248,7 @@ impl Pipeline {
                 cand,
                 &scene,
                 search,
+                memos.entry(cand.id).or_default(),
                 &mut stages,
                 log,
                 traced,
