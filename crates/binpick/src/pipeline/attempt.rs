@@ -600,7 +600,7 @@ impl Pipeline {
             self.settings.accept_pose_score,
             self.settings.max_out_of_view,
         );
-        coarse.sort_by(|a, b| rank(&b.score, accept, oov).cmp(&rank(&a.score, accept, oov)));
+        coarse.sort_by_key(|b| std::cmp::Reverse(rank(&b.score, accept, oov)));
         self.finish_two(view, k, &small, crop, coarse, stages)
     }
 
