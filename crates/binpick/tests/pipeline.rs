@@ -262,6 +262,34 @@ fn prism_file(
     Arc::new(Model::from_mesh_file(&path, 1.0).unwrap())
 }
 
+/// Picks frame `frame` of a pile of 16 `name` prisms (`poly` extruded 4 cm, as
+/// [`prism_file`] writes them; `seed`) with PPF and asserts that the pose is within 10 % of the
+/// diameter (ADD-S) and the pick among the 3 closest.
+fn assert_frame_picked(
+    name: &str,
+    poly: &[(f64, f64)],
+    centre: (f64, f64),
+    seed: u64,
+    frame: usize,
+) {
+    let dir = tmp(&format!("{name}-{frame}-mesh"));
+    let part = prism_file(&dir, name, poly, centre, 0.04);
+    let run = format!("{name}-{frame}");
+    let (good, closest) = pick_frames(&run, part, 16, seed, PoseMethod::Ppf, frame..frame + 1);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        good, 1,
+        "frame {frame}'s pose is not within 10 % of the diameter (ADD-S)"
+    );
+    assert_eq!(
+        closest, 1,
+        "frame {frame}'s pick is not among the 3 closest"
+    );
+}
+
+/// The box of the stop-40 regressions, as `benches/poses/make_parts.py` makes it.
+const BOX: [(f64, f64); 4] = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
+
 /// Regression (stop 40): frame 11 of the benchmark's bracket piles (`benches/poses/run.sh`, 16
 /// a frame, seed 201). The nearest bracket's crop voted its true pose below the 8th PPF
 /// cluster; none of the first 8 verified (the best, 11 mm off, scored 0.64) and the pick took
@@ -269,7 +297,6 @@ fn prism_file(
 /// true pose (0.5 mm off, 0.93).
 #[test]
 fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
-    let dir = tmp("bracket-11-mesh");
     let t = 0.004;
     let l = [
         (0.0, 0.0),
@@ -279,14 +306,7 @@ fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
         (t, 0.025),
         (0.0, 0.025),
     ];
-    let bracket = prism_file(&dir, "bracket", &l, (t / 2.0, t / 2.0), 0.04);
-    let (good, closest) = pick_frames("bracket-11", bracket, 16, 201, PoseMethod::Ppf, 11..12);
-    let _ = std::fs::remove_dir_all(&dir);
-    assert_eq!(
-        good, 1,
-        "frame 11's pose is not within 10 % of the diameter (ADD-S)"
-    );
-    assert_eq!(closest, 1, "frame 11's pick is not among the 3 closest");
+    assert_frame_picked("bracket", &l, (t / 2.0, t / 2.0), 201, 11);
 }
 
 /// Regression (stop 40): frame 9 of the benchmark's piles of 16 boxes (`run.sh OUT 20 32 box`,
@@ -296,16 +316,7 @@ fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
 /// unverified at 0.78. Those clusters now verify only 0.1 higher.
 #[test]
 fn a_box_posed_from_a_late_cluster_does_not_outrank_the_nearest() {
-    let dir = tmp("box-9-mesh");
-    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
-    let part = prism_file(&dir, "box", &b, (0.045, 0.085), 0.04);
-    let (good, closest) = pick_frames("box-9", part, 16, 203, PoseMethod::Ppf, 9..10);
-    let _ = std::fs::remove_dir_all(&dir);
-    assert_eq!(
-        good, 1,
-        "frame 9's pose is not within 10 % of the diameter (ADD-S)"
-    );
-    assert_eq!(closest, 1, "frame 9's pick is not among the 3 closest");
+    assert_frame_picked("box", &BOX, (0.045, 0.085), 203, 9);
 }
 
 /// Regression (stop 40): frame 11 of piles of 16 boxes with a seed no benchmark uses (1213).
@@ -315,16 +326,7 @@ fn a_box_posed_from_a_late_cluster_does_not_outrank_the_nearest() {
 /// goes on and finds that box's pose 13 mm off (0.82; the bound is 19 mm).
 #[test]
 fn a_pose_mostly_outside_the_image_is_not_verified() {
-    let dir = tmp("box-oov-mesh");
-    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
-    let part = prism_file(&dir, "box", &b, (0.045, 0.085), 0.04);
-    let (good, closest) = pick_frames("box-oov", part, 16, 1213, PoseMethod::Ppf, 11..12);
-    let _ = std::fs::remove_dir_all(&dir);
-    assert_eq!(
-        good, 1,
-        "frame 11's pose is not within 10 % of the diameter (ADD-S)"
-    );
-    assert_eq!(closest, 1, "frame 11's pick is not among the 3 closest");
+    assert_frame_picked("box", &BOX, (0.045, 0.085), 1213, 11);
 }
 
 /// A box no other test uses, 17 x 9 x 4 cm (a sugar box), in piles of 16, at the 9 of

@@ -512,30 +512,25 @@ impl Pipeline {
             if self.coarse(view, k, &small, crop, &more, stages, fail, &mut coarse) {
                 coarse.drain(..coarse.len() - 1);
             }
-            let accept = self.settings.accept_pose_score;
-            coarse.sort_by(|a, b| {
-                rank(&b.score, accept, self.settings.max_out_of_view).cmp(&rank(
-                    &a.score,
-                    accept,
-                    self.settings.max_out_of_view,
-                ))
-            });
+            // A cluster this far down got few votes, so verifying it takes more: one that
+            // clears `accept_pose_score` but not the stricter bar is dropped (it would outrank
+            // a nearer part's unverified pose), one below both may still be the best
+            // unverified pose.
+            let (accept, oov) = (
+                self.settings.accept_pose_score,
+                self.settings.max_out_of_view,
+            );
+            let bar = accept + DEEP_MARGIN;
+            coarse.sort_by_key(|b| std::cmp::Reverse(rank(&b.score, accept, oov)));
             for p in self.finish_two(view, k, &small, crop, coarse, stages) {
-                // A cluster this far down got few votes, so verifying it takes more: one that
-                // clears `accept_pose_score` but not the stricter bar is dropped (it would
-                // outrank a nearer part's unverified pose), one below both may still be the
-                // best unverified pose.
-                let accept = self.settings.accept_pose_score;
-                let bar = accept + DEEP_MARGIN;
-                if verified(&p.score, accept, self.settings.max_out_of_view)
-                    && !verified(&p.score, bar, self.settings.max_out_of_view)
-                {
+                if verified(&p.score, accept, oov) && !verified(&p.score, bar, oov) {
                     continue;
                 }
-                let done = verified(&p.score, bar, self.settings.max_out_of_view);
-                if best.as_ref().is_none_or(|b| {
-                    better(&p.score, &b.score, accept, self.settings.max_out_of_view)
-                }) {
+                let done = verified(&p.score, bar, oov);
+                if best
+                    .as_ref()
+                    .is_none_or(|b| better(&p.score, &b.score, accept, oov))
+                {
                     *best = Some(p);
                 }
                 if done {
