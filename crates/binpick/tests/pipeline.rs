@@ -198,21 +198,28 @@ fn extrude(poly: &[(f32, f32)], centre: (f32, f32), depth: f32) -> binpick::clou
     binpick::cloud::io::TriMesh { vertices, faces }
 }
 
+/// The L-shaped sheet bracket's profile (8 x 2.5 cm, 4 mm sheet; extruded 4 cm), as
+/// `benches/poses/make_parts.py` makes it, and the point its end fans start from.
+const BRACKET: [(f32, f32); 6] = [
+    (0.0, 0.0),
+    (0.08, 0.0),
+    (0.08, 0.004),
+    (0.004, 0.004),
+    (0.004, 0.025),
+    (0.0, 0.025),
+];
+const BRACKET_CENTRE: (f32, f32) = (0.002, 0.002);
+
+/// The box's profile (9 x 17 cm; extruded 4 cm), as `make_parts.py` makes it, and its centre.
+const BOX: [(f32, f32); 4] = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
+const BOX_CENTRE: (f32, f32) = (0.045, 0.085);
+
 /// A flat part no other test uses: an L-shaped sheet bracket, 8 x 4 x 2.5 cm, 4 mm sheet, in
 /// piles of 16 (issue 16: FPFH and RANSAC got 7 of 10 poses and 2 of 10 among the closest).
 #[test]
 fn picks_on_piles_of_a_flat_sheet_bracket_are_accurate_and_closest() {
-    let t = 0.004;
-    let l = [
-        (0.0, 0.0),
-        (0.08, 0.0),
-        (0.08, t),
-        (t, t),
-        (t, 0.025),
-        (0.0, 0.025),
-    ];
     let bracket =
-        Arc::new(Model::from_mesh("bracket", extrude(&l, (t / 2.0, t / 2.0), 0.04)).unwrap());
+        Arc::new(Model::from_mesh("bracket", extrude(&BRACKET, BRACKET_CENTRE, 0.04)).unwrap());
     let (good, closest) = pick_bins("bracket", bracket, 16, 201, PoseMethod::Ppf);
     assert!(
         good >= 9,
@@ -230,9 +237,9 @@ fn picks_on_piles_of_a_flat_sheet_bracket_are_accurate_and_closest() {
 fn prism_file(
     dir: &Path,
     name: &str,
-    poly: &[(f64, f64)],
-    centre: (f64, f64),
-    depth: f64,
+    poly: &[(f32, f32)],
+    centre: (f32, f32),
+    depth: f32,
 ) -> Arc<Model> {
     std::fs::create_dir_all(dir).unwrap();
     let n = poly.len();
@@ -267,8 +274,8 @@ fn prism_file(
 /// diameter (ADD-S) and the pick among the 3 closest.
 fn assert_frame_picked(
     name: &str,
-    poly: &[(f64, f64)],
-    centre: (f64, f64),
+    poly: &[(f32, f32)],
+    centre: (f32, f32),
     seed: u64,
     frame: usize,
 ) {
@@ -287,9 +294,6 @@ fn assert_frame_picked(
     );
 }
 
-/// The box of the stop-40 regressions, as `benches/poses/make_parts.py` makes it.
-const BOX: [(f64, f64); 4] = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
-
 /// Regression (stop 40): frame 11 of the benchmark's bracket piles (`benches/poses/run.sh`, 16
 /// a frame, seed 201). The nearest bracket's crop voted its true pose below the 8th PPF
 /// cluster; none of the first 8 verified (the best, 11 mm off, scored 0.64) and the pick took
@@ -297,16 +301,7 @@ const BOX: [(f64, f64); 4] = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)
 /// true pose (0.5 mm off, 0.93).
 #[test]
 fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
-    let t = 0.004;
-    let l = [
-        (0.0, 0.0),
-        (0.08, 0.0),
-        (0.08, t),
-        (t, t),
-        (t, 0.025),
-        (0.0, 0.025),
-    ];
-    assert_frame_picked("bracket", &l, (t / 2.0, t / 2.0), 201, 11);
+    assert_frame_picked("bracket", &BRACKET, BRACKET_CENTRE, 201, 11);
 }
 
 /// Regression (stop 40): frame 9 of the benchmark's piles of 16 boxes (`run.sh OUT 20 32 box`,
@@ -316,7 +311,7 @@ fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
 /// unverified at 0.78. Those clusters now verify only 0.1 higher.
 #[test]
 fn a_box_posed_from_a_late_cluster_does_not_outrank_the_nearest() {
-    assert_frame_picked("box", &BOX, (0.045, 0.085), 203, 9);
+    assert_frame_picked("box", &BOX, BOX_CENTRE, 203, 9);
 }
 
 /// Regression (stop 40): frame 11 of piles of 16 boxes with a seed no benchmark uses (1213).
@@ -326,7 +321,7 @@ fn a_box_posed_from_a_late_cluster_does_not_outrank_the_nearest() {
 /// goes on and finds that box's pose 13 mm off (0.82; the bound is 19 mm).
 #[test]
 fn a_pose_mostly_outside_the_image_is_not_verified() {
-    assert_frame_picked("box", &BOX, (0.045, 0.085), 1213, 11);
+    assert_frame_picked("box", &BOX, BOX_CENTRE, 1213, 11);
 }
 
 /// A box no other test uses, 17 x 9 x 4 cm (a sugar box), in piles of 16, at the issue's 9 of
@@ -336,8 +331,7 @@ fn a_pose_mostly_outside_the_image_is_not_verified() {
 /// edge; and crops two boxes shared scored their right poses low until they were split.
 #[test]
 fn picks_on_piles_of_boxes_are_closest_and_mostly_accurate() {
-    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
-    let part = Arc::new(Model::from_mesh("box", extrude(&b, (0.045, 0.085), 0.04)).unwrap());
+    let part = Arc::new(Model::from_mesh("box", extrude(&BOX, BOX_CENTRE, 0.04)).unwrap());
     let (good, closest) = pick_bins("box", part, 16, 203, PoseMethod::Ppf);
     assert!(
         good >= BOX_FLOOR,
@@ -617,8 +611,7 @@ fn pick_traced_returns_the_same_pick_and_keeps_what_each_try_saw() {
 
 #[test]
 fn a_cells_stated_symmetries_replace_the_found_ones_and_a_wrong_one_is_refused() {
-    let b = [(0.0, 0.0), (0.09, 0.0), (0.09, 0.17), (0.0, 0.17)];
-    let part = Arc::new(Model::from_mesh("box", extrude(&b, (0.045, 0.085), 0.04)).unwrap());
+    let part = Arc::new(Model::from_mesh("box", extrude(&BOX, BOX_CENTRE, 0.04)).unwrap());
     let dir = tmp("stated-symmetries");
     let mut cfg = SynthConfig::new(Preset::Parts, vec![part]).unwrap();
     cfg.objects = 1;
