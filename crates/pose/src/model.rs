@@ -345,8 +345,11 @@ impl Model {
                 offsets,
                 refs,
                 alphas,
-            };
-            table.validate().map_err(err)?;
+                slots: Vec::new(),
+                locals: Vec::new(),
+            }
+            .validated()
+            .map_err(err)?;
             Some(table)
         } else {
             None

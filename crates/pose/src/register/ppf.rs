@@ -36,6 +36,8 @@ use crate::error::{PoseError, Result};
 use crate::model::voxel_with_normals;
 
 const TAU: f32 = std::f32::consts::TAU;
+/// The most sampled points a model's table holds (its pairs grow as the square).
+const MAX_MODEL_POINTS: usize = 8000;
 const PI: f32 = std::f32::consts::PI;
 
 /// How a [`PpfModel`] is built: the quantisation its table is keyed by.
@@ -149,6 +151,11 @@ pub struct PpfModel {
     pub refs: Vec<u32>,
     /// For each pair, `α_m` in `[0, 2π)`, quantised to 16 bits.
     pub alphas: Vec<u16>,
+    /// For each pair, where its first point's accumulator starts (`refs[i] * angle_bins`),
+    /// derived from `refs` when the table is built or read back.
+    pub(crate) slots: Vec<u32>,
+    /// Each point's motion to its local frame (`to_local`), derived with `slots`.
+    pub(crate) locals: Vec<Isometry3<f32>>,
 }
 
 /// The quantisation shared by the model and the scene.
@@ -227,6 +234,48 @@ impl Quant {
     }
 }
 
+/// A scene sampled at the model's step, as every reference point votes in it.
+struct Scene<'a> {
+    points: &'a [Point],
+    normals: &'a [Vector3<f32>],
+    quant: Quant,
+    params: &'a PpfMatch,
+}
+
+/// One thread's voting buffers, kept between reference points and calls (a fresh 360 kB
+/// `seen` per rayon job cost page faults on every one).
+#[derive(Default)]
+struct Scratch {
+    /// The accumulator: model point x angle bin.
+    acc: Vec<u16>,
+    /// A feature's keys (spread).
+    keys: Vec<usize>,
+    /// Per key, the α_s bins already voted for (one bit each).
+    seen: Vec<u32>,
+    /// The keys whose `seen` is not zero.
+    touched: Vec<usize>,
+    /// A row's accumulator slots ([`vote_row`]).
+    slots: Vec<u32>,
+}
+
+impl Scratch {
+    /// Zeroes the accumulator (`acc_len` slots) and `seen` (`keys` keys).
+    fn reset(&mut self, acc_len: usize, keys: usize) {
+        self.acc.clear();
+        self.acc.resize(acc_len, 0);
+        // `seen` is all zero once its touched keys are; then it may change length.
+        for &k in &self.touched {
+            self.seen[k] = 0;
+        }
+        self.touched.clear();
+        self.seen.resize(keys, 0);
+    }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// The feature of the pair `(p1, n1), (p2, n2)`; `None` for coincident points.
 fn feature(p1: &Point, n1: &Vector3<f32>, p2: &Point, n2: &Vector3<f32>) -> Option<[f32; 4]> {
     let d = p2 - p1;
@@ -286,7 +335,7 @@ impl PpfModel {
         let normals = finite_normals(&sampled)?.to_vec();
         let points = sampled.points;
         let n = points.len();
-        if !(3..=8000).contains(&n) {
+        if !(3..=MAX_MODEL_POINTS).contains(&n) {
             return Err(PoseError::BadInput {
                 op: "ppf model",
                 msg: format!(
@@ -344,7 +393,30 @@ impl PpfModel {
             offsets,
             refs: all.iter().map(|e| e.1).collect(),
             alphas: all.iter().map(|e| e.2).collect(),
-        })
+            slots: Vec::new(),
+            locals: Vec::new(),
+        }
+        .with_slots())
+    }
+
+    /// A table read back (from a `.bpm` file, `slots` left empty): checked for consistency
+    /// ([`PpfModel::validate`]), then what the votes need derived from it.
+    pub(crate) fn validated(self) -> std::result::Result<PpfModel, String> {
+        self.validate()?;
+        Ok(self.with_slots())
+    }
+
+    fn with_slots(mut self) -> PpfModel {
+        // At most MAX_MODEL_POINTS (8000, checked) times at most 32 bins: no overflow.
+        let bins = self.params.angle_bins;
+        self.slots = self.refs.iter().map(|&r| r * bins).collect();
+        self.locals = self
+            .points
+            .iter()
+            .zip(&self.normals)
+            .map(|(p, n)| to_local(p, n))
+            .collect();
+        self
     }
 
     fn quant(&self) -> Quant {
@@ -386,11 +458,88 @@ impl PpfModel {
             return Err("the PPF table's rows are not consistent".into());
         }
         if self.points.len() != self.normals.len()
+            || self.points.len() > MAX_MODEL_POINTS
             || self.refs.iter().any(|&r| r as usize >= self.points.len())
         {
             return Err("the PPF table refers to points it does not have".into());
         }
         Ok(())
+    }
+
+    /// The peaks (at most 3, votes and model-to-scene pose) of scene reference point `r`'s
+    /// accumulator.
+    fn vote(&self, scene: &Scene, r: usize, scratch: &mut Scratch) -> Vec<(u32, Isometry3<f64>)> {
+        let (sp, sn, q, params) = (scene.points, scene.normals, &scene.quant, scene.params);
+        let bins = self.params.angle_bins as usize;
+        let d2 = self.diameter * self.diameter;
+        scratch.reset(self.points.len() * bins, q.keys());
+        let Scratch {
+            acc,
+            keys,
+            seen,
+            touched,
+            slots,
+        } = scratch;
+        let ts = to_local(&sp[r], &sn[r]);
+        for (i, (pi, ni)) in sp.iter().zip(sn).enumerate() {
+            if i == r || (pi - sp[r]).norm_squared() > d2 {
+                continue;
+            }
+            let Some(f) = feature(&sp[r], &sn[r], pi, ni) else {
+                continue;
+            };
+            let a_s = alpha(&(ts * pi));
+            q.spread_keys(&f, params.spread, keys);
+            let a_bin = ((a_s / TAU) * bins as f32) as usize % bins;
+            // α = α_m - α_s in the table's u16 turns: the wrap is the modulo 2π.
+            let a_s16 = quantise_alpha(a_s);
+            for &k in keys.iter() {
+                // One vote per (feature bin, α_s bin) and reference point.
+                let bit = 1u32 << a_bin;
+                if seen[k] & bit != 0 {
+                    continue;
+                }
+                if seen[k] == 0 {
+                    touched.push(k);
+                }
+                seen[k] |= bit;
+                let (lo, hi) = (self.offsets[k] as usize, self.offsets[k + 1] as usize);
+                vote_row(
+                    acc,
+                    &self.slots[lo..hi],
+                    &self.alphas[lo..hi],
+                    a_s16,
+                    self.params.angle_bins as u16,
+                    slots,
+                );
+            }
+        }
+        // This reference point's peaks.
+        let best = acc.iter().copied().max().unwrap_or(0);
+        if best == 0 {
+            return vec![];
+        }
+        let floor = ((params.peak_ratio.clamp(0.0, 1.0) * best as f32).ceil() as u16).max(1);
+        let mut top: Vec<(u16, usize)> = acc
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v >= floor)
+            .map(|(i, v)| (*v, i))
+            .collect();
+        top.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+        top.truncate(3);
+        let ts_inv = ts.inverse().cast::<f64>();
+        top.into_iter()
+            .map(|(v, slot)| {
+                let (m, b) = (slot / bins, slot % bins);
+                let a = (b as f64 + 0.5) * std::f64::consts::TAU / bins as f64;
+                let rx = Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), a),
+                );
+                (v as u32, ts_inv * rx * self.locals[m].cast::<f64>())
+            })
+            .collect()
     }
 
     /// Pose hypotheses of the model in `scene` (points; normals are estimated at the model's
@@ -427,93 +576,16 @@ impl PpfModel {
         let sn = finite_normals(&s)?;
         let sp = &s.points;
         let q = self.quant();
-        let nm = self.points.len();
-        let bins = self.params.angle_bins as usize;
-        let d2 = self.diameter * self.diameter;
-        let model_locals: Vec<Isometry3<f32>> = self
-            .points
-            .iter()
-            .zip(&self.normals)
-            .map(|(p, n)| to_local(p, n))
-            .collect();
+        let scene = Scene {
+            points: sp,
+            normals: sn,
+            quant: q,
+            params,
+        };
         let refs: Vec<usize> = (0..sp.len()).step_by(params.reference_stride).collect();
         let peaks: Vec<Vec<(u32, Isometry3<f64>)>> = refs
             .par_iter()
-            .map_init(
-                || {
-                    (
-                        vec![0u16; nm * bins],
-                        Vec::new(),
-                        vec![0u32; q.keys()],
-                        Vec::new(),
-                    )
-                },
-                |(acc, keys, seen, touched), &r| {
-                    acc.iter_mut().for_each(|a| *a = 0);
-                    for &k in touched.iter() {
-                        seen[k] = 0;
-                    }
-                    touched.clear();
-                    let ts = to_local(&sp[r], &sn[r]);
-                    for (i, (pi, ni)) in sp.iter().zip(sn).enumerate() {
-                        if i == r || (pi - sp[r]).norm_squared() > d2 {
-                            continue;
-                        }
-                        let Some(f) = feature(&sp[r], &sn[r], pi, ni) else {
-                            continue;
-                        };
-                        let a_s = alpha(&(ts * pi));
-                        q.spread_keys(&f, params.spread, keys);
-                        let a_bin = ((a_s / TAU) * bins as f32) as usize % bins;
-                        // α = α_m - α_s in the table's u16 turns: the wrap is the modulo 2π.
-                        let a_s16 = quantise_alpha(a_s);
-                        for &k in keys.iter() {
-                            // One vote per (feature bin, α_s bin) and reference point.
-                            let bit = 1u32 << a_bin;
-                            if seen[k] & bit != 0 {
-                                continue;
-                            }
-                            if seen[k] == 0 {
-                                touched.push(k);
-                            }
-                            seen[k] |= bit;
-                            let (lo, hi) = (self.offsets[k] as usize, self.offsets[k + 1] as usize);
-                            for (&m, &a_m) in self.refs[lo..hi].iter().zip(&self.alphas[lo..hi]) {
-                                let b = (a_m.wrapping_sub(a_s16) as usize * bins) >> 16;
-                                let slot = &mut acc[m as usize * bins + b];
-                                *slot = slot.saturating_add(1);
-                            }
-                        }
-                    }
-                    // This reference point's peaks.
-                    let best = acc.iter().copied().max().unwrap_or(0);
-                    if best == 0 {
-                        return vec![];
-                    }
-                    let floor =
-                        ((params.peak_ratio.clamp(0.0, 1.0) * best as f32).ceil() as u16).max(1);
-                    let mut top: Vec<(u16, usize)> = acc
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, v)| **v >= floor)
-                        .map(|(i, v)| (*v, i))
-                        .collect();
-                    top.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
-                    top.truncate(3);
-                    let ts_inv = ts.inverse().cast::<f64>();
-                    top.into_iter()
-                        .map(|(v, slot)| {
-                            let (m, b) = (slot / bins, slot % bins);
-                            let a = (b as f64 + 0.5) * std::f64::consts::TAU / bins as f64;
-                            let rx = Isometry3::from_parts(
-                                Translation3::identity(),
-                                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), a),
-                            );
-                            (v as u32, ts_inv * rx * model_locals[m].cast::<f64>())
-                        })
-                        .collect()
-                },
-            )
+            .map(|&r| SCRATCH.with_borrow_mut(|scratch| self.vote(&scene, r, scratch)))
             .collect();
         let mut all: Vec<(u32, Isometry3<f64>)> = peaks.into_iter().flatten().collect();
         // Stable: equal votes keep reference order.
@@ -562,6 +634,31 @@ fn cluster(
     out.sort_by_key(|h| std::cmp::Reverse(h.votes));
     out.truncate(keep);
     out
+}
+
+/// One vote for each pair of a table row: in the accumulator of its first point, at the bin
+/// of `α = α_m - α_s` (u16 turns, so the wrap is the modulo 2π). Two passes, so the first (the
+/// bins: a u16 subtraction and the high half of a u16 product) vectorises and the second is a
+/// bare scatter; `scratch` holds the slots between them. Saturating: a slot never wraps.
+fn vote_row(
+    acc: &mut [u16],
+    first: &[u32],
+    alphas: &[u16],
+    a_s16: u16,
+    bins: u16,
+    scratch: &mut Vec<u32>,
+) {
+    scratch.clear();
+    scratch.extend(first.iter().zip(alphas).map(|(&m, &a_m)| {
+        // ⌊(α_m - α_s) · bins / 2¹⁶⌋ < bins: the same bin as the product in usize.
+        let b = (u32::from(a_m.wrapping_sub(a_s16)) * u32::from(bins)) >> 16;
+        m + b
+    }));
+    for &i in scratch.iter() {
+        if let Some(v) = acc.get_mut(i as usize) {
+            *v = v.saturating_add(1);
+        }
+    }
 }
 
 fn quantise_alpha(a: f32) -> u16 {
@@ -685,6 +782,68 @@ mod tests {
             Ok(pool.install(|| ppf.match_scene(&scene, &PpfMatch::default(), &[]))?)
         };
         assert_eq!(run(1)?, run(2)?);
+        Ok(())
+    }
+
+    proptest::proptest! {
+        /// The two-pass vote against the formula it replaced, one pair at a time: slot
+        /// `m * bins + ⌊(α_m - α_s mod 2¹⁶) · bins / 2¹⁶⌋`, saturating at u16::MAX.
+        #[test]
+        fn a_row_votes_where_the_one_pair_formula_says(
+            pairs in proptest::collection::vec((0u32..40, proptest::num::u16::ANY), 0..300),
+            a_s in proptest::num::u16::ANY,
+            bins in 8u16..=32,
+            full in proptest::bool::ANY,
+        ) {
+            let bins_u = bins as usize;
+            let mut acc = vec![0u16; 40 * bins_u];
+            // A slot one vote short of full: the row must saturate it, not wrap it.
+            if full && !pairs.is_empty() {
+                let (m, a_m) = pairs[0];
+                let b = (a_m.wrapping_sub(a_s) as usize * bins_u) >> 16;
+                acc[m as usize * bins_u + b] = u16::MAX - 1;
+            }
+            let mut want = acc.clone();
+            for &(m, a_m) in &pairs {
+                let b = (a_m.wrapping_sub(a_s) as usize * bins_u) >> 16;
+                let slot = &mut want[m as usize * bins_u + b];
+                *slot = slot.saturating_add(1);
+            }
+            let first: Vec<u32> = pairs.iter().map(|&(m, _)| m * u32::from(bins)).collect();
+            let alphas: Vec<u16> = pairs.iter().map(|&(_, a)| a).collect();
+            vote_row(&mut acc, &first, &alphas, a_s, bins, &mut Vec::new());
+            proptest::prop_assert_eq!(acc, want);
+        }
+    }
+
+    /// Each thread keeps its voting buffers between calls: a model of another size (another
+    /// accumulator, another number of keys) in between leaves no trace in the next match.
+    #[test]
+    fn buffers_kept_between_matches_of_different_models_change_nothing() -> R {
+        let model = bracket()?;
+        let a = PpfModel::build(&model, &PpfParams::default())?;
+        let b = PpfModel::build(
+            &model,
+            &PpfParams {
+                distance_step: 0.08,
+                angle_bins: 20,
+                ..Default::default()
+            },
+        )?;
+        let truth = Isometry3::new(Vector3::new(0.01, 0.0, 0.6), Vector3::new(0.3, 1.2, -0.4));
+        let scene = view(&model, &truth)?;
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        let m = PpfMatch::default();
+        let (first, other, again) = pool.install(|| -> Result<_> {
+            Ok((
+                a.match_scene(&scene, &m, &[])?,
+                b.match_scene(&scene, &m, &[])?,
+                a.match_scene(&scene, &m, &[])?,
+            ))
+        })?;
+        assert!(!first.is_empty() && !other.is_empty());
+        assert_ne!(first, other);
+        assert_eq!(first, again);
         Ok(())
     }
 
