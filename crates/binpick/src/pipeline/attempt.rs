@@ -10,7 +10,7 @@ use binpick_cloud::instance::{InstanceDepth, InstanceImage, crop_instance};
 use binpick_cloud::{Point, PointCloud};
 use binpick_grasp::{Planner, non_maximum_suppression, target_mask};
 use binpick_pose::register::icp::IcpMethod;
-use binpick_pose::register::pipeline::{RegisterParams, register_model};
+use binpick_pose::register::pipeline::{RegisterParams, register_model_to};
 use binpick_pose::register::{
     Icp, IcpResult, PpfMatch, PrincipalBox, icp_to, principal_hypotheses,
 };
@@ -390,7 +390,7 @@ impl Pipeline {
                         icp: IcpMethod::PointToPlane,
                         ..Default::default()
                     };
-                    let reg = register_model(&m.model, crop, &params, None);
+                    let reg = register_model_to(&m.model, &m.target, crop, &params, None);
                     stages.add_since("pose_hypotheses", t);
                     match reg {
                         Ok(reg) => {
@@ -411,18 +411,23 @@ impl Pipeline {
                 _ => {
                     let tries = (0..4u64).flat_map(|i| {
                         [
-                            (&m.model, m.voxel, s.seed.wrapping_add(i)),
-                            (&m.fine, 0.6 * m.voxel, s.seed.wrapping_add(i)),
+                            (&m.model, &m.target, m.voxel, s.seed.wrapping_add(i)),
+                            (
+                                &m.fine,
+                                &m.fine_target,
+                                0.6 * m.voxel,
+                                s.seed.wrapping_add(i),
+                            ),
                         ]
                     });
-                    for (model, voxel, seed) in tries {
+                    for (model, target, voxel, seed) in tries {
                         let params = RegisterParams {
                             voxel,
                             seed,
                             icp: IcpMethod::PointToPlane,
                             ..Default::default()
                         };
-                        match register_model(model, crop, &params, None) {
+                        match register_model_to(model, target, crop, &params, None) {
                             Ok(reg) => {
                                 let p = self.posed(view, k, reg.icp, crop);
                                 let (ok, done) = (

@@ -84,6 +84,9 @@ pub struct PreparedModel {
     pub ppf: Option<Arc<PpfModel>>,
     /// The dense points with normals, prepared once as every refinement's ICP target.
     pub target: Arc<IcpTarget>,
+    /// The same for `fine` (the one above, shared, when its dense points are the same: the
+    /// mesh's samples with their normals).
+    pub fine_target: Arc<IcpTarget>,
     /// The box of the model's principal axes, laid on a crop's when point pairs do not tell
     /// the pose (a face seen alone).
     pub principal: Option<PrincipalBox>,
@@ -178,19 +181,23 @@ impl PreparedModel {
             )?)),
             PoseMethod::FpfhRansac => None,
         };
-        let target = Arc::new(IcpTarget::new(
-            &model.dense,
-            &Icp {
-                method: IcpMethod::PointToPlane,
-                ..Default::default()
-            },
-        )?);
+        let icp = Icp {
+            method: IcpMethod::PointToPlane,
+            ..Default::default()
+        };
+        let target = Arc::new(IcpTarget::new(&model.dense, &icp)?);
+        let fine_target = if fine.dense == model.dense {
+            Arc::clone(&target)
+        } else {
+            Arc::new(IcpTarget::new(&fine.dense, &icp)?)
+        };
         let principal = PrincipalBox::of(&samples.points);
         Ok(PreparedModel {
             principal,
             spacing,
             ppf,
             target,
+            fine_target,
             name: name.to_string(),
             model,
             points: samples.points,

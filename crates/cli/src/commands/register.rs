@@ -119,8 +119,18 @@ impl RegisterArgs {
         let init = self.init.as_deref().map(read_transform).transpose()?;
         let (r, ms) = if is_bpm {
             let m = binpick::pose::Model::load(&self.model)?;
+            // The model's side is built once, as a picker holding the model does: its ICP
+            // target (the dense points' tree) with the rest of the loaded model.
+            let target = binpick::pose::register::model_target(&m, &params)
+                .with_context(|| format!("{}: ICP target", self.model.display()))?;
             let t = Instant::now();
-            let r = binpick::pose::register::register_model(&m, &scene_cloud, &params, init);
+            let r = binpick::pose::register::register_model_to(
+                &m,
+                &target,
+                &scene_cloud,
+                &params,
+                init,
+            );
             (r, ms_since(t))
         } else {
             let m = model_source(&self.model, &self.model_opts)?;

@@ -12,7 +12,10 @@ pub mod ransac;
 
 pub use icp::{Icp, IcpMethod, IcpResult, IcpTarget, RobustKernel, icp, icp_to};
 pub use kabsch::kabsch;
-pub use pipeline::{GlobalMethod, RegisterParams, Registration, register, register_model};
+pub use pipeline::{
+    GlobalMethod, RegisterParams, Registration, model_target, register, register_model,
+    register_model_to,
+};
 pub use ppf::{Hypothesis, PpfMatch, PpfModel, PpfParams};
 pub use principal::{PrincipalBox, principal_hypotheses};
 pub use ransac::{Matching, Ransac, RansacResult, correspondences, match_features, ransac};

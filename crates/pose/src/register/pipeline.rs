@@ -12,8 +12,7 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Icp, IcpMethod, IcpResult, Matching, Ransac, RansacResult, RobustKernel, icp, match_features,
-    ransac,
+    Icp, IcpMethod, IcpResult, Matching, Ransac, RansacResult, RobustKernel, match_features, ransac,
 };
 use crate::error::{PoseError, Result};
 use crate::features::{FpfhParams, compute_fpfh_at};
@@ -132,9 +131,41 @@ pub fn register(
 }
 
 /// Registers a prebuilt `model` to `scene`. `params.voxel` must be the model's voxel (its
-/// features were computed at that scale).
+/// features were computed at that scale). The model's dense points are prepared as ICP's
+/// target first (a kd-tree, counted in `preprocess`); to register one model frame after
+/// frame, prepare it once ([`model_target`]) and call [`register_model_to`].
 pub fn register_model(
     model: &Model,
+    scene: &PointCloud,
+    params: &RegisterParams,
+    init: Option<Isometry3<f64>>,
+) -> Result<Registration> {
+    let t = Instant::now();
+    let target = model_target(model, params)?;
+    let built = ms(t);
+    let mut r = register_model_to(model, &target, scene, params, init)?;
+    r.stages_ms.add("preprocess", built);
+    Ok(r)
+}
+
+/// `model`'s dense points with normals prepared as ICP's target for `params.icp`: what
+/// [`register_model_to`] refines against.
+pub fn model_target(model: &Model, params: &RegisterParams) -> Result<IcpTarget> {
+    IcpTarget::new(
+        &model.dense,
+        &Icp {
+            method: params.icp,
+            kernel: params.kernel,
+            ..Default::default()
+        },
+    )
+}
+
+/// [`register_model`] against `target`, `model`'s dense points prepared once
+/// ([`model_target`]; a target prepared from other points gives poses against those).
+pub fn register_model_to(
+    model: &Model,
+    target: &IcpTarget,
     scene: &PointCloud,
     params: &RegisterParams,
     init: Option<Isometry3<f64>>,
@@ -168,7 +199,7 @@ pub fn register_model(
         });
     }
     if init.is_none() && params.method == GlobalMethod::Ppf {
-        return register_ppf(model, &scene, params);
+        return register_ppf(model, target, &scene, params);
     }
     let mut stages = StageTimes::zeroed(&["preprocess", "features", "ransac", "icp"]);
     let t = Instant::now();
@@ -214,7 +245,7 @@ pub fn register_model(
     // model, while most model points have none in a partial view. Only the scene near the
     // posed model can correspond: a whole scan is not queried point by point each iteration.
     let near = near_model(&scene, bounding_sphere(model), &start, 4.0 * v as f64);
-    let back = icp(&near, &model.dense, &start.inverse(), &ip)?;
+    let back = icp_to(&near, target, &start.inverse(), &ip)?;
     let fine = IcpResult {
         transform: back.transform.inverse(),
         ..back
@@ -232,9 +263,10 @@ pub fn register_model(
 /// coarse ICP (gate 3v, 10 iterations) on the scene at the voxel, the two that explain most of
 /// it get another (gate 1.5v), and the better one is finished on the whole scene (gate v), as
 /// [`register_model`]'s ICP. Stages: `preprocess`
-/// (preparing the model's ICP target), `features` (the voting), `icp`.
+/// (the scene's grid), `features` (the voting), `icp`.
 fn register_ppf(
     model: &Model,
+    target: &IcpTarget,
     scene: &PointCloud,
     params: &RegisterParams,
 ) -> Result<Registration> {
@@ -254,7 +286,6 @@ fn register_ppf(
         kernel: params.kernel,
         ..Default::default()
     };
-    let target = IcpTarget::new(&model.dense, &base)?;
     // Nothing below looks finer than a quarter of the voxel: the votes sample at the model's
     // step, ICP at the voxel (a camera's crop of 15 000 points costs more in normals and
     // neighbours than the pose).
@@ -285,11 +316,12 @@ fn register_ppf(
     let coarse_scene = grid(&small, 2.0 * params.voxel)?;
     // Each run on the scene near its start only (a whole scan holds many parts).
     let sphere = bounding_sphere(model);
+    let target = &target;
     let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
         let near = near_model(cloud, sphere, &init.inverse(), (gate + 3.0) * v);
         icp_to(
             &near,
-            &target,
+            target,
             init,
             &Icp {
                 max_correspondence_distance: gate * v,
@@ -313,15 +345,13 @@ fn register_ppf(
         .flatten()
         .collect();
     coarse.sort_by(|a, b| b.fitness.total_cmp(&a.fitness));
-    let mut best: Option<IcpResult> = None;
-    for c in coarse.iter().take(2) {
-        let Ok(mid) = run(&small, &c.transform, 1.5, 20) else {
-            continue;
-        };
-        if best.as_ref().is_none_or(|b| mid.fitness > b.fitness) {
-            best = Some(mid);
-        }
-    }
+    // The two best side by side; the first wins a tie, as one after the other.
+    let mid = |c: Option<&IcpResult>| c.and_then(|c| run(&small, &c.transform, 1.5, 20).ok());
+    let best = match rayon::join(|| mid(coarse.first()), || mid(coarse.get(1))) {
+        (Some(a), Some(b)) if b.fitness > a.fitness => Some(b),
+        (Some(a), _) => Some(a),
+        (None, b) => b,
+    };
     let best = match best {
         Some(b) => run(scene, &b.transform, 1.0, 30).ok().or(Some(b)),
         None => None,
@@ -419,6 +449,44 @@ mod tests {
             }
         }
         PointCloud::from_points(pts)
+    }
+
+    /// A target prepared once gives what `register_model` (which prepares it each call)
+    /// gives, by either method.
+    #[test]
+    fn a_target_prepared_once_registers_as_one_prepared_per_call() {
+        let model = Model::from_cloud(
+            &cube(),
+            &ModelParams {
+                voxel: 0.004,
+                ..Default::default()
+            },
+        )
+        .and_then(|m| m.with_ppf(&PpfParams::default()))
+        .unwrap(); // ok: a 4 mm voxel on a 4 cm cube
+        let pose = Isometry3::new(
+            nalgebra::Vector3::new(0.01, -0.02, 0.5),
+            nalgebra::Vector3::new(0.3, -0.2, 0.1),
+        );
+        let scene = PointCloud::from_points(
+            cube()
+                .points
+                .iter()
+                .map(|p| pose.cast::<f32>() * p)
+                .collect(),
+        );
+        for method in [GlobalMethod::Ppf, GlobalMethod::FpfhRansac] {
+            let params = RegisterParams {
+                voxel: 0.004,
+                method,
+                ..Default::default()
+            };
+            let target = model_target(&model, &params).unwrap();
+            let once = register_model_to(&model, &target, &scene, &params, None).unwrap();
+            let each = register_model(&model, &scene, &params, None).unwrap();
+            assert_eq!(once.transform, each.transform, "{method:?}");
+            assert_eq!(once.icp.fitness, each.icp.fitness, "{method:?}");
+        }
     }
 
     #[test]
