@@ -390,7 +390,7 @@ impl Pipeline {
                         icp: IcpMethod::PointToPlane,
                         ..Default::default()
                     };
-                    let reg = register_model_to(&m.model, &m.target, crop, &params, None);
+                    let reg = register_model_to(&m.model, &m.targets, crop, &params, None);
                     stages.add_since("pose_hypotheses", t);
                     match reg {
                         Ok(reg) => {
@@ -411,10 +411,10 @@ impl Pipeline {
                 _ => {
                     let tries = (0..4u64).flat_map(|i| {
                         [
-                            (&m.model, &m.target, m.voxel, s.seed.wrapping_add(i)),
+                            (&m.model, &m.targets, m.voxel, s.seed.wrapping_add(i)),
                             (
                                 &m.fine,
-                                &m.fine_target,
+                                &m.fine_targets,
                                 0.6 * m.voxel,
                                 s.seed.wrapping_add(i),
                             ),

@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use binpick_pose::model::{Model, ModelParams};
 use binpick_pose::register::PrincipalBox;
+use binpick_pose::register::pipeline::ModelTargets;
 use binpick_pose::register::{Icp, IcpMethod, IcpTarget, PpfModel, PpfParams};
 use binpick_pose::symmetry::{detect_rotational_symmetries, mean_displacement, symmetry_probe};
 
@@ -84,9 +85,11 @@ pub struct PreparedModel {
     pub ppf: Option<Arc<PpfModel>>,
     /// The dense points with normals, prepared once as every refinement's ICP target.
     pub target: Arc<IcpTarget>,
-    /// The same for `fine` (the one above, shared, when its dense points are the same: the
-    /// mesh's samples with their normals).
-    pub fine_target: Arc<IcpTarget>,
+    /// `model`'s registration targets (`dense` is `target`, shared).
+    pub targets: ModelTargets,
+    /// `fine`'s (its dense target shared with `target` when its dense points are the same:
+    /// the mesh's samples with their normals).
+    pub fine_targets: ModelTargets,
     /// The box of the model's principal axes, laid on a crop's when point pairs do not tell
     /// the pose (a face seen alone).
     pub principal: Option<PrincipalBox>,
@@ -186,10 +189,18 @@ impl PreparedModel {
             ..Default::default()
         };
         let target = Arc::new(IcpTarget::new(&model.dense, &icp)?);
-        let fine_target = if fine.dense == model.dense {
+        let fine_dense = if fine.dense == model.dense {
             Arc::clone(&target)
         } else {
             Arc::new(IcpTarget::new(&fine.dense, &icp)?)
+        };
+        let targets = ModelTargets {
+            dense: Arc::clone(&target),
+            sparse: Arc::new(IcpTarget::new(&model.sparse, &icp)?),
+        };
+        let fine_targets = ModelTargets {
+            dense: fine_dense,
+            sparse: Arc::new(IcpTarget::new(&fine.sparse, &icp)?),
         };
         let principal = PrincipalBox::of(&samples.points);
         Ok(PreparedModel {
@@ -197,7 +208,8 @@ impl PreparedModel {
             spacing,
             ppf,
             target,
-            fine_target,
+            targets,
+            fine_targets,
             name: name.to_string(),
             model,
             points: samples.points,

@@ -120,9 +120,9 @@ impl RegisterArgs {
         let (r, ms) = if is_bpm {
             let m = binpick::pose::Model::load(&self.model)?;
             // The model's side is built once, as a picker holding the model does: its ICP
-            // target (the dense points' tree) with the rest of the loaded model.
-            let target = binpick::pose::register::model_target(&m, &params)
-                .with_context(|| format!("{}: ICP target", self.model.display()))?;
+            // targets (the dense points' and voxel cloud's trees) with the rest of the model.
+            let target = binpick::pose::register::model_targets(&m, &params)
+                .with_context(|| format!("{}: ICP targets", self.model.display()))?;
             let t = Instant::now();
             let r = binpick::pose::register::register_model_to(
                 &m,

@@ -13,8 +13,8 @@ pub mod ransac;
 pub use icp::{Icp, IcpMethod, IcpResult, IcpTarget, RobustKernel, icp, icp_to};
 pub use kabsch::kabsch;
 pub use pipeline::{
-    GlobalMethod, RegisterParams, Registration, model_target, register, register_model,
-    register_model_to,
+    GlobalMethod, ModelTargets, RegisterParams, Registration, model_targets, register,
+    register_model, register_model_to,
 };
 pub use ppf::{Hypothesis, PpfMatch, PpfModel, PpfParams};
 pub use principal::{PrincipalBox, principal_hypotheses};

@@ -5,6 +5,7 @@
 //! model explains, and its RMSE theirs. [`register_model`] takes a prebuilt [`Model`], so only the scene's side is
 //! computed per frame; [`register`] builds the model from a cloud first.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use binpick_cloud::PointCloud;
@@ -132,8 +133,8 @@ pub fn register(
 
 /// Registers a prebuilt `model` to `scene`. `params.voxel` must be the model's voxel (its
 /// features were computed at that scale). The model's dense points are prepared as ICP's
-/// target first (a kd-tree, counted in `preprocess`); to register one model frame after
-/// frame, prepare it once ([`model_target`]) and call [`register_model_to`].
+/// targets first (kd-trees, counted in `preprocess`); to register one model frame after
+/// frame, prepare them once ([`model_targets`]) and call [`register_model_to`].
 pub fn register_model(
     model: &Model,
     scene: &PointCloud,
@@ -141,31 +142,41 @@ pub fn register_model(
     init: Option<Isometry3<f64>>,
 ) -> Result<Registration> {
     let t = Instant::now();
-    let target = model_target(model, params)?;
+    let target = model_targets(model, params)?;
     let built = ms(t);
     let mut r = register_model_to(model, &target, scene, params, init)?;
     r.stages_ms.add("preprocess", built);
     Ok(r)
 }
 
-/// `model`'s dense points with normals prepared as ICP's target for `params.icp`: what
-/// [`register_model_to`] refines against.
-pub fn model_target(model: &Model, params: &RegisterParams) -> Result<IcpTarget> {
-    IcpTarget::new(
-        &model.dense,
-        &Icp {
-            method: params.icp,
-            kernel: params.kernel,
-            ..Default::default()
-        },
-    )
+/// A model's ICP targets for [`register_model_to`], prepared once ([`model_targets`]).
+#[derive(Debug, Clone)]
+pub struct ModelTargets {
+    /// The dense points with normals: every refinement's target.
+    pub dense: Arc<IcpTarget>,
+    /// The voxel cloud with normals ([`Model::sparse`]): the coarse runs that rank the
+    /// point-pair hypotheses (a tenth of the points: each query costs about half).
+    pub sparse: Arc<IcpTarget>,
 }
 
-/// [`register_model`] against `target`, `model`'s dense points prepared once
-/// ([`model_target`]; a target prepared from other points gives poses against those).
+/// `model`'s dense points and voxel cloud prepared as ICP's targets for `params.icp`.
+pub fn model_targets(model: &Model, params: &RegisterParams) -> Result<ModelTargets> {
+    let icp = Icp {
+        method: params.icp,
+        kernel: params.kernel,
+        ..Default::default()
+    };
+    Ok(ModelTargets {
+        dense: Arc::new(IcpTarget::new(&model.dense, &icp)?),
+        sparse: Arc::new(IcpTarget::new(&model.sparse, &icp)?),
+    })
+}
+
+/// [`register_model`] against `targets`, `model`'s prepared once ([`model_targets`]; targets
+/// prepared from another model give poses against that one).
 pub fn register_model_to(
     model: &Model,
-    target: &IcpTarget,
+    targets: &ModelTargets,
     scene: &PointCloud,
     params: &RegisterParams,
     init: Option<Isometry3<f64>>,
@@ -199,7 +210,7 @@ pub fn register_model_to(
         });
     }
     if init.is_none() && params.method == GlobalMethod::Ppf {
-        return register_ppf(model, target, &scene, params);
+        return register_ppf(model, targets, &scene, params);
     }
     let mut stages = StageTimes::zeroed(&["preprocess", "features", "ransac", "icp"]);
     let t = Instant::now();
@@ -245,7 +256,7 @@ pub fn register_model_to(
     // model, while most model points have none in a partial view. Only the scene near the
     // posed model can correspond: a whole scan is not queried point by point each iteration.
     let near = near_model(&scene, bounding_sphere(model), &start, 4.0 * v as f64);
-    let back = icp_to(&near, target, &start.inverse(), &ip)?;
+    let back = icp_to(&near, &targets.dense, &start.inverse(), &ip)?;
     let fine = IcpResult {
         transform: back.transform.inverse(),
         ..back
@@ -260,13 +271,14 @@ pub fn register_model_to(
 }
 
 /// [`register_model`] by point-pair features: every hypothesis of the model's table gets a
-/// coarse ICP (gate 3v, 10 iterations) on the scene at the voxel, the two that explain most of
+/// coarse ICP (gate 3v, 10 iterations) of the scene at twice the voxel against the model's
+/// voxel cloud, the two that explain most of
 /// it get another (gate 1.5v), and the better one is finished on the whole scene (gate v), as
 /// [`register_model`]'s ICP. Stages: `preprocess`
 /// (the scene's grid), `features` (the voting), `icp`.
 fn register_ppf(
     model: &Model,
-    target: &IcpTarget,
+    targets: &ModelTargets,
     scene: &PointCloud,
     params: &RegisterParams,
 ) -> Result<Registration> {
@@ -316,8 +328,11 @@ fn register_ppf(
     let coarse_scene = grid(&small, 2.0 * params.voxel)?;
     // Each run on the scene near its start only (a whole scan holds many parts).
     let sphere = bounding_sphere(model);
-    let target = &target;
-    let run = |cloud: &PointCloud, init: &Isometry3<f64>, gate: f64, iterations: usize| {
+    let run = |cloud: &PointCloud,
+               target: &IcpTarget,
+               init: &Isometry3<f64>,
+               gate: f64,
+               iterations: usize| {
         let near = near_model(cloud, sphere, &init.inverse(), (gate + 3.0) * v);
         icp_to(
             &near,
@@ -339,21 +354,25 @@ fn register_ppf(
     // In parallel over the hypotheses (each small run is serial), collected in their order.
     let mut coarse: Vec<IcpResult> = hyps
         .par_iter()
-        .map(|h| run(&coarse_scene, &h.pose.inverse(), 3.0, 10).ok())
+        .map(|h| run(&coarse_scene, &targets.sparse, &h.pose.inverse(), 3.0, 10).ok())
         .collect::<Vec<_>>()
         .into_iter()
         .flatten()
         .collect();
     coarse.sort_by(|a, b| b.fitness.total_cmp(&a.fitness));
     // The two best side by side; the first wins a tie, as one after the other.
-    let mid = |c: Option<&IcpResult>| c.and_then(|c| run(&small, &c.transform, 1.5, 20).ok());
+    let mid = |c: Option<&IcpResult>| {
+        c.and_then(|c| run(&small, &targets.dense, &c.transform, 1.5, 20).ok())
+    };
     let best = match rayon::join(|| mid(coarse.first()), || mid(coarse.get(1))) {
         (Some(a), Some(b)) if b.fitness > a.fitness => Some(b),
         (Some(a), _) => Some(a),
         (None, b) => b,
     };
     let best = match best {
-        Some(b) => run(scene, &b.transform, 1.0, 30).ok().or(Some(b)),
+        Some(b) => run(scene, &targets.dense, &b.transform, 1.0, 30)
+            .ok()
+            .or(Some(b)),
         None => None,
     };
     stages.add("icp", ms(t));
@@ -481,7 +500,7 @@ mod tests {
                 method,
                 ..Default::default()
             };
-            let target = model_target(&model, &params).unwrap();
+            let target = model_targets(&model, &params).unwrap();
             let once = register_model_to(&model, &target, &scene, &params, None).unwrap();
             let each = register_model(&model, &scene, &params, None).unwrap();
             assert_eq!(once.transform, each.transform, "{method:?}");
