@@ -200,6 +200,9 @@ fn a_saved_model_registers_like_the_cloud_it_was_built_from() {
         a["transform"], b["transform"],
         "the .bpm model and the cloud give one answer"
     );
+    // A loaded model's ICP targets are prepared once, outside compute_ms, and said apart.
+    assert!(a["model_targets_ms"].as_f64().is_some_and(|t| t >= 0.0));
+    assert!(b.get("model_targets_ms").is_none());
     for icp in ["gicp", "point-to-point"] {
         let (dr, dt) = errors(&transform(&args(&m, icp)), &gt());
         assert!(dr < 2.5 && dt < 0.005, "{icp}: {dr} deg {dt} m");

@@ -117,12 +117,16 @@ impl RegisterArgs {
         };
         let scene_cloud = read(&self.scene)?.cloud;
         let init = self.init.as_deref().map(read_transform).transpose()?;
+        // The model's ICP targets, prepared with a loaded `.bpm` (reported apart).
+        let mut targets_ms = None;
         let (r, ms) = if is_bpm {
             let m = binpick::pose::Model::load(&self.model)?;
             // The model's side is built once, as a picker holding the model does: its ICP
             // targets (the dense points' and voxel cloud's trees) with the rest of the model.
+            let t = Instant::now();
             let target = binpick::pose::register::model_targets(&m, &params)
                 .with_context(|| format!("{}: ICP targets", self.model.display()))?;
+            targets_ms = Some(ms_since(t));
             let t = Instant::now();
             let r = binpick::pose::register::register_model_to(
                 &m,
@@ -141,12 +145,16 @@ impl RegisterArgs {
         let r =
             r.with_context(|| format!("{} -> {}", self.model.display(), self.scene.display()))?;
         let rows = binpick::pose::se3::to_rows(&r.transform);
-        let v = json!({
+        let mut v = json!({
             "transform": rows, "fitness": r.icp.fitness, "inlier_rmse": r.icp.inlier_rmse,
             "ransac": match r.ransac { Some(x) => json!({"iterations": x.iterations, "inliers": x.inliers}), None => json!({"iterations": 0, "inliers": 0, "skipped": true}) },
             "icp": {"iterations": r.icp.iterations, "converged": r.icp.converged},
             "compute_ms": ms, "stages_ms": r.stages_ms,
         });
+        if let Some(t) = targets_ms {
+            // Once per model: not in compute_ms (a picker holding the model pays it once).
+            v["model_targets_ms"] = json!(t);
+        }
         if self.json {
             println!("{v}");
         } else {
