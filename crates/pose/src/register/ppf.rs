@@ -457,8 +457,13 @@ impl PpfModel {
         {
             return Err("the PPF table's rows are not consistent".into());
         }
+        if self.points.len() > MAX_MODEL_POINTS {
+            return Err(format!(
+                "the PPF table has {} points; a table holds at most {MAX_MODEL_POINTS}",
+                self.points.len()
+            ));
+        }
         if self.points.len() != self.normals.len()
-            || self.points.len() > MAX_MODEL_POINTS
             || self.refs.iter().any(|&r| r as usize >= self.points.len())
         {
             return Err("the PPF table refers to points it does not have".into());
@@ -881,6 +886,16 @@ mod tests {
         let one = PointCloud::from_points(vec![Point::new(0.0, 0.0, 0.0); 5]);
         assert!(PpfModel::build(&one, &PpfParams::default()).is_err());
         let ppf = PpfModel::build(&model, &PpfParams::default())?;
+        // A table read back with more points than any built one holds (its slots would not
+        // fit the accumulator's index).
+        let mut big = ppf.clone();
+        big.points = vec![Point::origin(); MAX_MODEL_POINTS + 1];
+        big.normals = vec![Vector3::x(); MAX_MODEL_POINTS + 1];
+        assert!(
+            big.validate().is_err_and(|e| e.contains("at most 8000")),
+            "{:?}",
+            big.validate()
+        );
         let nan = PointCloud::from_points(vec![Point::new(f32::NAN, 0.0, 0.0); 50]);
         let e = ppf.match_scene(&nan, &PpfMatch::default(), &[]);
         assert!(
