@@ -473,7 +473,7 @@ mod tests {
     /// A target prepared once gives what `register_model` (which prepares it each call)
     /// gives, by either method.
     #[test]
-    fn a_target_prepared_once_registers_as_one_prepared_per_call() {
+    fn a_target_prepared_once_registers_as_one_prepared_per_call() -> Result<()> {
         let model = Model::from_cloud(
             &cube(),
             &ModelParams {
@@ -481,8 +481,7 @@ mod tests {
                 ..Default::default()
             },
         )
-        .and_then(|m| m.with_ppf(&PpfParams::default()))
-        .unwrap(); // ok: a 4 mm voxel on a 4 cm cube
+        .and_then(|m| m.with_ppf(&PpfParams::default()))?;
         let pose = Isometry3::new(
             nalgebra::Vector3::new(0.01, -0.02, 0.5),
             nalgebra::Vector3::new(0.3, -0.2, 0.1),
@@ -500,12 +499,13 @@ mod tests {
                 method,
                 ..Default::default()
             };
-            let target = model_targets(&model, &params).unwrap();
-            let once = register_model_to(&model, &target, &scene, &params, None).unwrap();
-            let each = register_model(&model, &scene, &params, None).unwrap();
+            let target = model_targets(&model, &params)?;
+            let once = register_model_to(&model, &target, &scene, &params, None)?;
+            let each = register_model(&model, &scene, &params, None)?;
             assert_eq!(once.transform, each.transform, "{method:?}");
             assert_eq!(once.icp.fitness, each.icp.fitness, "{method:?}");
         }
+        Ok(())
     }
 
     #[test]
