@@ -926,7 +926,7 @@ impl Pipeline {
         for &(gate, iterations) in schedule {
             let r = icp_to(
                 crop,
-                &m.target,
+                &m.targets.dense,
                 &back,
                 &Icp {
                     method: IcpMethod::PointToPlane,

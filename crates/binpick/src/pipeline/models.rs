@@ -83,12 +83,11 @@ pub struct PreparedModel {
     pub fine: Model,
     /// The point-pair feature table (`method = "ppf"` only).
     pub ppf: Option<Arc<PpfModel>>,
-    /// The dense points with normals, prepared once as every refinement's ICP target.
-    pub target: Arc<IcpTarget>,
-    /// `model`'s registration targets (`dense` is `target`, shared).
+    /// `model`'s ICP targets, prepared once: `dense` (the dense points with normals) is every
+    /// refinement's.
     pub targets: ModelTargets,
-    /// `fine`'s (its dense target shared with `target` when its dense points are the same:
-    /// the mesh's samples with their normals).
+    /// `fine`'s (its dense target shared with `targets.dense` when its dense points are the
+    /// same: the mesh's samples with their normals).
     pub fine_targets: ModelTargets,
     /// The box of the model's principal axes, laid on a crop's when point pairs do not tell
     /// the pose (a face seen alone).
@@ -207,7 +206,6 @@ impl PreparedModel {
             principal,
             spacing,
             ppf,
-            target,
             targets,
             fine_targets,
             name: name.to_string(),
