@@ -17,13 +17,58 @@ use crate::geometry::{Aabb, Prepared, Solid};
 
 const LEAF: usize = 16;
 
-fn spread(v: u64) -> u64 {
-    let mut x = v & 0x1f_ffff;
-    x = (x | x << 32) & 0x1f_0000_0000_ffff;
-    x = (x | x << 16) & 0x1f_0000_ff00_00ff;
-    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
-    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
-    (x | x << 2) & 0x1249_2492_4924_9249
+/// Bits a coordinate gets in the Morton key: cells of a thousandth of the scene's extent (under
+/// half a millimetre in a bin), so that points share a cell only where the scan is denser than
+/// that, and the key (30 bits) sorts in three radix passes.
+const BITS: u32 = 10;
+
+/// `v`'s bits spread to every third bit, for `v < 2^BITS`.
+const SPREAD: [u32; 1 << BITS] = {
+    let mut t = [0u32; 1 << BITS];
+    let mut v = 0;
+    while v < t.len() {
+        let mut b = 0;
+        while b < BITS {
+            t[v] |= ((v as u32 >> b) & 1) << (3 * b);
+            b += 1;
+        }
+        v += 1;
+    }
+    t
+};
+
+/// The indices `0..keys.len()` ordered by key, ties by index: a least-significant-digit radix
+/// sort of the `3 * BITS`-bit keys, `BITS` bits a pass, skipping the digits every key shares.
+/// The same order as sorting `(key, index)` pairs, at a fraction of the cost.
+fn morton_order(keys: &[u32]) -> Vec<u32> {
+    const NB: usize = 1 << BITS;
+    let mut counts = [[0u32; NB]; 3];
+    for &k in keys {
+        for (d, c) in counts.iter_mut().enumerate() {
+            c[(k >> (BITS as usize * d)) as usize & (NB - 1)] += 1;
+        }
+    }
+    // Keys travel with their indices: each pass reads in order and writes to NB streams.
+    let mut cur: Vec<(u32, u32)> = keys.iter().copied().zip(0..).collect();
+    let mut next = vec![(0u32, 0u32); keys.len()];
+    let mut start = [0u32; NB];
+    for (d, c) in counts.iter().enumerate() {
+        if c.iter().any(|&n| n as usize == keys.len()) {
+            continue; // every key has the same digit here
+        }
+        let mut sum = 0;
+        for (s, &n) in start.iter_mut().zip(c) {
+            *s = sum;
+            sum += n;
+        }
+        for &(k, i) in &cur {
+            let b = (k >> (BITS as usize * d)) as usize & (NB - 1);
+            next[start[b] as usize] = (k, i);
+            start[b] += 1;
+        }
+        std::mem::swap(&mut cur, &mut next);
+    }
+    cur.into_iter().map(|(_, i)| i).collect()
 }
 
 /// One hierarchy over a set of points.
@@ -39,21 +84,21 @@ impl Tree {
             return None;
         }
         let ext = (bb.max - bb.min).max().max(1e-9);
-        let scale = (1u64 << 21) as f64 / ext;
-        let mut keyed: Vec<(u64, usize)> = points
+        let scale = f64::from(1u32 << BITS) / ext;
+        let cell = |v: f64| SPREAD[(v.max(0.0) as usize).min((1 << BITS) - 1)];
+        let keys: Vec<u32> = points
             .par_iter()
-            .enumerate()
-            .map(|(i, p)| {
+            .with_min_len(4096)
+            .map(|p| {
                 let d = (p - bb.min) * scale;
-                let c = |v: f64| (v.max(0.0) as u64).min(0x1f_ffff);
-                (
-                    spread(c(d.x)) | spread(c(d.y)) << 1 | spread(c(d.z)) << 2,
-                    i,
-                )
+                cell(d.x) | cell(d.y) << 1 | cell(d.z) << 2
             })
             .collect();
-        keyed.par_sort_unstable();
-        let pts: Vec<Point3<f64>> = keyed.iter().map(|&(_, i)| points[i]).collect();
+        let pts: Vec<Point3<f64>> = morton_order(&keys)
+            .par_iter()
+            .with_min_len(4096)
+            .map(|&i| points[i as usize])
+            .collect();
         let leaves: Vec<Aabb> = pts
             .par_chunks(LEAF)
             .map(|c| {
@@ -121,6 +166,15 @@ impl SceneIndex {
             return Err(GraspError::BadInput {
                 op: "scene index",
                 msg: format!("{} target flags for {} points", target.len(), points.len()),
+            });
+        }
+        if u32::try_from(points.len()).is_err() {
+            return Err(GraspError::BadInput {
+                op: "scene index",
+                msg: format!(
+                    "{} points, more than 2^32 - 1 (crop the scene)",
+                    points.len()
+                ),
             });
         }
         let mut bb = Aabb::empty();
@@ -300,5 +354,28 @@ impl SceneIndex {
     /// [`SceneIndex::nearest_other_within`] with no tolerance: the exact distance.
     pub fn nearest_other(&self, shapes: &[Solid], max: f64) -> Option<f64> {
         self.nearest_other_within(shapes, max, 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::morton_order;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The radix sort gives the order that sorting `(key, index)` pairs gives: ties (few
+        /// distinct low keys), keys sharing their top bits and keys using all 30 bits.
+        #[test]
+        fn morton_order_is_the_pair_sort(
+            keys in prop::collection::vec(
+                prop_oneof![0u32..8, (1u32 << 20)..(1u32 << 20) + 5000, 0u32..(1 << 30)],
+                0..400,
+            )
+        ) {
+            let mut pairs: Vec<(u32, u32)> = keys.iter().copied().zip(0..).collect();
+            pairs.sort_unstable();
+            let want: Vec<u32> = pairs.into_iter().map(|(_, i)| i).collect();
+            prop_assert_eq!(morton_order(&keys), want);
+        }
     }
 }
