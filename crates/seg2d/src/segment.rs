@@ -13,6 +13,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use binpick_image::image::{Image, read_png};
 use binpick_image::mask::{Mask, pixels_bbox};
 use binpick_image::polar::Channels;
@@ -242,30 +244,38 @@ fn dominant_plane(
     if valid.len() < 3 {
         return None;
     }
-    // Score on a fixed subsample for speed; the winner is then used on every point.
+    // Score on a fixed subsample for speed (its points side by side); the winner is then used
+    // on every point. The 256 samples are scored in parallel and the first with the most
+    // inliers wins, as in order.
     let step = (valid.len() / 4000).max(1);
-    let sample: Vec<usize> = valid.iter().step_by(step).copied().collect();
+    let sample: Vec<[f32; 3]> = valid.iter().step_by(step).map(|&i| pts[i]).collect();
+    let scored: Vec<Option<(usize, [f32; 3], f32)>> = (0..256u64)
+        .into_par_iter()
+        .map(|it| {
+            let mut s = splitmix64(seed ^ it.wrapping_mul(0xA24B_AED4_963E_E407));
+            let mut pick = || {
+                s = splitmix64(s);
+                valid[(s % valid.len() as u64) as usize]
+            };
+            let (a, b, c) = (pts[pick()], pts[pick()], pts[pick()]);
+            let n = cross(sub(b, a), sub(c, a));
+            let len = dot(n, n).sqrt();
+            if len.is_nan() || len <= 1e-9 {
+                return None;
+            }
+            let n = [n[0] / len, n[1] / len, n[2] / len];
+            let d = -dot(n, a);
+            let k = sample
+                .iter()
+                .filter(|&&q| (dot(n, q) + d).abs() <= dist)
+                .count();
+            Some((k, n, d))
+        })
+        .collect();
     let mut best: Option<(usize, [f32; 3], f32)> = None;
-    for it in 0..256u64 {
-        let mut s = splitmix64(seed ^ it.wrapping_mul(0xA24B_AED4_963E_E407));
-        let mut pick = || {
-            s = splitmix64(s);
-            valid[(s % valid.len() as u64) as usize]
-        };
-        let (a, b, c) = (pts[pick()], pts[pick()], pts[pick()]);
-        let n = cross(sub(b, a), sub(c, a));
-        let len = dot(n, n).sqrt();
-        if len.is_nan() || len <= 1e-9 {
-            continue;
-        }
-        let n = [n[0] / len, n[1] / len, n[2] / len];
-        let d = -dot(n, a);
-        let k = sample
-            .iter()
-            .filter(|&&i| (dot(n, pts[i]) + d).abs() <= dist)
-            .count();
-        if best.as_ref().is_none_or(|b| k > b.0) {
-            best = Some((k, n, d));
+    for c in scored.into_iter().flatten() {
+        if best.as_ref().is_none_or(|b| c.0 > b.0) {
+            best = Some(c);
         }
     }
     best.map(|(_, n, d)| (n, d))
@@ -325,19 +335,22 @@ impl DepthSegmenter {
 /// `floor_distance`, when it holds at least `floor_min_fraction` of the valid points.
 fn off_floor(pts: &[[f32; 3]], p: &DepthParams) -> Vec<bool> {
     let n_px = pts.len();
-    let mut keep: Vec<bool> = pts.iter().map(finite).collect();
+    let mut keep: Vec<bool> = pts.par_iter().with_min_len(4096).map(finite).collect();
     if p.floor_distance > 0.0 {
         let valid: Vec<usize> = (0..n_px).filter(|&i| keep[i]).collect();
         if let Some((n, d)) = dominant_plane(pts, &valid, p.floor_distance, p.seed) {
-            let on: Vec<usize> = valid
-                .iter()
-                .copied()
-                .filter(|&i| (dot(n, pts[i]) + d).abs() <= p.floor_distance)
-                .collect();
-            if on.len() as f32 >= p.floor_min_fraction * valid.len() as f32 {
-                for i in on {
-                    keep[i] = false;
-                }
+            let on = |q: &[f32; 3]| (dot(n, *q) + d).abs() <= p.floor_distance;
+            let n_on = pts
+                .par_iter()
+                .zip(&keep)
+                .with_min_len(4096)
+                .filter(|(q, k)| **k && on(q))
+                .count();
+            if n_on as f32 >= p.floor_min_fraction * valid.len() as f32 {
+                keep.par_iter_mut()
+                    .zip(pts)
+                    .with_min_len(4096)
+                    .for_each(|(k, q)| *k = *k && !on(q));
             }
         }
     }
@@ -367,7 +380,16 @@ fn pixel_normals(pts: &[[f32; 3]], w: usize, h: usize, step: usize) -> Vec<Optio
         }
         None
     };
-    (0..w * h).map(|i| normal(i % w, i / w)).collect()
+    // Row by row in parallel (no division per pixel).
+    let mut out = vec![None; w * h];
+    out.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            row.iter_mut()
+                .enumerate()
+                .for_each(|(x, n)| *n = normal(x, y))
+        });
+    out
 }
 
 /// Regions of 4-connected kept pixels (union-find), neighbours joining across small relative
@@ -402,7 +424,18 @@ fn grow_regions(
             _ => true,
         }
     };
-    // Union-find over 4-neighbours.
+    // Which pixels join their right and lower neighbours (in parallel), then union-find over
+    // those 4-neighbour edges in order.
+    let mut edges = vec![(false, false); w * h];
+    edges
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, e) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                *e = (x + 1 < w && joins(i, i + 1), y + 1 < h && joins(i, i + w));
+            }
+        });
     let mut parent: Vec<usize> = (0..w * h).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
@@ -411,19 +444,14 @@ fn grow_regions(
         }
         i
     }
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            for j in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)]
-                .into_iter()
-                .flatten()
-            {
-                if joins(i, j) {
-                    let (a, b) = (find(&mut parent, i), find(&mut parent, j));
-                    if a != b {
-                        parent[a.max(b)] = a.min(b);
-                    }
-                }
+    for (i, &(right, down)) in edges.iter().enumerate() {
+        for j in [right.then(|| i + 1), down.then(|| i + w)]
+            .into_iter()
+            .flatten()
+        {
+            let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+            if a != b {
+                parent[a.max(b)] = a.min(b);
             }
         }
     }

@@ -153,6 +153,35 @@ fn spheres_on_a_floor(noise: f64) -> (Vec<[f32; 3]>, Vec<u32>) {
     (pts, ids)
 }
 
+/// The floor's RANSAC, the normals and the region edges run in parallel: the instances are the
+/// same on 1 and 3 threads (masks, boxes and order).
+#[test]
+fn the_depth_plugin_gives_the_same_instances_on_1_and_3_threads() {
+    let (pts, _) = spheres_on_a_floor(0.0003);
+    let (w, h) = (160, 120);
+    let intensity = Image::filled(w, h, 0.0);
+    let frame = Frame {
+        intensity: &intensity,
+        polar: None,
+        rgb: None,
+        cloud: Some(Points {
+            width: w,
+            height: h,
+            xyz: &pts,
+        }),
+    };
+    let run = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| DepthSegmenter::default().segment(&frame).unwrap())
+    };
+    let one = run(1);
+    assert_eq!(one.len(), 5);
+    assert_eq!(one, run(3));
+}
+
 #[test]
 fn the_depth_plugin_finds_each_sphere_on_a_floor_touching_ones_apart() {
     let (pts, ids) = spheres_on_a_floor(0.0003);
