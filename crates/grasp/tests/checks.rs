@@ -331,3 +331,98 @@ fn candidates_carry_their_motion_in_the_robot_base_frame() {
         }
     }
 }
+
+/// Points of a solid as far from anywhere as any of it: a box's corners, a cylinder's rims.
+fn extreme_points(s: &binpick_grasp::geometry::Solid) -> Vec<nalgebra::Point3<f64>> {
+    use binpick_grasp::geometry::Solid;
+    use nalgebra::Point3;
+    match *s {
+        Solid::Box { pose, half } => (0..8)
+            .map(|k| {
+                let sg = |b: usize| if k >> b & 1 == 1 { 1.0 } else { -1.0 };
+                pose * Point3::new(sg(0) * half.x, sg(1) * half.y, sg(2) * half.z)
+            })
+            .collect(),
+        Solid::Cylinder {
+            pose,
+            radius,
+            half_height,
+        } => (0..72)
+            .map(|k| {
+                let a = (k / 2) as f64 * 10f64.to_radians();
+                let z = if k % 2 == 0 {
+                    half_height
+                } else {
+                    -half_height
+                };
+                pose * Point3::new(radius * a.cos(), radius * a.sin(), z)
+            })
+            .collect(),
+    }
+}
+
+/// Regression (stop 42): the pipeline indexed the scene within half the object's diagonal of
+/// its centroid plus the gripper's reach, but a taught contact may lie farther out (an L
+/// bracket's flange ends: 5.2 cm from the contacts' mean against a 4.6 cm half diagonal), so a
+/// point inside the far end of a swept gripper could go unseen. `reach_ball` bounds every
+/// candidate's swept gripper, and its clearance band, whatever the contacts (parallel jaws and
+/// a suction cup, turned and tilted poses, contacts moved far off the object).
+#[test]
+fn every_candidates_gripper_and_clearance_band_lie_in_the_reach_ball() {
+    let jaws = cell();
+    let text = std::fs::read_to_string(fixture("cells/example.toml")).unwrap();
+    let (a, b) = (
+        text.find("\n[gripper]").unwrap(),
+        text.find("\n[checks]").unwrap(),
+    );
+    // A suction cup, and a contact taught 9 cm off the box's centre (outside it), approached
+    // sideways, so that its gripper reaches out from there.
+    let text = format!(
+        "{}\n[gripper]\ntype = \"suction\"\nradius = 0.015\nlength = 0.12\nmax_tilt_deg = 20\n{}\n\
+         [[models.box.grasps]]\nname = \"far\"\nposition = [0.09, 0.0, 0.015]\nrpy_deg = [0.0, -90.0, 0.0]\n",
+        &text[..a],
+        &text[b..]
+    );
+    let cup = binpick_grasp::Cell::from_toml(&text, "cup.toml").unwrap();
+    let mut missed_by_old = false;
+    for cell in [&jaws, &cup] {
+        let chk = &cell.file.checks;
+        for (k, (x, y, yaw)) in [(0.0, 0.0, 0.0), (0.05, -0.03, 37.0), (-0.1, 0.08, 200.0)]
+            .into_iter()
+            .enumerate()
+        {
+            let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.4 * k as f64);
+            let pose = box_pose(cell, x, y, yaw) * Isometry3::from_parts(Default::default(), tilt);
+            let t = target(&pose);
+            let (pts, mask) = scene(&t, &floor(cell, 0.01));
+            let planner = Planner::new(cell, &pts, &mask).unwrap();
+            let (centre, radius) = cell.reach_ball("box", &pose).unwrap();
+            let cands = planner.plan("box", &pose).unwrap();
+            assert!(!cands.is_empty());
+            // The old ball: the target's centroid, half the box's diagonal plus reach and sweep.
+            let mid = t
+                .iter()
+                .fold(Vector3::zeros(), |a, p| a + p.coords.cast::<f64>())
+                / t.len() as f64;
+            let old = (0.08f64.powi(2) + 0.05f64.powi(2) + 0.03f64.powi(2)).sqrt() / 2.0
+                + cell.file.gripper.reach()
+                + chk.approach_distance;
+            for c in &cands {
+                for (sweep, band) in [(chk.approach_distance, 0.0), (0.0, chk.clearance_target)] {
+                    for s in planner.gripper_solids(&c.pose, sweep) {
+                        for p in extreme_points(&s) {
+                            let d = (p - centre).norm() + band;
+                            assert!(d <= radius + 1e-12, "{}: {d} > {radius}", c.name);
+                            missed_by_old |= band == 0.0 && (p.coords - mid).norm() > old;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        missed_by_old,
+        "the far contact's gripper reaches past the old ball"
+    );
+    assert!(cup.reach_ball("nothing", &Isometry3::identity()).is_err());
+}

@@ -218,14 +218,16 @@ impl Pipeline {
         let t = Instant::now();
         let m = &self.models[model];
         let posed: Vec<Point> = m.points.iter().map(|p| pose.cast::<f32>() * p).collect();
-        // Only scene points the gripper can reach matter (the bin's walls are checked
-        // analytically): those within the object's radius plus the gripper's reach and the
-        // approach sweep of its centre.
-        let reach = self.cell.file.checks.approach_distance + self.cell.file.gripper.reach();
-        let local = near_points(scene, &posed, m.diameter / 2.0 + reach);
-        let mask = target_mask(&local, &posed, self.cell.file.checks.target_distance)?;
-        let planner = Planner::new(&self.cell, &local, &mask)?;
-        let cands = planner.plan(&m.name, &pose)?;
+        // Only scene points the candidates can look at matter (the bin's walls are checked
+        // analytically): those in their reach ball.
+        let (centre, radius) = self.cell.reach_ball(&m.name, &pose)?;
+        let local = near_points(scene, &centre, radius);
+        let cands = if local.is_empty() {
+            Vec::new() // no grasps, or nothing near them: nothing to plan
+        } else {
+            let mask = target_mask(&local, &posed, self.cell.file.checks.target_distance)?;
+            Planner::new(&self.cell, &local, &mask)?.plan(&m.name, &pose)?
+        };
         let chk = &self.cell.file.checks;
         let top = non_maximum_suppression(
             &cands,
@@ -1104,13 +1106,9 @@ fn subsample(
     )?)
 }
 
-/// The points within `radius` of the centroid of `object`.
-fn near_points(scene: &[Point], object: &[Point], radius: f64) -> Vec<Point> {
-    let n = object.len().max(1) as f32;
-    let c = object
-        .iter()
-        .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
-        / n;
+/// The scene points within `radius` of `centre`.
+fn near_points(scene: &[Point], centre: &nalgebra::Point3<f64>, radius: f64) -> Vec<Point> {
+    let c = centre.coords.cast::<f32>();
     let r2 = (radius * radius) as f32;
     scene
         .iter()

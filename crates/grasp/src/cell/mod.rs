@@ -216,6 +216,40 @@ impl Cell {
             })
     }
 
+    /// A ball (centre, radius; camera frame) holding every point the checks and the cost of
+    /// `model`'s candidates at `pose` (object to camera) can look at: each candidate's gripper
+    /// swept back by `approach_distance`, the region under its cup or between its jaws, and the
+    /// `clearance_target` band around it. Scene points outside the ball change no candidate, so
+    /// a caller may index only those inside. The centre is the mean of the contacts, the radius
+    /// the farthest contact from it plus the gripper's reach and the larger of the sweep and the
+    /// clearance band (an object's size does not enter: a taught contact may lie anywhere).
+    /// A model without grasps has nothing to look at: its object's origin and radius 0.
+    pub fn reach_ball(&self, model: &str, pose: &Isometry3<f64>) -> Result<(Point3<f64>, f64)> {
+        let contacts: Vec<Point3<f64>> = self
+            .model_grasps(model)?
+            .iter()
+            .map(|g| Point3::from((pose * g.tool).translation.vector))
+            .collect();
+        if contacts.is_empty() {
+            return Ok((Point3::from(pose.translation.vector), 0.0));
+        }
+        let n = contacts.len() as f64;
+        let centre = Point3::from(contacts.iter().fold(Vector3::zeros(), |a, c| a + c.coords) / n);
+        let far = contacts
+            .iter()
+            .map(|c| (c - centre).norm())
+            .fold(0.0, f64::max);
+        let c = &self.file.checks;
+        let radius = far + self.file.gripper.reach() + c.approach_distance.max(c.clearance_target);
+        if !(centre.coords.iter().all(|v| v.is_finite()) && radius.is_finite()) {
+            return Err(GraspError::BadInput {
+                op: "reach ball",
+                msg: "the object pose is not finite".into(),
+            });
+        }
+        Ok((centre, radius))
+    }
+
     /// The bin's rim height along `up` (camera frame, metres): the top of the walls.
     pub fn rim_height(&self) -> f64 {
         let top = self.bin_pose * Point3::new(0.0, 0.0, self.file.bin.inner_size[2]);
