@@ -12,6 +12,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use rayon::prelude::*;
+
 use crate::cloud::{OrganizedCloud, PointCloud, is_finite};
 use crate::error::{CloudError, Result};
 
@@ -42,8 +44,7 @@ impl InstanceImage {
         let n = width.checked_mul(height).ok_or_else(|| {
             CloudError::param("width*height", format!("{width}x{height}"), "overflows")
         })?;
-        let mut ids = vec![0u32; n];
-        for (mi, m) in masks.iter().enumerate() {
+        for m in masks {
             if m.len() != n {
                 return Err(CloudError::SizeMismatch {
                     what: "mask",
@@ -51,14 +52,23 @@ impl InstanceImage {
                     got: m.len(),
                 });
             }
-            let id = u32::try_from(mi + 1)
-                .map_err(|_| CloudError::param("masks", masks.len(), "too many masks"))?;
-            for (d, &on) in ids.iter_mut().zip(m.iter()) {
-                if on && *d == 0 {
-                    *d = id;
+        }
+        if u32::try_from(masks.len()).is_err() {
+            return Err(CloudError::param("masks", masks.len(), "too many masks"));
+        }
+        // Pixel blocks in parallel, each through the masks in order (the first mask wins), the
+        // update branch-free.
+        const BLOCK: usize = 16384;
+        let mut ids = vec![0u32; n];
+        ids.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+            let span = b * BLOCK..b * BLOCK + out.len();
+            for (mi, m) in masks.iter().enumerate() {
+                let id = mi as u32 + 1;
+                for (d, &on) in out.iter_mut().zip(&m[span.clone()]) {
+                    *d = if on && *d == 0 { id } else { *d };
                 }
             }
-        }
+        });
         Ok(InstanceImage { width, height, ids })
     }
 
@@ -77,27 +87,82 @@ impl InstanceImage {
 
     /// Bounding boxes of every instance present, ascending by id.
     pub fn boxes(&self) -> Vec<InstanceBox> {
-        let mut map: std::collections::BTreeMap<u32, InstanceBox> = Default::default();
-        for (i, &id) in self.ids.iter().enumerate() {
-            if id == 0 {
-                continue;
+        let mut map = PerId::new(&self.ids);
+        for (r, row) in self.ids.chunks(self.width.max(1)).enumerate() {
+            for (c, &id) in row.iter().enumerate() {
+                if id == 0 {
+                    continue;
+                }
+                let b = map.entry(id).get_or_insert(InstanceBox {
+                    id,
+                    min_col: c,
+                    min_row: r,
+                    max_col: c,
+                    max_row: r,
+                    pixels: 0,
+                });
+                b.min_col = b.min_col.min(c);
+                b.max_col = b.max_col.max(c);
+                b.min_row = b.min_row.min(r);
+                b.max_row = b.max_row.max(r);
+                b.pixels += 1;
             }
-            let (c, r) = (i % self.width, i / self.width);
-            let b = map.entry(id).or_insert(InstanceBox {
-                id,
-                min_col: c,
-                min_row: r,
-                max_col: c,
-                max_row: r,
-                pixels: 0,
-            });
-            b.min_col = b.min_col.min(c);
-            b.max_col = b.max_col.max(c);
-            b.min_row = b.min_row.min(r);
-            b.max_row = b.max_row.max(r);
-            b.pixels += 1;
         }
-        map.into_values().collect()
+        map.into_values()
+    }
+}
+
+/// A value per instance id, in id order: a table indexed by id when the ids are few and small
+/// (as the segmenters number them), else a tree (an id image may hold any 32-bit ids).
+enum PerId<T> {
+    Dense(Vec<Option<T>>),
+    Sparse(std::collections::BTreeMap<u32, Option<T>>),
+}
+
+impl<T> PerId<T> {
+    /// Ids up to this are kept in a table.
+    const DENSE_MAX: u32 = 1 << 16;
+
+    fn new(ids: &[u32]) -> PerId<T> {
+        let max = ids.iter().copied().max().unwrap_or(0);
+        if max <= Self::DENSE_MAX {
+            PerId::Dense(
+                std::iter::repeat_with(|| None)
+                    .take(max as usize + 1)
+                    .collect(),
+            )
+        } else {
+            PerId::Sparse(Default::default())
+        }
+    }
+
+    fn entry(&mut self, id: u32) -> &mut Option<T> {
+        match self {
+            PerId::Dense(v) => &mut v[id as usize],
+            PerId::Sparse(m) => m.entry(id).or_insert(None),
+        }
+    }
+
+    /// The ids set with their values, ascending by id.
+    fn into_pairs(self) -> Vec<(u32, T)> {
+        match self {
+            PerId::Dense(v) => (0u32..)
+                .zip(v)
+                .filter_map(|(id, x)| x.map(|x| (id, x)))
+                .collect(),
+            PerId::Sparse(m) => m
+                .into_iter()
+                .filter_map(|(id, x)| x.map(|x| (id, x)))
+                .collect(),
+        }
+    }
+
+    /// The values set, ascending by id.
+    fn into_values(self) -> Vec<T> {
+        match self {
+            PerId::Dense(v) => v.into_iter().flatten().collect(),
+            PerId::Sparse(m) => m.into_values().flatten().collect(),
+        }
     }
 }
 
@@ -240,13 +305,14 @@ pub fn instance_depths_by(
         DepthRule::Window(params) => return instance_depths(cloud, ids, params),
         DepthRule::Near => {
             check_shapes(cloud, ids)?;
-            let mut zs: std::collections::BTreeMap<u32, Vec<f32>> = Default::default();
+            let mut zs: PerId<Vec<f32>> = PerId::new(&ids.ids);
             for (&id, p) in ids.ids.iter().zip(&cloud.cloud().points) {
                 if id > 0 && is_finite(p) && p.z > 0.0 {
-                    zs.entry(id).or_default().push(p.z);
+                    zs.entry(id).get_or_insert_with(Vec::new).push(p.z);
                 }
             }
-            zs.into_iter()
+            zs.into_pairs()
+                .into_iter()
                 .map(|(id, mut z)| {
                     // Stored as (sum, count) like the mean's: the count stays `valid`.
                     let (k, n) = (z.len() / 10, z.len());
@@ -257,15 +323,17 @@ pub fn instance_depths_by(
         }
         DepthRule::Mean => {
             check_shapes(cloud, ids)?;
-            let mut acc: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
+            let mut acc: PerId<(f64, usize)> = PerId::new(&ids.ids);
             for (&id, p) in ids.ids.iter().zip(&cloud.cloud().points) {
                 if id > 0 && is_finite(p) && p.z > 0.0 {
-                    let e = acc.entry(id).or_insert((0.0, 0));
+                    let e = acc.entry(id).get_or_insert((0.0, 0));
                     e.0 += p.z as f64;
                     e.1 += 1;
                 }
             }
-            acc
+            acc.into_pairs()
+                .into_iter()
+                .collect::<std::collections::BTreeMap<u32, (f64, usize)>>()
         }
     };
     Ok(ids

@@ -271,3 +271,68 @@ fn the_near_rule_ranks_a_leaning_part_by_its_top() {
         "by its top the leaning part is nearer"
     );
 }
+
+/// Boxes, pixel counts and every depth rule: an id image numbered 1..n (kept in a table) and
+/// the same image renumbered with ids above 2^16 (kept in a tree) agree, and the boxes match a
+/// brute-force scan; `from_masks` gives the first mask each pixel's id, across its parallel
+/// blocks (an image of several blocks).
+#[test]
+fn per_id_tables_agree_with_trees_and_brute_force() {
+    let (w, h) = (300, 200); // 60 000 pixels: four of from_masks' blocks
+    let cloud = grid(w, h, |c, r| 0.5 + ((c * 7 + r * 13) % 97) as f32 * 0.001);
+    let rects = [
+        (1, 2, 2, 120, 150),
+        (2, 100, 40, 290, 190),
+        (3, 0, 160, 299, 199),
+        (4, 150, 0, 160, 10),
+    ];
+    let small = rect_ids(w, h, &rects);
+    let big_id = |id: u32| id * 1_000_003 + 70_000;
+    let big = InstanceImage::new(
+        w,
+        h,
+        small
+            .ids()
+            .iter()
+            .map(|&i| if i == 0 { 0 } else { big_id(i) })
+            .collect(),
+    )
+    .unwrap();
+    let (a, b) = (small.boxes(), big.boxes());
+    assert_eq!(a.len(), 4);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(big_id(x.id), y.id);
+        assert_eq!(
+            (x.min_col, x.min_row, x.max_col, x.max_row, x.pixels),
+            (y.min_col, y.min_row, y.max_col, y.max_row, y.pixels)
+        );
+        let px: Vec<usize> = (0..w * h).filter(|&i| small.ids()[i] == x.id).collect();
+        assert_eq!(x.pixels, px.len());
+        assert_eq!(x.min_col, px.iter().map(|i| i % w).min().unwrap());
+        assert_eq!(x.max_col, px.iter().map(|i| i % w).max().unwrap());
+        assert_eq!(x.min_row, px.iter().map(|i| i / w).min().unwrap());
+        assert_eq!(x.max_row, px.iter().map(|i| i / w).max().unwrap());
+    }
+    for rule in [DepthRule::Mean, DepthRule::Near] {
+        let (da, db) = (
+            instance_depths_by(&cloud, &small, &rule).unwrap(),
+            instance_depths_by(&cloud, &big, &rule).unwrap(),
+        );
+        assert_eq!(da.len(), 4);
+        for (x, y) in da.iter().zip(&db) {
+            assert_eq!((big_id(x.id), x.mean_z, x.valid), (y.id, y.mean_z, y.valid));
+        }
+    }
+    // Overlapping masks: the earlier one keeps the pixel.
+    let masks: Vec<Vec<bool>> = rects
+        .iter()
+        .map(|&(id, ..)| small.ids().iter().map(|&i| i == id).collect())
+        .chain([vec![true; w * h]])
+        .collect();
+    let refs: Vec<&[bool]> = masks.iter().map(Vec::as_slice).collect();
+    let img = InstanceImage::from_masks(w, h, &refs).unwrap();
+    let want: Vec<u32> = (0..w * h)
+        .map(|i| refs.iter().position(|m| m[i]).map_or(0, |k| k as u32 + 1))
+        .collect();
+    assert_eq!(img.ids(), want.as_slice());
+}

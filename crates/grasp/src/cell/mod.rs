@@ -119,15 +119,22 @@ impl Cell {
     /// frame: inside the walls and above the floor, [`Cell::BIN_MARGIN`] from each) set to NaN:
     /// walls, rim, floor and table go, the pixel grid stays.
     pub fn bin_passthrough(&self, cloud: &binpick_cloud::OrganizedCloud) -> Vec<[f32; 3]> {
+        use rayon::prelude::*;
+        // The inverse pose as a matrix: 9 multiply-adds a point, not a quaternion's rotation.
         let inv = self.bin_pose.inverse().cast::<f32>();
+        let (r, t) = (
+            inv.rotation.to_rotation_matrix().into_inner(),
+            inv.translation.vector,
+        );
         let [lx, ly, _] = self.file.bin.inner_size.map(|v| v as f32);
         let margin = Self::BIN_MARGIN;
         cloud
             .cloud()
             .points
-            .iter()
+            .par_iter()
+            .with_min_len(8192)
             .map(|p| {
-                let b = inv * p;
+                let b = r * p.coords + t;
                 let inside =
                     b.x.abs() < lx / 2.0 - margin && b.y.abs() < ly / 2.0 - margin && b.z > margin;
                 if inside {
