@@ -217,7 +217,6 @@ impl Pipeline {
         }
         let t = Instant::now();
         let m = &self.models[model];
-        let posed: Vec<Point> = m.points.iter().map(|p| pose.cast::<f32>() * p).collect();
         // Only scene points the candidates can look at matter (the bin's walls are checked
         // analytically): those in their reach ball.
         let (centre, radius) = self.cell.reach_ball(&m.name, &pose)?;
@@ -225,6 +224,7 @@ impl Pipeline {
         let cands = if local.is_empty() {
             Vec::new() // no grasps, or nothing near them: nothing to plan
         } else {
+            let posed: Vec<Point> = m.points.iter().map(|p| pose.cast::<f32>() * p).collect();
             let mask = target_mask(&local, &posed, self.cell.file.checks.target_distance)?;
             Planner::new(&self.cell, &local, &mask)?.plan(&m.name, &pose)?
         };
