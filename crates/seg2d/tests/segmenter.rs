@@ -153,6 +153,20 @@ fn spheres_on_a_floor(noise: f64) -> (Vec<[f32; 3]>, Vec<u32>) {
     (pts, ids)
 }
 
+/// A frame of the organized cloud `pts` (row-major, the image's size) for the depth plugin.
+fn depth_frame<'a>(intensity: &'a Image, pts: &'a [[f32; 3]]) -> Frame<'a> {
+    Frame {
+        intensity,
+        polar: None,
+        rgb: None,
+        cloud: Some(Points {
+            width: intensity.width,
+            height: intensity.height,
+            xyz: pts,
+        }),
+    }
+}
+
 /// The floor's RANSAC, the normals and the region edges run in parallel: the instances are the
 /// same on 1 and 3 threads (masks, boxes and order).
 #[test]
@@ -160,16 +174,7 @@ fn the_depth_plugin_gives_the_same_instances_on_1_and_3_threads() {
     let (pts, _) = spheres_on_a_floor(0.0003);
     let (w, h) = (160, 120);
     let intensity = Image::filled(w, h, 0.0);
-    let frame = Frame {
-        intensity: &intensity,
-        polar: None,
-        rgb: None,
-        cloud: Some(Points {
-            width: w,
-            height: h,
-            xyz: &pts,
-        }),
-    };
+    let frame = depth_frame(&intensity, &pts);
     let run = |n| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -188,16 +193,7 @@ fn the_depth_plugin_finds_each_sphere_on_a_floor_touching_ones_apart() {
     let (w, h) = (160, 120);
     let intensity = Image::filled(w, h, 0.0);
     let seg = DepthSegmenter::default();
-    let frame = Frame {
-        intensity: &intensity,
-        polar: None,
-        rgb: None,
-        cloud: Some(Points {
-            width: w,
-            height: h,
-            xyz: &pts,
-        }),
-    };
+    let frame = depth_frame(&intensity, &pts);
     let inst = seg.segment(&frame).unwrap();
     let truth: Vec<Mask> = (1..=5u32)
         .map(|k| Mask {
