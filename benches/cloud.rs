@@ -163,5 +163,63 @@ fn voxel_scenes(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, filters, io_and_sampling, voxel_scenes);
+/// ICP's correspondence search: the kd-tree's unbounded nearest point (then gated) against the
+/// grid's nearest within the gate, on an L-shaped sheet of 20 k points (a bracket's sampled
+/// model, 0.5 mm apart), 2 000 queries 0.5 mm and 1 cm off it, a 6 mm gate.
+fn nearest_gated(c: &mut Criterion) {
+    let mut s = 12345u64;
+    let mut r = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s % 1_000_000) as f32 / 1e6
+    };
+    let pts: Vec<Point> = (0..20_000)
+        .map(|i| {
+            if i % 2 == 0 {
+                Point::new(r() * 0.08, r() * 0.04, 0.0)
+            } else {
+                Point::new(r() * 0.08, 0.0, r() * 0.025)
+            }
+        })
+        .collect();
+    let tree = binpick_cloud::KdTree::build(&pts).unwrap();
+    let grid = binpick_cloud::nearest::NearestGrid::build(&pts, 0.0015).unwrap();
+    let gate = 0.006f32;
+    let mut g = c.benchmark_group("nearest_gated_20k");
+    for (label, off) in [("near", 0.0005f32), ("off_1cm", 0.01)] {
+        let qs: Vec<Point> = (0..2000)
+            .map(|_| {
+                Point::new(
+                    r() * 0.1 - 0.01,
+                    r() * 0.05 - 0.005,
+                    (r() - 0.5) * 2.0 * off,
+                )
+            })
+            .collect();
+        g.bench_function(BenchmarkId::new("kdtree", label), |b| {
+            b.iter(|| {
+                qs.iter()
+                    .filter(|q| tree.nearest_one(q).dist2 <= gate * gate)
+                    .count()
+            })
+        });
+        g.bench_function(BenchmarkId::new("grid", label), |b| {
+            b.iter(|| {
+                qs.iter()
+                    .filter(|q| grid.nearest_within(q, gate).is_some())
+                    .count()
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    filters,
+    io_and_sampling,
+    voxel_scenes,
+    nearest_gated
+);
 criterion_main!(benches);

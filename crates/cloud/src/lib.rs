@@ -41,6 +41,7 @@ pub mod filter;
 pub mod instance;
 pub mod io;
 pub mod kdtree;
+pub mod nearest;
 pub mod normals;
 mod radix;
 pub mod rng;

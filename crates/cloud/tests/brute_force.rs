@@ -63,6 +63,44 @@ fn kdtree_knn_and_radius_match_brute_force() {
     }
 }
 
+#[test]
+fn nearest_grid_matches_brute_force_and_the_kdtree() {
+    let s = seed();
+    let mut rng = Rng(s | 1);
+    for round in 0..4 {
+        let n = [50, 500, 3000, 8000][round];
+        let mut pts = random_cloud(&mut rng, n);
+        // Exact duplicates: the smallest index must win among them.
+        for i in 0..n / 20 {
+            pts[n - 1 - i] = pts[i * 3];
+        }
+        let tree = KdTree::build(&pts).unwrap();
+        for cell in [0.003f32, 0.02, 0.1, 5.0] {
+            let grid = binpick_cloud::nearest::NearestGrid::build(&pts, cell).unwrap();
+            for qi in 0..150 {
+                let q = if qi % 3 == 0 {
+                    pts[qi * 7 % n]
+                } else {
+                    Point::new(
+                        rng.f32() * 2.6 - 1.3,
+                        rng.f32() * 2.6 - 1.3,
+                        rng.f32() * 2.6 - 1.3,
+                    )
+                };
+                let r = [0.0, 0.01, 0.05, 0.3, 4.0][qi % 5];
+                let want = brute_knn(&pts, &q, 1)
+                    .into_iter()
+                    .find(|(d2, _)| *d2 <= r * r);
+                let got = grid.nearest_within(&q, r).map(|nb| (nb.dist2, nb.index));
+                assert_eq!(got, want, "seed {s} n {n} cell {cell} r {r} q {q:?}");
+                if let Some((d2, _)) = got {
+                    assert_eq!(tree.nearest_one(&q).dist2, d2, "seed {s} n {n}");
+                }
+            }
+        }
+    }
+}
+
 fn brute_voxel(pts: &[Point], leaf: f32, min_points: usize) -> Vec<[f64; 3]> {
     let inv = 1.0f32 / leaf;
     let mut m: HashMap<(i64, i64, i64), (usize, [f64; 3])> = HashMap::new();

@@ -11,6 +11,7 @@ mod generalized;
 mod point_to_plane;
 mod point_to_point;
 
+use binpick_cloud::nearest::NearestGrid;
 use binpick_cloud::{KdTree, PointCloud};
 use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
@@ -269,7 +270,7 @@ pub(crate) fn disc_covariances(
     })
 }
 
-/// An ICP target prepared once: its finite points, kd-tree, normals (point-to-plane) and
+/// An ICP target prepared once: its finite points, correspondence grid, normals (point-to-plane) and
 /// covariances (generalized), so that many sources or initial poses refine against it without
 /// rebuilding them ([`icp_to`]).
 #[derive(Debug)]
@@ -278,7 +279,8 @@ pub struct IcpTarget {
     tp: Vec<Point3<f64>>,
     normals: Option<Vec<Vector3<f64>>>,
     covs: Option<Vec<Matrix3<f64>>>,
-    tree: KdTree,
+    /// The correspondence search: the nearest target point within the gate.
+    grid: NearestGrid,
 }
 
 impl IcpTarget {
@@ -308,6 +310,10 @@ impl IcpTarget {
             }
         };
         let tree = KdTree::build(&tgt.points)?;
+        let grid = NearestGrid::build(
+            &tgt.points,
+            GRID_SPACINGS * typical_spacing(&tgt.points, &tree),
+        )?;
         let covs = (params.method == IcpMethod::Generalized).then(|| {
             disc_covariances(
                 &tgt.points,
@@ -321,7 +327,7 @@ impl IcpTarget {
             tp: tgt.points.iter().map(|p| p.cast::<f64>()).collect(),
             normals,
             covs,
-            tree,
+            grid,
         })
     }
 
@@ -333,6 +339,26 @@ impl IcpTarget {
     /// Never: a target has at least 3 points.
     pub fn is_empty(&self) -> bool {
         self.tp.is_empty()
+    }
+}
+
+/// The correspondence grid's cell in point spacings: a cell holds a few points of a surface, and
+/// a query near it resolves in the 27 cells around its own.
+const GRID_SPACINGS: f32 = 3.0;
+
+/// The mean distance to the nearest other point, over up to 512 points spread through
+/// `points` (a floor of a micrometre, so that a grid's cell is never zero).
+fn typical_spacing(points: &[binpick_cloud::Point], tree: &KdTree) -> f32 {
+    let step = points.len().div_ceil(512).max(1);
+    let (sum, n) = points
+        .iter()
+        .step_by(step)
+        .filter_map(|p| tree.nearest_k(p, 2).get(1).map(|nb| nb.dist2.sqrt()))
+        .fold((0.0f64, 0usize), |(s, n), d| (s + d as f64, n + 1));
+    if n == 0 {
+        1e-6
+    } else {
+        ((sum / n as f64) as f32).max(1e-6)
     }
 }
 
@@ -391,7 +417,7 @@ pub fn icp_to(
             ),
         });
     }
-    let (tree, tp, normals) = (&target.tree, &target.tp, &target.normals);
+    let (grid, tp, normals) = (&target.grid, &target.tp, &target.normals);
     let covs = match params.method {
         IcpMethod::Generalized => {
             let k = params.covariance_neighbours;
@@ -406,13 +432,16 @@ pub fn icp_to(
     };
     let sp: Vec<Point3<f64>> = src.points.iter().map(|p| p.cast::<f64>()).collect();
     let maxd2 = params.max_correspondence_distance.powi(2);
+    let search_radius = (params.max_correspondence_distance * (1.0 + 1e-4) + 1e-9) as f32;
     let pairs = |t: &Isometry3<f64>| -> Vec<Pair> {
         sp.par_iter()
             .with_min_len(512)
             .enumerate()
             .filter_map(|(i, p)| {
                 let q = t * p;
-                let j = tree.nearest_one(&q.cast::<f32>()).index as usize;
+                // The f32 search a little wider than the gate, so that the f64 test below
+                // decides as it would after an unbounded search.
+                let j = grid.nearest_within(&q.cast::<f32>(), search_radius)?.index as usize;
                 let d2 = (tp[j] - q).norm_squared();
                 (d2 <= maxd2).then_some((i, j, d2))
             })
