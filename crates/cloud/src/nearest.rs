@@ -182,27 +182,43 @@ impl NearestGrid {
                 }
             }
         };
+        // The squared gap from the query to cell `k`'s slab along axis `a` (0 inside it), less
+        // the rounding margin: no point of the cell is nearer than the three gaps together.
+        let gap2 = |a: usize, k: i64| -> f32 {
+            let lo = self.origin[a] + k as f32 * self.cell;
+            let g = (lo - q[a]).max(q[a] - (lo + self.cell)) - self.slack;
+            if g > 0.0 { g * g } else { 0.0 }
+        };
         let mut r: i64 = 0;
         loop {
             let lo = [0, 1, 2].map(|a| (cq[a] - r).max(0));
             let hi = [0, 1, 2].map(|a| (cq[a] + r).min(self.n[a] - 1));
             if lo.iter().zip(&hi).all(|(l, h)| l <= h) {
                 for z in lo[2]..=hi[2] {
+                    let gz = gap2(2, z);
+                    if gz > best.0.min(r2) {
+                        continue;
+                    }
                     for y in lo[1]..=hi[1] {
+                        let gzy = gz + gap2(1, y);
+                        if gzy > best.0.min(r2) {
+                            continue;
+                        }
                         let row = (z * self.n[1] + y) * self.n[0];
-                        let cell = |x: i64| (row + x) as usize;
+                        let visit = |x: i64, best: &mut (f32, u32)| {
+                            if gzy + gap2(0, x) <= best.0.min(r2) {
+                                let c = (row + x) as usize;
+                                scan(best, self.starts[c] as usize, self.starts[c + 1] as usize);
+                            }
+                        };
                         if (z - cq[2]).abs() == r || (y - cq[1]).abs() == r {
-                            let (a, b) = (cell(lo[0]), cell(hi[0]) + 1);
-                            scan(&mut best, self.starts[a] as usize, self.starts[b] as usize);
+                            for x in lo[0]..=hi[0] {
+                                visit(x, &mut best);
+                            }
                         } else {
                             for x in [cq[0] - r, cq[0] + r] {
                                 if (0..self.n[0]).contains(&x) {
-                                    let c = cell(x);
-                                    scan(
-                                        &mut best,
-                                        self.starts[c] as usize,
-                                        self.starts[c + 1] as usize,
-                                    );
+                                    visit(x, &mut best);
                                 }
                             }
                         }
@@ -232,6 +248,54 @@ impl NearestGrid {
             index: best.1,
             dist2: best.0,
         })
+    }
+}
+
+/// A surface's typical point spacing (metres), estimated in one pass without a tree: the
+/// points' box is cut into cubes `c` wide and a surface of area `A` occupies about `A / c²`
+/// of them, so the spacing is about `c * sqrt(occupied / n)`; `c` is doubled until the cubes
+/// hold several points each. A floor of a micrometre; `None` for no finite points. For sizing
+/// a [`NearestGrid`]'s cell (any cell gives the same answers, only faster or slower).
+pub fn typical_spacing(points: &[Point]) -> Option<f32> {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    let mut n = 0usize;
+    for p in points.iter().filter(|p| is_finite(p)) {
+        n += 1;
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    if !(extent.is_finite() && extent > 0.0) {
+        return Some(1e-6);
+    }
+    let mut c = extent / 32.0;
+    let mut seen: Vec<u64> = Vec::new();
+    loop {
+        let dims = [0, 1, 2].map(|a| ((hi[a] - lo[a]) / c) as usize + 1);
+        let cells = dims[0] * dims[1] * dims[2];
+        seen.clear();
+        seen.resize(cells.div_ceil(64), 0);
+        let mut occupied = 0usize;
+        for p in points.iter().filter(|p| is_finite(p)) {
+            let k = [0, 1, 2].map(|a| (((p[a] - lo[a]) / c) as usize).min(dims[a] - 1));
+            let i = (k[2] * dims[1] + k[1]) * dims[0] + k[0];
+            let (w, b) = (i / 64, 1u64 << (i % 64));
+            if seen[w] & b == 0 {
+                seen[w] |= b;
+                occupied += 1;
+            }
+        }
+        // Four or more points a cube, or a single cube: the estimate holds.
+        if occupied * 4 <= n || cells == 1 {
+            return Some((c * (occupied as f32 / n as f32).sqrt()).max(1e-6));
+        }
+        c *= 2.0;
     }
 }
 
@@ -281,6 +345,25 @@ mod tests {
                 assert_eq!(got, want, "cell {cell} query {q:?} radius {radius}");
             }
         }
+    }
+
+    #[test]
+    fn typical_spacing_of_a_lattice_sheet_is_its_pitch() {
+        for pitch in [0.0005f32, 0.002, 0.05] {
+            let pts: Vec<Point> = (0..40_000)
+                .map(|i| Point::new((i % 200) as f32 * pitch, (i / 200) as f32 * pitch, 0.0))
+                .collect();
+            let Some(s) = typical_spacing(&pts) else {
+                panic!("no estimate")
+            };
+            assert!(
+                (s / pitch - 1.0).abs() < 0.25,
+                "pitch {pitch}: estimated {s}"
+            );
+        }
+        assert_eq!(typical_spacing(&[]), None);
+        assert_eq!(typical_spacing(&[Point::new(f32::NAN, 0.0, 0.0)]), None);
+        assert_eq!(typical_spacing(&[Point::origin(); 5]), Some(1e-6));
     }
 
     #[test]

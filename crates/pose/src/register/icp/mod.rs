@@ -11,7 +11,7 @@ mod generalized;
 mod point_to_plane;
 mod point_to_point;
 
-use binpick_cloud::nearest::NearestGrid;
+use binpick_cloud::nearest::{NearestGrid, typical_spacing};
 use binpick_cloud::{KdTree, PointCloud};
 use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
@@ -309,19 +309,17 @@ impl IcpTarget {
                 Some(tidx.iter().map(|&i| n[i].cast::<f64>()).collect())
             }
         };
-        let tree = KdTree::build(&tgt.points)?;
-        let grid = NearestGrid::build(
-            &tgt.points,
-            GRID_SPACINGS * typical_spacing(&tgt.points, &tree),
-        )?;
-        let covs = (params.method == IcpMethod::Generalized).then(|| {
-            disc_covariances(
+        let spacing = typical_spacing(&tgt.points).unwrap_or(1e-6);
+        let grid = NearestGrid::build(&tgt.points, GRID_SPACINGS * spacing)?;
+        let covs = match params.method {
+            IcpMethod::Generalized => Some(disc_covariances(
                 &tgt.points,
-                &tree,
+                &KdTree::build(&tgt.points)?,
                 params.covariance_neighbours,
                 params.covariance_epsilon,
-            )
-        });
+            )),
+            _ => None,
+        };
         Ok(IcpTarget {
             method: params.method,
             tp: tgt.points.iter().map(|p| p.cast::<f64>()).collect(),
@@ -342,25 +340,11 @@ impl IcpTarget {
     }
 }
 
-/// The correspondence grid's cell in point spacings: a cell holds a few points of a surface, and
-/// a query near it resolves in the 27 cells around its own.
+/// The correspondence grid's cell in point spacings (`sqrt(area / points)`, see
+/// [`typical_spacing`]): a cell holds about nine points of a surface, and a query near it
+/// resolves in the 27 cells around its own (criterion `nearest_gated_20k`: 2.5-4 spacings
+/// were fastest, 1.5 and 6 slower).
 const GRID_SPACINGS: f32 = 3.0;
-
-/// The mean distance to the nearest other point, over up to 512 points spread through
-/// `points` (a floor of a micrometre, so that a grid's cell is never zero).
-fn typical_spacing(points: &[binpick_cloud::Point], tree: &KdTree) -> f32 {
-    let step = points.len().div_ceil(512).max(1);
-    let (sum, n) = points
-        .iter()
-        .step_by(step)
-        .filter_map(|p| tree.nearest_k(p, 2).get(1).map(|nb| nb.dist2.sqrt()))
-        .fold((0.0f64, 0usize), |(s, n), d| (s + d as f64, n + 1));
-    if n == 0 {
-        1e-6
-    } else {
-        ((sum / n as f64) as f32).max(1e-6)
-    }
-}
 
 /// Refines `init` (source to target) by ICP. `target` needs normals for point-to-plane.
 /// Fewer than 3 correspondences at any iteration stops with `converged: false`.
