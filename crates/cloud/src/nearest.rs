@@ -6,7 +6,9 @@
 //! backtracks through many leaves to do so. The grid buckets the target's points once into
 //! cubic cells (a counting sort, cells in x-fastest order, so that a row of cells is one
 //! contiguous run of points) and searches shells of cells outward from the query's cell until
-//! no unvisited cell can hold a closer point, or none can lie within the gate.
+//! no unvisited cell can hold a closer point, or none can lie within the gate. Within a shell,
+//! a plane, row or cell whose gap to the query already exceeds the best distance so far (or
+//! the gate) is skipped; a row's remaining cells are one run, scanned at once.
 
 use crate::cloud::{Point, is_finite};
 use crate::error::{CloudError, Result};
@@ -189,36 +191,54 @@ impl NearestGrid {
             let g = (lo - q[a]).max(q[a] - (lo + self.cell)) - self.slack;
             if g > 0.0 { g * g } else { 0.0 }
         };
+        // Each axis's squared gaps over the current block, filled per ring.
+        let mut gaps: [Vec<f32>; 3] = Default::default();
         let mut r: i64 = 0;
         loop {
             let lo = [0, 1, 2].map(|a| (cq[a] - r).max(0));
             let hi = [0, 1, 2].map(|a| (cq[a] + r).min(self.n[a] - 1));
             if lo.iter().zip(&hi).all(|(l, h)| l <= h) {
+                for (a, g) in gaps.iter_mut().enumerate() {
+                    g.clear();
+                    g.extend((lo[a]..=hi[a]).map(|k| gap2(a, k)));
+                }
+                let [gx, gy, gz] = &gaps;
                 for z in lo[2]..=hi[2] {
-                    let gz = gap2(2, z);
+                    let gz = gz[(z - lo[2]) as usize];
                     if gz > best.0.min(r2) {
                         continue;
                     }
+                    let full_z = (z - cq[2]).abs() == r;
                     for y in lo[1]..=hi[1] {
-                        let gzy = gz + gap2(1, y);
+                        let gzy = gz + gy[(y - lo[1]) as usize];
                         if gzy > best.0.min(r2) {
                             continue;
                         }
                         let row = (z * self.n[1] + y) * self.n[0];
-                        let visit = |x: i64, best: &mut (f32, u32)| {
-                            if gzy + gap2(0, x) <= best.0.min(r2) {
+                        let visit = |best: &mut (f32, u32), x: i64| {
+                            if gzy + gx[(x - lo[0]) as usize] <= best.0.min(r2) {
                                 let c = (row + x) as usize;
                                 scan(best, self.starts[c] as usize, self.starts[c + 1] as usize);
                             }
                         };
-                        if (z - cq[2]).abs() == r || (y - cq[1]).abs() == r {
-                            for x in lo[0]..=hi[0] {
-                                visit(x, &mut best);
-                            }
+                        if full_z || (y - cq[1]).abs() == r {
+                            // The row's cells within reach are one contiguous run (the gaps
+                            // fall towards the query's column and rise after it): one scan.
+                            let lim = best.0.min(r2) - gzy;
+                            let Some(a) = gx.iter().position(|&g| g <= lim) else {
+                                continue;
+                            };
+                            let b = gx.iter().rposition(|&g| g <= lim).unwrap_or(a);
+                            let (a, b) = ((row + lo[0]) as usize + a, (row + lo[0]) as usize + b);
+                            scan(
+                                &mut best,
+                                self.starts[a] as usize,
+                                self.starts[b + 1] as usize,
+                            );
                         } else {
                             for x in [cq[0] - r, cq[0] + r] {
-                                if (0..self.n[0]).contains(&x) {
-                                    visit(x, &mut best);
+                                if (lo[0]..=hi[0]).contains(&x) {
+                                    visit(&mut best, x);
                                 }
                             }
                         }
