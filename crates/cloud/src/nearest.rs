@@ -36,7 +36,7 @@ pub struct NearestGrid {
     /// A margin for rounding in the cell arithmetic (metres).
     slack: f32,
     n: [i64; 3],
-    /// `starts[c]..starts[c + 1]` are cell `c`'s points in `pts`/`ids`.
+    /// `starts[c]..starts[c + 1]` are cell `c`'s points in `xs`, `ys`, `zs` and `ids`.
     starts: Vec<u32>,
     xs: Vec<f32>,
     ys: Vec<f32>,
@@ -84,7 +84,8 @@ impl NearestGrid {
                 hi[a] = hi[a].max(p[a]);
             }
         }
-        let extent = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
+        // In f64: the span of two finite f32 coordinates can overflow f32.
+        let extent = [0, 1, 2].map(|a| hi[a] as f64 - lo[a] as f64);
         let count = |c: f64| -> [f64; 3] { extent.map(|e| (e / c).floor() + 1.0) };
         let mut c = cell as f64;
         while count(c).iter().product::<f64>() > MAX_CELLS as f64 {
@@ -263,6 +264,14 @@ impl NearestGrid {
                 break;
             }
             r += 1;
+            // A shell that would cost more than every point: scan them all (exact, and a
+            // bound on the work where rounding leaves the shells' bound no use, as with
+            // coordinates near f32's range).
+            if ((2 * r + 1) as u64).pow(2) > self.ids.len() as u64 {
+                best = (f32::INFINITY, u32::MAX);
+                scan(&mut best, 0, self.ids.len());
+                break;
+            }
         }
         (best.0 <= r2).then_some(Neighbour {
             index: best.1,
@@ -407,6 +416,25 @@ mod tests {
                 .map(|n| n.index),
             Some(1)
         );
+    }
+
+    #[test]
+    fn a_span_beyond_f32_range_builds_and_answers() {
+        let pts = [
+            Point::new(-3e38, 0.0, 0.0),
+            Point::new(3e38, 0.0, 0.0),
+            Point::new(3e38, 1.0, 0.0),
+        ];
+        let Ok(g) = NearestGrid::build(&pts, 0.001) else {
+            panic!("build failed")
+        };
+        assert!(g.cell().is_finite());
+        assert_eq!(
+            g.nearest_within(&Point::new(-3e38, 0.0, 0.0), 1.0)
+                .map(|n| n.index),
+            Some(0)
+        );
+        assert_eq!(typical_spacing(&pts), Some(1e-6));
     }
 
     #[test]
