@@ -270,9 +270,9 @@ pub(crate) fn disc_covariances(
     })
 }
 
-/// An ICP target prepared once: its finite points, correspondence grid, normals (point-to-plane) and
-/// covariances (generalized), so that many sources or initial poses refine against it without
-/// rebuilding them ([`icp_to`]).
+/// An ICP target prepared once: its finite points, correspondence grid, normals
+/// (point-to-plane) and covariances (generalized), so that many sources or initial poses
+/// refine against it without rebuilding them ([`icp_to`]).
 #[derive(Debug)]
 pub struct IcpTarget {
     method: IcpMethod,
