@@ -131,6 +131,7 @@ fn depth(c: &mut Criterion) {
                 width: w,
                 height: h,
                 xyz: &xyz,
+                floor_removed: false,
             }),
         };
         let n = seg.segment(&frame).unwrap().len();

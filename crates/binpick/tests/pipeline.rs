@@ -304,6 +304,17 @@ fn a_bracket_whose_true_pose_votes_below_the_eighth_cluster_is_found() {
     assert_frame_picked("bracket", &BRACKET, BRACKET_CENTRE, 201, 11);
 }
 
+/// Regression (stop 44): frame 6 of the held-out bracket piles (seed 1201). The bin
+/// pass-through had removed the floor, and the depth segmenter still removed the dominant plane
+/// left, a layer of parts' tops: the nearest bracket's face was cut in three, and its crop's
+/// best pose, turned 90 degrees and 22 mm off, verified at 0.92 (its true pose scores 0.99 on
+/// that crop, but no hypothesis found it). The pipeline now tells the segmenter the floor is
+/// gone.
+#[test]
+fn a_layer_of_parts_is_not_cut_away_as_the_floor() {
+    assert_frame_picked("bracket", &BRACKET, BRACKET_CENTRE, 1201, 6);
+}
+
 /// Regression (stop 40): frame 9 of the benchmark's piles of 16 boxes (`run.sh OUT 20 32 box`,
 /// seed 203). With the last resort's clusters verified at `accept_pose_score` like the first
 /// 8, a box 9 cm off and turned over (its visible end fitted, the rest behind other parts)

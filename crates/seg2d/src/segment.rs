@@ -7,7 +7,8 @@
 //! - `masks` ([`IdImage`]): instances read from an id image another tool wrote (16- or 8-bit
 //!   PNG, 0 = background);
 //! - `depth` ([`DepthSegmenter`]): region growing on the organized cloud. The dominant plane
-//!   (the bin floor) is found by seeded RANSAC and removed; neighbouring pixels join when their
+//!   (the bin floor) is found by seeded RANSAC and removed, unless the caller removed the floor
+//!   already ([`Points::floor_removed`]); neighbouring pixels join when their
 //!   depths differ by less than `max_jump` of the depth and their normals by less than
 //!   `max_normal_deg`; regions of at least `min_pixels` are instances, nearest first.
 
@@ -32,6 +33,11 @@ pub struct Points<'a> {
     pub height: usize,
     /// Row-major `[x, y, z]`.
     pub xyz: &'a [[f32; 3]],
+    /// The caller has set the floor (and whatever lies outside the bin) to NaN already, as the
+    /// pipeline's bin pass-through does: the depth segmenter then looks for no floor plane of
+    /// its own. The dominant plane left is a layer of parts (the tops of flat parts lying on
+    /// the floor), and removing it cut their faces out of the instances.
+    pub floor_removed: bool,
 }
 
 /// One frame.
@@ -291,7 +297,7 @@ impl Segmenter for DepthSegmenter {
         let cloud = self.checked_cloud(frame)?;
         let (w, h) = (cloud.width, cloud.height);
         let pts = cloud.xyz;
-        let keep = off_floor(pts, p);
+        let keep = off_floor(pts, p, cloud.floor_removed);
         let normals = pixel_normals(pts, w, h, p.normal_step);
         let regions = grow_regions(pts, &keep, &normals, w, h, p);
         Ok(nearest_first(regions, pts, w, h, p))
@@ -332,11 +338,12 @@ impl DepthSegmenter {
 }
 
 /// The valid points that are not on the floor: the dominant plane (seeded RANSAC) within
-/// `floor_distance`, when it holds at least `floor_min_fraction` of the valid points.
-fn off_floor(pts: &[[f32; 3]], p: &DepthParams) -> Vec<bool> {
+/// `floor_distance`, when it holds at least `floor_min_fraction` of the valid points; all valid
+/// points when the caller removed the floor (`floor_removed`).
+fn off_floor(pts: &[[f32; 3]], p: &DepthParams, floor_removed: bool) -> Vec<bool> {
     let n_px = pts.len();
     let mut keep: Vec<bool> = pts.par_iter().with_min_len(4096).map(finite).collect();
-    if p.floor_distance > 0.0 {
+    if p.floor_distance > 0.0 && !floor_removed {
         let valid: Vec<usize> = (0..n_px).filter(|&i| keep[i]).collect();
         if let Some((n, d)) = dominant_plane(pts, &valid, p.floor_distance, p.seed) {
             let on = |q: &[f32; 3]| (dot(n, *q) + d).abs() <= p.floor_distance;

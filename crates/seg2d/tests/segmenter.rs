@@ -163,6 +163,7 @@ fn depth_frame<'a>(intensity: &'a Image, pts: &'a [[f32; 3]]) -> Frame<'a> {
             width: intensity.width,
             height: intensity.height,
             xyz: pts,
+            floor_removed: false,
         }),
     }
 }
@@ -246,6 +247,7 @@ fn the_depth_plugin_finds_each_sphere_on_a_floor_touching_ones_apart() {
                 width: w,
                 height: h,
                 xyz: &pts,
+                floor_removed: false,
             }),
         })
         .unwrap_err()
@@ -265,4 +267,80 @@ fn the_depth_plugin_finds_each_sphere_on_a_floor_touching_ones_apart() {
             .iter()
             .any(|i| i.mask.area() as usize > w * h / 2)
     );
+}
+
+/// A 160 x 120 view (60° across) of four flat plates 4 mm thick lying apart on a floor 1 m
+/// away, the floor already set to NaN as the pipeline's bin pass-through leaves it: returns
+/// the points and the id of what each pixel sees (0: nothing).
+fn plates_on_a_removed_floor() -> (Vec<[f32; 3]>, Vec<u32>) {
+    let (w, h) = (160usize, 120usize);
+    let f = w as f64 / (2.0 * 30f64.to_radians().tan());
+    // x range, y range (metres, on the plate's top at z = 1 - 0.004).
+    let plates = [
+        ([-0.30, -0.10], [-0.20, -0.05]),
+        ([0.00, 0.20], [-0.20, -0.08]),
+        ([-0.25, -0.05], [0.05, 0.18]),
+        ([0.05, 0.30], [0.02, 0.20]),
+    ];
+    let top = 1.0 - 0.004;
+    let mut pts = Vec::new();
+    let mut ids = Vec::new();
+    for v in 0..h {
+        for u in 0..w {
+            let d = [
+                (u as f64 - w as f64 / 2.0) / f,
+                (v as f64 - h as f64 / 2.0) / f,
+            ];
+            let (x, y) = (d[0] * top, d[1] * top);
+            let hit = plates
+                .iter()
+                .position(|(px, py)| (px[0]..px[1]).contains(&x) && (py[0]..py[1]).contains(&y));
+            match hit {
+                Some(k) => {
+                    pts.push([x as f32, y as f32, top as f32]);
+                    ids.push(k as u32 + 1);
+                }
+                None => {
+                    pts.push([f32::NAN; 3]);
+                    ids.push(0);
+                }
+            }
+        }
+    }
+    (pts, ids)
+}
+
+/// Regression (held-out bracket pile, frame 6): after the pipeline's bin pass-through had
+/// removed the floor, the depth segmenter still removed the dominant plane, which was then the
+/// tops of the parts lying flat in one layer (a bracket's face was cut in three, its pose
+/// turned 90 degrees and verified at 0.92; mask AP50 on the bracket piles 0.27, 0.55 after).
+/// With `floor_removed` the layer stays; without it, this frame loses every plate.
+#[test]
+fn a_layer_of_flat_parts_is_not_taken_for_a_removed_floor() {
+    let (pts, ids) = plates_on_a_removed_floor();
+    let (w, h) = (160, 120);
+    let intensity = Image::filled(w, h, 0.0);
+    let seg = DepthSegmenter::default();
+    let mut frame = depth_frame(&intensity, &pts);
+    assert!(
+        seg.segment(&frame).unwrap().is_empty(),
+        "looking for a floor of its own, the segmenter takes the layer for it"
+    );
+    if let Some(c) = frame.cloud.as_mut() {
+        c.floor_removed = true;
+    }
+    let inst = seg.segment(&frame).unwrap();
+    assert_eq!(inst.len(), 4, "{} instances", inst.len());
+    for k in 1..=4u32 {
+        let t = Mask {
+            width: w,
+            height: h,
+            bits: ids.iter().map(|&i| i == k).collect(),
+        };
+        let best = inst
+            .iter()
+            .map(|i| iou(&i.mask, &t, false).unwrap())
+            .fold(0.0, f64::max);
+        assert!(best > 0.9, "plate {k}: IoU {best}");
+    }
 }

@@ -285,6 +285,7 @@ pub fn segment_frame(
             width: frame.cloud.width(),
             height: frame.cloud.height(),
             xyz: &xyz,
+            floor_removed: true,
         }),
     })?)
 }

@@ -217,6 +217,7 @@ impl SegmentArgs {
                         width: f.cloud.width(),
                         height: f.cloud.height(),
                         xyz: &xyz,
+                        floor_removed: false,
                     }),
                 })?
             }
@@ -267,6 +268,7 @@ impl SegmentArgs {
                 width: w,
                 height: h,
                 xyz: x,
+                floor_removed: false,
             }),
         };
         let t = Instant::now();
