@@ -787,6 +787,8 @@ impl Pipeline {
         out: &mut Vec<Posed>,
     ) -> bool {
         let accept = self.settings.accept_pose_score;
+        let thinned = thin(small, COARSE_POINTS);
+        let small = thinned.as_ref().unwrap_or(small);
         // Two hypotheses at a time, one a core (a subsampled crop is too small for ICP's own
         // threads), taken in their order: the result is the one-by-one loop's, and a verified
         // first one's partner is dropped.
@@ -1104,6 +1106,27 @@ fn subsample(
             min_points: 1,
         },
     )?)
+}
+
+/// The most crop points a hypothesis's coarse ICP aligns ([`Pipeline::coarse`]): a crop on
+/// the voxel grid above this is thinned by a stride. The coarse pass only has to bring a
+/// hypothesis within the fine gates and rank it; the fine ICP of the best two takes every
+/// point.
+const COARSE_POINTS: usize = 400;
+
+/// Every `ceil(n / most)`-th point of `cloud` when it has more than `most`; `None` otherwise.
+fn thin(cloud: &PointCloud, most: usize) -> Option<PointCloud> {
+    let n = cloud.len();
+    (n > most && most > 0).then(|| {
+        PointCloud::from_points(
+            cloud
+                .points
+                .iter()
+                .step_by(n.div_ceil(most))
+                .copied()
+                .collect(),
+        )
+    })
 }
 
 /// The scene points within `radius` of `centre`.
