@@ -721,7 +721,9 @@ mod tests {
             nalgebra::try_convert::<_, Isometry3<f64>>(Matrix4::from_fn(|i, j| m[i][j])).is_none(),
             "nalgebra refuses it (else this test shows nothing)"
         );
-        let back = iso(&m).expect("read");
+        let Some(back) = iso(&m) else {
+            panic!("iso refused a rigid transform off by 3e-7")
+        };
         assert!((back.to_homogeneous() - Matrix4::from_fn(|i, j| m[i][j])).amax() < 1e-6);
     }
 

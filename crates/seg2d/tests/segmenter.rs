@@ -104,11 +104,25 @@ fn segmenter_errors_say_what_is_missing() {
     assert!(IdImage::new(Image::new(1, 1, vec![1.5]).unwrap(), 1).is_err());
 }
 
-/// A 160 x 120 pinhole view (60° across) of a floor 1 m away with spheres resting on it, two of
-/// them touching; returns the points and the id of what each pixel sees (0 floor).
-fn spheres_on_a_floor(noise: f64) -> (Vec<[f32; 3]>, Vec<u32>) {
+/// The 160 x 120 pinhole view (60° across) the test scenes are seen with: each pixel's ray
+/// `[x, y, 1]` (its point at depth 1 m), row by row.
+fn view_rays() -> impl Iterator<Item = [f64; 3]> {
     let (w, h) = (160usize, 120usize);
     let f = w as f64 / (2.0 * 30f64.to_radians().tan());
+    (0..h).flat_map(move |v| {
+        (0..w).map(move |u| {
+            [
+                (u as f64 - w as f64 / 2.0) / f,
+                (v as f64 - h as f64 / 2.0) / f,
+                1.0,
+            ]
+        })
+    })
+}
+
+/// A [`view_rays`] view of a floor 1 m away with spheres resting on it, two of
+/// them touching; returns the points and the id of what each pixel sees (0 floor).
+fn spheres_on_a_floor(noise: f64) -> (Vec<[f32; 3]>, Vec<u32>) {
     let spheres = [
         ([-0.2, -0.1], 0.05),
         ([0.05, 0.0], 0.06),
@@ -119,36 +133,29 @@ fn spheres_on_a_floor(noise: f64) -> (Vec<[f32; 3]>, Vec<u32>) {
     let mut s = 0x2545_F491_4F6C_DD1Du64;
     let mut pts = Vec::new();
     let mut ids = Vec::new();
-    for v in 0..h {
-        for u in 0..w {
-            let d = [
-                (u as f64 - w as f64 / 2.0) / f,
-                (v as f64 - h as f64 / 2.0) / f,
-                1.0,
-            ];
-            let (mut t, mut id) = (1.0, 0u32);
-            for (k, (c, r)) in spheres.iter().enumerate() {
-                let c = [c[0], c[1], 1.0 - r];
-                let b = d[0] * c[0] + d[1] * c[1] + d[2] * c[2];
-                let dd = d[0] * d[0] + d[1] * d[1] + 1.0;
-                let cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] - r * r;
-                let disc = b * b - dd * cc;
-                if disc >= 0.0 {
-                    let q = (b - disc.sqrt()) / dd;
-                    if q > 0.0 && q < t {
-                        t = q;
-                        id = k as u32 + 1;
-                    }
+    for d in view_rays() {
+        let (mut t, mut id) = (1.0, 0u32);
+        for (k, (c, r)) in spheres.iter().enumerate() {
+            let c = [c[0], c[1], 1.0 - r];
+            let b = d[0] * c[0] + d[1] * c[1] + d[2] * c[2];
+            let dd = d[0] * d[0] + d[1] * d[1] + 1.0;
+            let cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] - r * r;
+            let disc = b * b - dd * cc;
+            if disc >= 0.0 {
+                let q = (b - disc.sqrt()) / dd;
+                if q > 0.0 && q < t {
+                    t = q;
+                    id = k as u32 + 1;
                 }
             }
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            let e = ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * noise;
-            let t = t * (1.0 + e);
-            pts.push([(d[0] * t) as f32, (d[1] * t) as f32, t as f32]);
-            ids.push(id);
         }
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        let e = ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * noise;
+        let t = t * (1.0 + e);
+        pts.push([(d[0] * t) as f32, (d[1] * t) as f32, t as f32]);
+        ids.push(id);
     }
     (pts, ids)
 }
@@ -269,12 +276,10 @@ fn the_depth_plugin_finds_each_sphere_on_a_floor_touching_ones_apart() {
     );
 }
 
-/// A 160 x 120 view (60° across) of four flat plates 4 mm thick lying apart on a floor 1 m
+/// A [`view_rays`] view of four flat plates 4 mm thick lying apart on a floor 1 m
 /// away, the floor already set to NaN as the pipeline's bin pass-through leaves it: returns
 /// the points and the id of what each pixel sees (0: nothing).
 fn plates_on_a_removed_floor() -> (Vec<[f32; 3]>, Vec<u32>) {
-    let (w, h) = (160usize, 120usize);
-    let f = w as f64 / (2.0 * 30f64.to_radians().tan());
     // x range, y range (metres, on the plate's top at z = 1 - 0.004).
     let plates = [
         ([-0.30, -0.10], [-0.20, -0.05]),
@@ -285,25 +290,19 @@ fn plates_on_a_removed_floor() -> (Vec<[f32; 3]>, Vec<u32>) {
     let top = 1.0 - 0.004;
     let mut pts = Vec::new();
     let mut ids = Vec::new();
-    for v in 0..h {
-        for u in 0..w {
-            let d = [
-                (u as f64 - w as f64 / 2.0) / f,
-                (v as f64 - h as f64 / 2.0) / f,
-            ];
-            let (x, y) = (d[0] * top, d[1] * top);
-            let hit = plates
-                .iter()
-                .position(|(px, py)| (px[0]..px[1]).contains(&x) && (py[0]..py[1]).contains(&y));
-            match hit {
-                Some(k) => {
-                    pts.push([x as f32, y as f32, top as f32]);
-                    ids.push(k as u32 + 1);
-                }
-                None => {
-                    pts.push([f32::NAN; 3]);
-                    ids.push(0);
-                }
+    for d in view_rays() {
+        let (x, y) = (d[0] * top, d[1] * top);
+        let hit = plates
+            .iter()
+            .position(|(px, py)| (px[0]..px[1]).contains(&x) && (py[0]..py[1]).contains(&y));
+        match hit {
+            Some(k) => {
+                pts.push([x as f32, y as f32, top as f32]);
+                ids.push(k as u32 + 1);
+            }
+            None => {
+                pts.push([f32::NAN; 3]);
+                ids.push(0);
             }
         }
     }
