@@ -12,7 +12,7 @@ use binpick_image::mask::Mask;
 use binpick_seg2d::coco::{CocoAnnotation, CocoCategory, CocoDataset, Counts, Segmentation};
 use binpick_seg2d::metrics;
 use binpick_synth::layout::{DatasetFiles, FrameFiles};
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use crate::pipeline::{Frame, PickResult, Pipeline, PipelineError};
@@ -118,35 +118,13 @@ pub struct Report {
     pub per_frame: Vec<FrameEval>,
 }
 
-/// A row-major 4 x 4 rigid transform as an isometry, or `None` when it is not one: its 3 x 3
-/// block orthonormal with determinant 1 and its last row `[0, 0, 0, 1]`, each within
-/// [`ISO_TOL`]. The chosen grasp's tool pose is orthonormal only to f32's precision (about
-/// 3e-7); nalgebra's `try_convert` asks for exactness and refused nearly every one, so
+/// A row-major 4 x 4 rigid transform as an isometry, or `None` when it is not one
+/// ([`binpick_pose::se3::from_rows`]'s checks). The chosen grasp's tool pose is orthonormal only
+/// to f32's precision (about 3e-7); nalgebra's exact `try_convert` refused nearly every one, so
 /// `pick_success` read 0-15 % where the grasps were feasible.
 fn iso(m: &[[f64; 4]; 4]) -> Option<Isometry3<f64>> {
-    let full = Matrix4::from_fn(|i, j| m[i][j]);
-    if full.iter().any(|v| !v.is_finite()) {
-        return None;
-    }
-    let r = full.fixed_view::<3, 3>(0, 0).into_owned();
-    let bottom = [full[(3, 0)], full[(3, 1)], full[(3, 2)], full[(3, 3)] - 1.0];
-    let off = (r.transpose() * r - Matrix3::identity()).amax();
-    if off > ISO_TOL
-        || (r.determinant() - 1.0).abs() > ISO_TOL
-        || bottom.iter().any(|v| v.abs() > ISO_TOL)
-    {
-        return None;
-    }
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    Some(Isometry3::from_parts(
-        Translation3::new(full[(0, 3)], full[(1, 3)], full[(2, 3)]),
-        rot,
-    ))
+    binpick_pose::se3::from_rows(m).ok()
 }
-
-/// How far from orthonormal (and from `[0, 0, 0, 1]`) a pose read by [`iso`] may be: above
-/// f32's rounding, far below a matrix that is not a rotation.
-const ISO_TOL: f64 = 1e-6;
 
 /// ADD-S: the mean distance from each model point at `est` to the nearest model point at `gt`.
 pub fn add_s(points: &[Point3<f32>], est: &Isometry3<f64>, gt: &Isometry3<f64>) -> f64 {
@@ -686,10 +664,8 @@ pub fn write_report(dir: &Path, r: &Report, diameter: f64) -> Result<()> {
 mod tests {
     use super::*;
 
-    fn rows(p: &Isometry3<f64>) -> [[f64; 4]; 4] {
-        let m = p.to_homogeneous();
-        std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-    }
+    use binpick_pose::se3::to_rows as rows;
+    use nalgebra::Matrix4;
 
     /// Regression: a chosen grasp's tool pose (a mustard bottle's pick) is orthonormal only to
     /// f32's precision (3e-7: the planner's poses pass through f32); `try_convert` asks for
