@@ -17,7 +17,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use binpick_image::image::{Image, read_png};
-use binpick_image::mask::{Mask, pixels_bbox};
+use binpick_image::mask::Mask;
 use binpick_image::polar::Channels;
 
 use crate::error::{Result, Seg2dError};
@@ -298,9 +298,8 @@ impl Segmenter for DepthSegmenter {
         let (w, h) = (cloud.width, cloud.height);
         let pts = cloud.xyz;
         let keep = off_floor(pts, p, cloud.floor_removed);
-        let normals = pixel_normals(pts, w, h, p.normal_step);
-        let regions = grow_regions(pts, &keep, &normals, w, h, p);
-        Ok(nearest_first(regions, pts, w, h, p))
+        let roots = region_roots(pts, &keep, w, h, p);
+        Ok(nearest_first(&roots, &keep, pts, w, h, p))
     }
 }
 
@@ -364,143 +363,208 @@ fn off_floor(pts: &[[f32; 3]], p: &DepthParams, floor_removed: bool) -> Vec<bool
     keep
 }
 
-/// Each pixel's unit normal by central differences (one-sided at the edges), `None` where the
-/// stencil leaves the surface.
-fn pixel_normals(pts: &[[f32; 3]], w: usize, h: usize, step: usize) -> Vec<Option<[f32; 3]>> {
-    // Normals by central differences (one-sided at the edges), unit length or NaN.
-    let at = |x: usize, y: usize| pts[y * w + x];
-    // The stencil reaches `normal_step` pixels (range noise swamps 1-pixel differences at
-    // high resolution), falling back to 1 pixel where the wider one leaves the surface.
-    let st = step.max(1);
-    let normal = |x: usize, y: usize| -> Option<[f32; 3]> {
-        for s in [st, 1] {
-            let (l, r) = (at(x.saturating_sub(s), y), at((x + s).min(w - 1), y));
-            let (u, d) = (at(x, y.saturating_sub(s)), at(x, (y + s).min(h - 1)));
-            if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
-                continue;
-            }
-            let n = cross(sub(r, l), sub(d, u));
-            let len = dot(n, n).sqrt();
-            if len > 0.0 {
-                return Some([n[0] / len, n[1] / len, n[2] / len]);
-            }
-        }
-        None
-    };
-    // Row by row in parallel (no division per pixel).
-    let mut out = vec![None; w * h];
-    out.par_chunks_mut(w.max(1))
-        .enumerate()
-        .for_each(|(y, row)| {
-            row.iter_mut()
-                .enumerate()
-                .for_each(|(x, n)| *n = normal(x, y))
-        });
-    out
-}
-
-/// Regions of 4-connected kept pixels (union-find), neighbours joining across small relative
-/// depth steps and similar normals (or convex edges with `join_convex`); each region's pixels
-/// in row-major order, regions by their first pixel.
-fn grow_regions(
+/// The unit normal at pixel `(x, y)` by central differences `step` pixels wide (range noise
+/// swamps 1-pixel differences at high resolution), falling back to 1 pixel where the wider
+/// stencil leaves the surface, one-sided at the image's edges; `None` where both leave it.
+fn pixel_normal(
     pts: &[[f32; 3]],
-    keep: &[bool],
-    normals: &[Option<[f32; 3]>],
     w: usize,
     h: usize,
+    step: usize,
+    x: usize,
+    y: usize,
+) -> Option<[f32; 3]> {
+    let at = |x: usize, y: usize| pts[y * w + x];
+    for s in [step.max(1), 1] {
+        let (l, r) = (at(x.saturating_sub(s), y), at((x + s).min(w - 1), y));
+        let (u, d) = (at(x, y.saturating_sub(s)), at(x, (y + s).min(h - 1)));
+        if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
+            continue;
+        }
+        let n = cross(sub(r, l), sub(d, u));
+        let len = dot(n, n).sqrt();
+        if len > 0.0 {
+            return Some([n[0] / len, n[1] / len, n[2] / len]);
+        }
+    }
+    None
+}
+
+/// Whether neighbours `a` and `b` (both kept) join: a small relative depth step, and similar
+/// normals or (with `join_convex`) a convex edge; pixels without a normal join on depth alone.
+fn joins(
+    pts: &[[f32; 3]],
+    a: usize,
+    b: usize,
+    na: Option<[f32; 3]>,
+    nb: Option<[f32; 3]>,
+    cos_max: f32,
     p: &DepthParams,
-) -> Vec<Vec<usize>> {
-    let cos_max = p.max_normal_deg.to_radians().cos();
-    let joins = |a: usize, b: usize| -> bool {
-        if !(keep[a] && keep[b]) {
-            return false;
-        }
-        let (za, zb) = (pts[a][2], pts[b][2]);
-        if (za - zb).abs() > p.max_jump * za.abs().max(zb.abs()) {
-            return false;
-        }
-        match (normals[a], normals[b]) {
-            (Some(na), Some(nb)) => {
-                if dot(na, nb) >= cos_max {
-                    return true;
-                }
-                // The normals point away from the camera; the edge is convex when the
-                // outward normals (their negatives) diverge along the step from a to b.
-                p.join_convex && dot(sub(pts[b], pts[a]), sub(na, nb)) > 0.0
+) -> bool {
+    let (za, zb) = (pts[a][2], pts[b][2]);
+    if (za - zb).abs() > p.max_jump * za.abs().max(zb.abs()) {
+        return false;
+    }
+    match (na, nb) {
+        (Some(na), Some(nb)) => {
+            if dot(na, nb) >= cos_max {
+                return true;
             }
-            _ => true,
+            // The normals point away from the camera; the edge is convex when the outward
+            // normals (their negatives) diverge along the step from a to b.
+            p.join_convex && dot(sub(pts[b], pts[a]), sub(na, nb)) > 0.0
+        }
+        _ => true,
+    }
+}
+
+/// Rows a strip of [`region_roots`] covers: one parallel job, its normals in a buffer of its
+/// own (no image-sized normal array), its unions local to it.
+const STRIP_ROWS: usize = 32;
+
+/// The union-find root of `i` (path halving). A root is its set's smallest index: unions
+/// hang the larger root under the smaller, so `parent[i] <= i` always.
+fn find(parent: &mut [u32], base: usize, mut i: usize) -> usize {
+    while parent[i - base] as usize != i {
+        let g = parent[parent[i - base] as usize - base];
+        parent[i - base] = g;
+        i = g as usize;
+    }
+    i
+}
+
+fn union(parent: &mut [u32], base: usize, i: usize, j: usize) {
+    let (a, b) = (find(parent, base, i), find(parent, base, j));
+    if a != b {
+        parent[a.max(b) - base] = a.min(b) as u32;
+    }
+}
+
+/// For every pixel, the first pixel (row-major) of its region: 4-connected kept pixels joined
+/// by [`joins`]; a pixel that is not kept is its own region. Strips of rows are united in
+/// parallel, then joined across their seams; the partition and its roots (each set's smallest
+/// index) do not depend on the order of the unions, so the result is the same on any number
+/// of threads.
+fn region_roots(pts: &[[f32; 3]], keep: &[bool], w: usize, h: usize, p: &DepthParams) -> Vec<u32> {
+    let cos_max = p.max_normal_deg.to_radians().cos();
+    let step = p.normal_step;
+    let normal = |i: usize| {
+        if keep[i] {
+            pixel_normal(pts, w, h, step, i % w, i / w)
+        } else {
+            None
         }
     };
-    // Which pixels join their right and lower neighbours (in parallel), then union-find over
-    // those 4-neighbour edges in order.
-    let mut edges = vec![(false, false); w * h];
-    edges
-        .par_chunks_mut(w.max(1))
+    let mut parent = vec![0u32; w * h];
+    let strip = STRIP_ROWS * w.max(1);
+    // Per strip: whether each pixel of its last row joins the one below (the next strip's).
+    let mut seams = vec![false; (w * h).div_ceil(strip) * w];
+    parent
+        .par_chunks_mut(strip)
+        .zip(seams.par_chunks_mut(w.max(1)))
         .enumerate()
-        .for_each(|(y, row)| {
-            for (x, e) in row.iter_mut().enumerate() {
-                let i = y * w + x;
-                *e = (x + 1 < w && joins(i, i + 1), y + 1 < h && joins(i, i + w));
+        .for_each_init(Vec::new, |normals, (k, (par, seam))| {
+            let (base, y0) = (k * strip, k * STRIP_ROWS);
+            let rows = par.len() / w;
+            // This strip's rows and the row below it.
+            let below = usize::from(y0 + rows < h);
+            normals.clear();
+            normals.extend((base..base + (rows + below) * w).map(normal));
+            for (o, v) in par.iter_mut().enumerate() {
+                *v = (base + o) as u32;
+            }
+            for o in 0..rows * w {
+                let i = base + o;
+                if !keep[i] {
+                    continue;
+                }
+                let x = o % w;
+                if x + 1 < w
+                    && keep[i + 1]
+                    && joins(pts, i, i + 1, normals[o], normals[o + 1], cos_max, p)
+                {
+                    union(par, base, i, i + 1);
+                }
+                let down = o + w < (rows + below) * w;
+                if down
+                    && keep[i + w]
+                    && joins(pts, i, i + w, normals[o], normals[o + w], cos_max, p)
+                {
+                    if o + w < rows * w {
+                        union(par, base, i, i + w);
+                    } else {
+                        seam[x] = true;
+                    }
+                }
             }
         });
-    let mut parent: Vec<usize> = (0..w * h).collect();
-    fn find(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    for (i, &(right, down)) in edges.iter().enumerate() {
-        for j in [right.then(|| i + 1), down.then(|| i + w)]
-            .into_iter()
-            .flatten()
-        {
-            let (a, b) = (find(&mut parent, i), find(&mut parent, j));
-            if a != b {
-                parent[a.max(b)] = a.min(b);
-            }
+    // The seams, in order; then every pixel straight to its root (`parent[i] <= i`, so one
+    // pass in index order sees each parent's root first).
+    for (k, seam) in seams.chunks(w.max(1)).enumerate() {
+        let last = ((k + 1) * STRIP_ROWS).min(h).saturating_sub(1) * w;
+        for (x, _) in seam.iter().enumerate().filter(|(_, j)| **j) {
+            union(&mut parent, 0, last + x, last + x + w);
         }
     }
-    // A root is its region's first pixel (unions keep the smaller index), so numbering regions
-    // as their roots are met in row-major order lists them by first pixel.
-    let mut region_of = vec![u32::MAX; w * h];
-    let mut regions: Vec<Vec<usize>> = Vec::new();
-    for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
-        let r = find(&mut parent, i);
-        if region_of[r] == u32::MAX {
-            region_of[r] = regions.len() as u32;
-            regions.push(Vec::new());
-        }
-        regions[region_of[r] as usize].push(i);
+    for i in 0..parent.len() {
+        parent[i] = parent[parent[i] as usize];
     }
-    regions
+    parent
 }
 
 /// The regions large enough to keep, as instances sorted nearest first (by mean depth; ties by
-/// box position).
+/// box position, then by first pixel).
 fn nearest_first(
-    regions: Vec<Vec<usize>>,
+    roots: &[u32],
+    keep: &[bool],
     pts: &[[f32; 3]],
     w: usize,
     h: usize,
     p: &DepthParams,
 ) -> Vec<Instance> {
+    // Pixels per region (at its root), then the large regions numbered by first pixel.
+    let mut slot = vec![0u32; w * h];
+    let mut firsts = Vec::new();
+    for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+        let r = roots[i] as usize;
+        firsts.extend((r == i).then_some(i));
+        slot[r] += 1;
+    }
+    let big =
+        |n: u32| n as usize >= p.min_pixels.max(1) && n as f32 >= p.min_fraction * (w * h) as f32;
+    let mut regions: Vec<(u32, f32, [usize; 4], Mask)> = Vec::new();
+    for r in firsts {
+        let n = slot[r];
+        slot[r] = if big(n) {
+            regions.push((n, 0.0, [usize::MAX, usize::MAX, 0, 0], Mask::empty(w, h)));
+            regions.len() as u32 // 1-based: 0 is no region
+        } else {
+            0
+        };
+    }
+    for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+        let s = slot[roots[i] as usize];
+        if s == 0 {
+            continue;
+        }
+        let (_, z, b, mask) = &mut regions[s as usize - 1];
+        *z += pts[i][2];
+        let (x, y) = (i % w, i / w);
+        *b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+        mask.bits[i] = true;
+    }
     let mut out: Vec<(f32, Instance)> = regions
         .into_iter()
-        .filter(|px| {
-            px.len() >= p.min_pixels.max(1) && px.len() as f32 >= p.min_fraction * (w * h) as f32
-        })
-        .map(|px| {
-            let z = px.iter().map(|&i| pts[i][2]).sum::<f32>() / px.len() as f32;
-            let mut mask = Mask::empty(w, h);
-            for &i in &px {
-                mask.bits[i] = true;
-            }
+        .map(|(n, z, b, mask)| {
             (
-                z,
+                z / n as f32,
                 Instance {
-                    bbox: pixels_bbox(px.iter().copied(), w),
+                    bbox: [
+                        b[0] as f64,
+                        b[1] as f64,
+                        (b[2] - b[0] + 1) as f64,
+                        (b[3] - b[1] + 1) as f64,
+                    ],
                     mask,
                     score: 1.0,
                     class: 1,
@@ -622,4 +686,304 @@ fn mask_rcnn(weights: &Path) -> Result<Box<dyn Segmenter>> {
             weights.display()
         ),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    //! The strip-parallel region growing against the image-wide, sequential version it
+    //! replaced (kept here as the reference): the same instances, in the same order, on any
+    //! number of threads.
+    use super::*;
+    use binpick_image::mask::pixels_bbox;
+    use proptest::prelude::*;
+
+    // ---- the reference: normals for every pixel, every edge, one union-find in order ----
+    /// Each pixel's unit normal by central differences (one-sided at the edges), `None` where the
+    /// stencil leaves the surface.
+    fn ref_pixel_normals(
+        pts: &[[f32; 3]],
+        w: usize,
+        h: usize,
+        step: usize,
+    ) -> Vec<Option<[f32; 3]>> {
+        // Normals by central differences (one-sided at the edges), unit length or NaN.
+        let at = |x: usize, y: usize| pts[y * w + x];
+        // The stencil reaches `normal_step` pixels (range noise swamps 1-pixel differences at
+        // high resolution), falling back to 1 pixel where the wider one leaves the surface.
+        let st = step.max(1);
+        let normal = |x: usize, y: usize| -> Option<[f32; 3]> {
+            for s in [st, 1] {
+                let (l, r) = (at(x.saturating_sub(s), y), at((x + s).min(w - 1), y));
+                let (u, d) = (at(x, y.saturating_sub(s)), at(x, (y + s).min(h - 1)));
+                if !(finite(&l) && finite(&r) && finite(&u) && finite(&d)) {
+                    continue;
+                }
+                let n = cross(sub(r, l), sub(d, u));
+                let len = dot(n, n).sqrt();
+                if len > 0.0 {
+                    return Some([n[0] / len, n[1] / len, n[2] / len]);
+                }
+            }
+            None
+        };
+        // Row by row in parallel (no division per pixel).
+        let mut out = vec![None; w * h];
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(y, row)| {
+                row.iter_mut()
+                    .enumerate()
+                    .for_each(|(x, n)| *n = normal(x, y))
+            });
+        out
+    }
+
+    /// Regions of 4-connected kept pixels (union-find), neighbours joining across small relative
+    /// depth steps and similar normals (or convex edges with `join_convex`); each region's pixels
+    /// in row-major order, regions by their first pixel.
+    fn ref_grow_regions(
+        pts: &[[f32; 3]],
+        keep: &[bool],
+        normals: &[Option<[f32; 3]>],
+        w: usize,
+        h: usize,
+        p: &DepthParams,
+    ) -> Vec<Vec<usize>> {
+        let cos_max = p.max_normal_deg.to_radians().cos();
+        let joins = |a: usize, b: usize| -> bool {
+            if !(keep[a] && keep[b]) {
+                return false;
+            }
+            let (za, zb) = (pts[a][2], pts[b][2]);
+            if (za - zb).abs() > p.max_jump * za.abs().max(zb.abs()) {
+                return false;
+            }
+            match (normals[a], normals[b]) {
+                (Some(na), Some(nb)) => {
+                    if dot(na, nb) >= cos_max {
+                        return true;
+                    }
+                    // The normals point away from the camera; the edge is convex when the
+                    // outward normals (their negatives) diverge along the step from a to b.
+                    p.join_convex && dot(sub(pts[b], pts[a]), sub(na, nb)) > 0.0
+                }
+                _ => true,
+            }
+        };
+        // Which pixels join their right and lower neighbours (in parallel), then union-find over
+        // those 4-neighbour edges in order.
+        let mut edges = vec![(false, false); w * h];
+        edges
+            .par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(y, row)| {
+                for (x, e) in row.iter_mut().enumerate() {
+                    let i = y * w + x;
+                    *e = (x + 1 < w && joins(i, i + 1), y + 1 < h && joins(i, i + w));
+                }
+            });
+        let mut parent: Vec<usize> = (0..w * h).collect();
+        fn find(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        for (i, &(right, down)) in edges.iter().enumerate() {
+            for j in [right.then(|| i + 1), down.then(|| i + w)]
+                .into_iter()
+                .flatten()
+            {
+                let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                if a != b {
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+        // A root is its region's first pixel (unions keep the smaller index), so numbering regions
+        // as their roots are met in row-major order lists them by first pixel.
+        let mut region_of = vec![u32::MAX; w * h];
+        let mut regions: Vec<Vec<usize>> = Vec::new();
+        for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            let r = find(&mut parent, i);
+            if region_of[r] == u32::MAX {
+                region_of[r] = regions.len() as u32;
+                regions.push(Vec::new());
+            }
+            regions[region_of[r] as usize].push(i);
+        }
+        regions
+    }
+
+    /// The regions large enough to keep, as instances sorted nearest first (by mean depth; ties by
+    /// box position).
+    fn ref_nearest_first(
+        regions: Vec<Vec<usize>>,
+        pts: &[[f32; 3]],
+        w: usize,
+        h: usize,
+        p: &DepthParams,
+    ) -> Vec<Instance> {
+        let mut out: Vec<(f32, Instance)> = regions
+            .into_iter()
+            .filter(|px| {
+                px.len() >= p.min_pixels.max(1)
+                    && px.len() as f32 >= p.min_fraction * (w * h) as f32
+            })
+            .map(|px| {
+                let z = px.iter().map(|&i| pts[i][2]).sum::<f32>() / px.len() as f32;
+                let mut mask = Mask::empty(w, h);
+                for &i in &px {
+                    mask.bits[i] = true;
+                }
+                (
+                    z,
+                    Instance {
+                        bbox: pixels_bbox(px.iter().copied(), w),
+                        mask,
+                        score: 1.0,
+                        class: 1,
+                    },
+                )
+            })
+            .collect();
+        // Nearest first (the pick candidates), ties by box position.
+        out.sort_by(|a, b| {
+            a.0.total_cmp(&b.0)
+                .then(a.1.bbox[1].total_cmp(&b.1.bbox[1]))
+                .then(a.1.bbox[0].total_cmp(&b.1.bbox[0]))
+        });
+        out.into_iter().map(|(_, i)| i).collect()
+    }
+
+    fn reference(
+        pts: &[[f32; 3]],
+        keep: &[bool],
+        w: usize,
+        h: usize,
+        p: &DepthParams,
+    ) -> Vec<Instance> {
+        let normals = ref_pixel_normals(pts, w, h, p.normal_step);
+        ref_nearest_first(ref_grow_regions(pts, keep, &normals, w, h, p), pts, w, h, p)
+    }
+
+    fn fast(pts: &[[f32; 3]], keep: &[bool], w: usize, h: usize, p: &DepthParams) -> Vec<Instance> {
+        nearest_first(&region_roots(pts, keep, w, h, p), keep, pts, w, h, p)
+    }
+
+    /// A seeded pile: a tilted floor, raised boxes and tilted slabs that touch and overlap,
+    /// range noise and holes (NaN).
+    fn pile(w: usize, h: usize, seed: u64) -> Vec<[f32; 3]> {
+        let mut s = seed;
+        let mut next = || {
+            s = splitmix64(s);
+            (s >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let boxes: Vec<[f32; 6]> = (0..1 + (next() * 8.0) as usize)
+            .map(|_| {
+                let (x0, y0) = (next() * w as f32, next() * h as f32);
+                let (bw, bh) = (2.0 + next() * w as f32 / 2.0, 2.0 + next() * h as f32 / 2.0);
+                [
+                    x0,
+                    y0,
+                    x0 + bw,
+                    y0 + bh,
+                    0.02 + next() * 0.1,
+                    (next() - 0.5) * 0.004,
+                ]
+            })
+            .collect();
+        let mut pts = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                let (fx, fy) = (x as f32, y as f32);
+                let mut z = 0.9 - 0.0005 * fx;
+                for b in &boxes {
+                    if fx >= b[0] && fx < b[2] && fy >= b[1] && fy < b[3] {
+                        z = z.min(0.9 - b[4] + b[5] * (fx - b[0]));
+                    }
+                }
+                z += (next() - 0.5) * 0.0004;
+                let k = 0.001 * z;
+                pts.push(if next() < 0.03 {
+                    [f32::NAN; 3]
+                } else {
+                    [(fx - w as f32 / 2.0) * k, (fy - h as f32 / 2.0) * k, z]
+                });
+            }
+        }
+        pts
+    }
+
+    fn same(a: &[Instance], b: &[Instance]) -> std::result::Result<(), String> {
+        if a.len() != b.len() {
+            return Err(format!(
+                "{} instances against the reference's {}",
+                a.len(),
+                b.len()
+            ));
+        }
+        for (k, (x, y)) in a.iter().zip(b).enumerate() {
+            if x.bbox != y.bbox || x.mask.bits != y.mask.bits {
+                return Err(format!(
+                    "instance {k}: box {:?} against {:?}",
+                    x.bbox, y.bbox
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn strips_find_the_reference_regions(
+            w in 1usize..90,
+            h in 1usize..110,
+            seed in any::<u64>(),
+            join_convex in any::<bool>(),
+            floor in any::<bool>(),
+        ) {
+            let pts = pile(w, h, seed);
+            let p = DepthParams {
+                join_convex,
+                min_pixels: 4,
+                min_fraction: 0.0,
+                floor_distance: if floor { 0.004 } else { 0.0 },
+                ..DepthParams::default()
+            };
+            let keep = off_floor(&pts, &p, false);
+            let want = reference(&pts, &keep, w, h, &p);
+            prop_assert!(same(&fast(&pts, &keep, w, h, &p), &want).is_ok(),
+                "{:?}", same(&fast(&pts, &keep, w, h, &p), &want));
+        }
+    }
+
+    #[test]
+    fn one_thread_finds_what_many_do() -> std::result::Result<(), String> {
+        let (w, h) = (160, 150); // five strips, the last one short
+        let pts = pile(w, h, 7);
+        let p = DepthParams {
+            min_pixels: 4,
+            ..DepthParams::default()
+        };
+        let keep = off_floor(&pts, &p, false);
+        let many = fast(&pts, &keep, w, h, &p);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .map_err(|e| e.to_string())?;
+        let one = pool.install(|| fast(&pts, &keep, w, h, &p));
+        same(&one, &many)?;
+        same(&many, &reference(&pts, &keep, w, h, &p))?;
+        if many.len() < 3 {
+            return Err(format!(
+                "the pile should hold several regions, found {}",
+                many.len()
+            ));
+        }
+        Ok(())
+    }
 }
