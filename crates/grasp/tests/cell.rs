@@ -129,6 +129,8 @@ fn bad_cells_name_the_file_the_key_and_the_problem() {
         (text.replacen("order = 2 }", "order = 0 }", 1), "`models.box.grasps[0].symmetry`"),
         (text.replacen("approach_cone_deg = 30.0", "approach_cone_deg = 200.0", 1), "`checks.approach_cone_deg`"),
         (text.replacen("distance = 1.0 ", "distance = -1.0 ", 1), "`weights.distance`"),
+        (text.replacen("scene_spacing = 0.001", "scene_spacing = 0.005", 1), "`checks.scene_spacing`: 0.005 m is coarser than checks.target_distance"),
+        (text.replacen("scene_spacing = 0.001", "scene_spacing = -0.001", 1), "`checks.scene_spacing`: -0.001 is not a non-negative"),
         // Both rotation forms at once.
         (text.replacen("rpy_deg = [180.0, 0.0, 90.0]", "rpy_deg = [180.0, 0.0, 90.0]\nrotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]", 1), "not both"),
         // Malformed TOML lines: the parser's line and the key.

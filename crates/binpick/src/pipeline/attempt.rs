@@ -7,7 +7,7 @@ use std::time::Instant;
 use binpick_cloud::camera::CameraIntrinsics;
 use binpick_cloud::filter::{StatisticalOutlier, VoxelGrid, statistical_outlier, voxel_grid};
 use binpick_cloud::instance::{InstanceDepth, InstanceImage, crop_instance};
-use binpick_cloud::{Point, PointCloud};
+use binpick_cloud::{OrganizedCloud, Point, PointCloud};
 use binpick_grasp::{Planner, non_maximum_suppression, target_mask};
 use binpick_pose::register::icp::IcpMethod;
 use binpick_pose::register::pipeline::{RegisterParams, register_model_to};
@@ -157,7 +157,6 @@ impl Pipeline {
         camera: Option<&CameraIntrinsics>,
         ids: &InstanceImage,
         cand: &InstanceDepth,
-        scene: &[Point],
         search: Search,
         memo: &mut PpfMemo,
         stages: &mut StageTimes,
@@ -220,7 +219,10 @@ impl Pipeline {
         // Only scene points the candidates can look at matter (the bin's walls are checked
         // analytically): those in their reach ball.
         let (centre, radius) = self.cell.reach_ball(&m.name, &pose)?;
-        let local = near_points(scene, &centre, radius);
+        // Read at the cell's scene spacing, so that `max_scene_points` counts the same at any
+        // resolution (a 2-megapixel frame has 4-5 times the points of a VGA one in a reach ball).
+        let stride = scene_stride(camera, centre.z, self.cell.file.checks.scene_spacing);
+        let local = near_points(&frame.cloud, stride, &centre, radius);
         let cands = if local.is_empty() {
             Vec::new() // no grasps, or nothing near them: nothing to plan
         } else {
@@ -1129,13 +1131,105 @@ fn thin(cloud: &PointCloud, most: usize) -> Option<PointCloud> {
     })
 }
 
-/// The scene points within `radius` of `centre`.
-fn near_points(scene: &[Point], centre: &nalgebra::Point3<f64>, radius: f64) -> Vec<Point> {
+/// The organized cloud's finite points within `radius` of `centre`, read every `stride`-th row
+/// and column.
+fn near_points(
+    cloud: &OrganizedCloud,
+    stride: usize,
+    centre: &nalgebra::Point3<f64>,
+    radius: f64,
+) -> Vec<Point> {
     let c = centre.coords.cast::<f32>();
     let r2 = (radius * radius) as f32;
-    scene
-        .iter()
+    let (w, s) = (cloud.width(), stride.max(1));
+    let pts = &cloud.cloud().points;
+    (0..cloud.height())
+        .step_by(s)
+        .flat_map(|y| pts[y * w..(y + 1) * w].iter().step_by(s))
         .copied()
-        .filter(|p| (p.coords - c).norm_squared() <= r2)
+        .filter(|p| binpick_cloud::is_finite(p) && (p.coords - c).norm_squared() <= r2)
         .collect()
+}
+
+/// The pixel stride at which the grasp checks read the scene: the largest whose pitch at depth
+/// `z` (`stride x z / fx`) stays within `spacing`; 1 without a camera, a usable depth or a
+/// spacing.
+fn scene_stride(camera: Option<&CameraIntrinsics>, z: f64, spacing: f64) -> usize {
+    match camera {
+        Some(cam) if z > 0.0 && cam.fx > 0.0 && spacing > 0.0 => {
+            let k = spacing * cam.fx.max(cam.fy) / z;
+            if k.is_finite() {
+                (k.floor() as usize).clamp(1, 64)
+            } else {
+                1
+            }
+        }
+        _ => 1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plane `z` metres away, facing the camera, as the camera's organized cloud.
+    fn plane(cam: &CameraIntrinsics, z: f64) -> std::result::Result<OrganizedCloud, String> {
+        let pts = (0..cam.height)
+            .flat_map(|y| (0..cam.width).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let d = cam.ray_dir(x, y);
+                (d * (z / d.z)).cast::<f32>().into()
+            })
+            .collect();
+        OrganizedCloud::new(cam.width, cam.height, PointCloud::from_points(pts))
+            .map_err(|e| e.to_string())
+    }
+
+    fn camera(scale: f64) -> CameraIntrinsics {
+        CameraIntrinsics {
+            fx: 952.2 * scale,
+            fy: 952.2 * scale,
+            cx: 320.0 * scale,
+            cy: 240.0 * scale,
+            width: (640.0 * scale) as usize,
+            height: (480.0 * scale) as usize,
+        }
+    }
+
+    #[test]
+    fn the_grasp_checks_count_about_the_same_points_at_any_resolution()
+    -> std::result::Result<(), String> {
+        let (z, spacing, r) = (0.8, 0.001, 0.02);
+        let centre = nalgebra::Point3::new(0.0, 0.0, z);
+        let count = |scale: f64, spacing: f64| -> std::result::Result<(usize, usize), String> {
+            let cam = camera(scale);
+            let stride = scene_stride(Some(&cam), z, spacing);
+            Ok((
+                near_points(&plane(&cam, z)?, stride, &centre, r).len(),
+                stride,
+            ))
+        };
+        let (vga, s_vga) = count(1.0, spacing)?;
+        let (hd, s_hd) = count(2.25, spacing)?; // 1440 x 1080
+        let (hd_all, s_all) = count(2.25, 0.0)?;
+        // VGA's pitch at 0.8 m is 0.84 mm: every pixel; 2.25 times the focal length: every 2nd.
+        assert_eq!((s_vga, s_hd, s_all), (1, 2, 1));
+        let ratio = hd as f64 / vga as f64;
+        assert!(
+            (0.7..1.45).contains(&ratio),
+            "{hd} points at 1080 rows against {vga} at 480"
+        );
+        assert!(hd_all > 3 * vga, "every pixel: {hd_all} against {vga}");
+        Ok(())
+    }
+
+    #[test]
+    fn the_scene_is_read_at_every_pixel_without_a_camera_or_a_depth() {
+        let cam = camera(3.0);
+        assert_eq!(scene_stride(None, 0.8, 0.001), 1);
+        assert_eq!(scene_stride(Some(&cam), 0.0, 0.001), 1);
+        assert_eq!(scene_stride(Some(&cam), f64::NAN, 0.001), 1);
+        assert_eq!(scene_stride(Some(&cam), 1e-12, 0.001), 64, "clamped");
+        assert_eq!(scene_stride(Some(&cam), 0.8, 0.0), 1);
+    }
 }

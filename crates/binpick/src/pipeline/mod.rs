@@ -223,7 +223,6 @@ impl Pipeline {
         let ids = InstanceImage::from_masks(w, h, &masks)?;
         let ranked = rank_by_depth(instance_depths_by(&frame.cloud, &ids, &s.depth_rule())?);
         stages.add_since("choose", t);
-        let scene = frame.finite_points();
         // Poses are scored against what the camera sees: the cell's camera, else the pinhole
         // the organized cloud itself was taken with (none for a cloud from elsewhere).
         let camera = self
@@ -246,7 +245,6 @@ impl Pipeline {
                 camera.as_ref(),
                 &ids,
                 cand,
-                &scene,
                 search,
                 memos.entry(cand.id).or_default(),
                 &mut stages,

@@ -251,6 +251,11 @@ pub struct Checks {
     pub max_scene_points: usize,
     /// Scene points within this distance of the posed model are the target's own, metres.
     pub target_distance: f64,
+    /// The scene checks read the organized cloud every k-th row and column: the largest k
+    /// whose pixel pitch at the target's depth stays within this spacing, metres (0 reads
+    /// every pixel). It keeps `max_scene_points` the same at any resolution, and the checks'
+    /// cost with it.
+    pub scene_spacing: f64,
     /// The jaws must close at least this much beyond the object's width, metres.
     pub width_margin: f64,
     /// Clearance costs nothing beyond this distance, metres.
@@ -268,6 +273,7 @@ impl Default for Checks {
             approach_distance: 0.05,
             max_scene_points: 5,
             target_distance: 0.003,
+            scene_spacing: 0.001,
             width_margin: 0.002,
             clearance_target: 0.02,
             nms_translation: 0.01,

@@ -151,6 +151,18 @@ pub(super) fn check_checks(path: &str, c: &Checks) -> Result<()> {
     }
     positive(path, "checks.approach_distance", c.approach_distance, true)?;
     positive(path, "checks.target_distance", c.target_distance, false)?;
+    positive(path, "checks.scene_spacing", c.scene_spacing, true)?;
+    if c.scene_spacing > c.target_distance {
+        return Err(GraspError::Invalid {
+            path: path.into(),
+            key: "checks.scene_spacing".into(),
+            msg: format!(
+                "{} m is coarser than checks.target_distance ({} m): the target's own points \
+                 would fall between the samples",
+                c.scene_spacing, c.target_distance
+            ),
+        });
+    }
     positive(path, "checks.width_margin", c.width_margin, true)?;
     positive(path, "checks.clearance_target", c.clearance_target, false)?;
     positive(path, "checks.nms_translation", c.nms_translation, true)?;
