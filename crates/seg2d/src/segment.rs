@@ -173,8 +173,13 @@ impl Segmenter for IdImage {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct DepthParams {
-    /// Neighbours join when `|z1 - z2| <= max_jump x z` (relative depth step).
+    /// Neighbours join when `|z1 - z2| <= max_jump x z` (relative depth step) ...
     pub max_jump: f32,
+    /// ... and `<= max_jump_pitches` pixel pitches (`z / f`, with the focal length `f` read
+    /// from the organized cloud itself; 0 turns this bound off). The two agree at `f` = 1000
+    /// pixels (about 640 x 480); at higher resolutions this one is the tighter, so that a part
+    /// lying on another, a sheet's thickness above it, is cut off as it is at VGA.
+    pub max_jump_pitches: f32,
     /// ... and their normals are within this angle, degrees.
     pub max_normal_deg: f32,
     /// Points within this distance of the dominant plane are floor, metres (0 keeps the floor).
@@ -200,6 +205,7 @@ impl Default for DepthParams {
     fn default() -> Self {
         DepthParams {
             max_jump: 0.01,
+            max_jump_pitches: 10.0,
             max_normal_deg: 35.0,
             floor_distance: 0.004,
             floor_min_fraction: 0.25,
@@ -298,7 +304,11 @@ impl Segmenter for DepthSegmenter {
         let (w, h) = (cloud.width, cloud.height);
         let pts = cloud.xyz;
         let keep = off_floor(pts, p, cloud.floor_removed);
-        let roots = region_roots(pts, &keep, w, h, p);
+        let joined = DepthParams {
+            max_jump: jump(pts, w, h, p),
+            ..*p
+        };
+        let roots = region_roots(pts, &keep, w, h, &joined);
         Ok(nearest_first(&roots, &keep, pts, w, h, p))
     }
 }
@@ -326,13 +336,47 @@ impl DepthSegmenter {
             });
         }
         let ok = |v: f32| v.is_finite() && v >= 0.0;
-        if !(ok(p.max_jump) && ok(p.max_normal_deg) && ok(p.floor_distance)) {
+        if !(ok(p.max_jump)
+            && ok(p.max_jump_pitches)
+            && ok(p.max_normal_deg)
+            && ok(p.floor_distance))
+        {
             return Err(Seg2dError::BadInput {
                 op: "depth segmenter",
-                msg: "max_jump, max_normal_deg and floor_distance must be finite and >= 0".into(),
+                msg: "max_jump, max_jump_pitches, max_normal_deg and floor_distance must be \
+                      finite and >= 0"
+                    .into(),
             });
         }
         Ok(cloud)
+    }
+}
+
+/// The focal length, in pixels, of the pinhole camera that took the organized cloud: for
+/// horizontal neighbours `x/z` grows by `1/fx` a pixel, so `fx` is one over the median of those
+/// steps (over 64 rows or so). `None` with fewer than 16 steps or no positive focal length.
+fn cloud_focal(pts: &[[f32; 3]], w: usize, h: usize) -> Option<f32> {
+    let mut steps: Vec<f32> = (0..h)
+        .step_by((h / 64).max(1))
+        .flat_map(|y| pts[y * w..(y + 1) * w].windows(2))
+        .filter(|q| finite(&q[0]) && finite(&q[1]) && q[0][2] > 0.0 && q[1][2] > 0.0)
+        .map(|q| q[1][0] / q[1][2] - q[0][0] / q[0][2])
+        .collect();
+    if steps.len() < 16 {
+        return None;
+    }
+    let mid = steps.len() / 2;
+    let (_, m, _) = steps.select_nth_unstable_by(mid, f32::total_cmp);
+    let f = 1.0 / m.abs();
+    (f.is_finite() && f > 0.0).then_some(f)
+}
+
+/// The relative depth step neighbours may join across: `max_jump`, or `max_jump_pitches`
+/// pixel pitches where that is less (`max_jump_pitches / f`).
+fn jump(pts: &[[f32; 3]], w: usize, h: usize, p: &DepthParams) -> f32 {
+    match cloud_focal(pts, w, h) {
+        Some(f) if p.max_jump_pitches > 0.0 => p.max_jump.min(p.max_jump_pitches / f),
+        _ => p.max_jump,
     }
 }
 
@@ -959,6 +1003,34 @@ mod tests {
             prop_assert!(same(&fast(&pts, &keep, w, h, &p), &want).is_ok(),
                 "{:?}", same(&fast(&pts, &keep, w, h, &p), &want));
         }
+    }
+
+    #[test]
+    fn the_focal_length_is_read_from_the_cloud() {
+        for (f, w, h) in [
+            (952.2f32, 640usize, 480usize),
+            (2142.4, 1920, 1080),
+            (380.9, 320, 240),
+        ] {
+            let (cx, cy) = (w as f32 / 2.0 - 0.5, h as f32 / 2.0 + 3.0);
+            // A tilted plane, so that depth varies along every row.
+            let pts: Vec<[f32; 3]> = (0..w * h)
+                .map(|i| {
+                    let (u, v) = ((i % w) as f32, (i / w) as f32);
+                    let z = 0.8 + 0.0002 * u + 0.0001 * v;
+                    [(u - cx) * z / f, (v - cy) * z / f, z]
+                })
+                .collect();
+            let got = cloud_focal(&pts, w, h).unwrap_or(0.0);
+            assert!((got - f).abs() < 1e-3 * f, "{got} for {f}");
+        }
+        let holes = vec![[f32::NAN; 3]; 64 * 48];
+        assert_eq!(cloud_focal(&holes, 64, 48), None);
+        assert_eq!(
+            cloud_focal(&[[0.0, 0.0, 1.0]; 4], 4, 1),
+            None,
+            "too few steps"
+        );
     }
 
     #[test]

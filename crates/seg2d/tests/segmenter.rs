@@ -343,3 +343,82 @@ fn a_layer_of_flat_parts_is_not_taken_for_a_removed_floor() {
         assert!(best > 0.9, "plate {k}: IoU {best}");
     }
 }
+
+/// A plate lying on another, its top 6 mm nearer, 0.85 m away, seen by a pinhole of focal
+/// length `f` pixels over the same 8 x 6 cm field at any `f`; the floor already removed (NaN).
+/// Returns the points and the image's size.
+fn plate_on_a_plate(f: f64) -> (Vec<[f32; 3]>, usize, usize) {
+    let (w, h) = ((0.08 * f / 0.85) as usize, (0.06 * f / 0.85) as usize);
+    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+    let mut pts = Vec::with_capacity(w * h);
+    for v in 0..h {
+        for u in 0..w {
+            let (rx, ry) = ((u as f64 - cx) / f, (v as f64 - cy) / f);
+            // The upper plate first: it hides the lower one where they overlap.
+            let hit = [
+                (0.844, [0.0, 0.05, -0.01, 0.012]),
+                (0.85, [-0.035, 0.02, -0.02, 0.02]),
+            ]
+            .into_iter()
+            .find(|(z, b)| (b[0]..b[1]).contains(&(rx * z)) && (b[2]..b[3]).contains(&(ry * z)));
+            pts.push(match hit {
+                Some((z, _)) => [(rx * z) as f32, (ry * z) as f32, z as f32],
+                None => [f32::NAN; 3],
+            });
+        }
+    }
+    (pts, w, h)
+}
+
+/// At 1920 x 1080 a relative step of 1 % spans 21 pixel pitches, and a part lying on
+/// another joined it; the step is also bounded in pitches (`max_jump_pitches`, read against the
+/// focal length the cloud itself shows), which leaves VGA as it was.
+#[test]
+fn a_plate_lying_on_another_is_cut_off_at_high_resolution() {
+    let count = |f: f64, pitches: f32| {
+        let (pts, w, h) = plate_on_a_plate(f);
+        let intensity = Image::filled(w, h, 0.0);
+        let mut frame = depth_frame(&intensity, &pts);
+        if let Some(c) = frame.cloud.as_mut() {
+            c.floor_removed = true;
+        }
+        let seg = DepthSegmenter {
+            params: DepthParams {
+                max_jump_pitches: pitches,
+                // The field is a crop of a whole frame: drop what `min_fraction` drops there
+                // (0.1 % of 1920 x 1080 is 2 000 pixels), such as the 3-pixel strip along the
+                // upper plate's edge, whose normals the step tilts.
+                min_pixels: 400,
+                ..DepthParams::default()
+            },
+        };
+        seg.segment(&frame).unwrap().len()
+    };
+    // 1920 x 1080's focal length in the synth cell: 10 pitches are 4.0 mm at 0.85 m.
+    assert_eq!(count(2142.4, 10.0), 2, "the plates apart at 1080p");
+    assert_eq!(
+        count(2142.4, 0.0),
+        1,
+        "without the bound, 1 % of 0.85 m (8.5 mm) joins them"
+    );
+    // VGA's (952 pixels): 10 pitches are 8.9 mm, more than 1 %: the plates join, as before.
+    assert_eq!(count(952.2, 10.0), 1);
+    assert_eq!(count(952.2, 0.0), 1);
+}
+
+#[test]
+fn a_negative_or_nan_pitch_bound_is_refused() {
+    let (pts, w, h) = plate_on_a_plate(952.2);
+    let intensity = Image::filled(w, h, 0.0);
+    let frame = depth_frame(&intensity, &pts);
+    for bad in [-1.0, f32::NAN] {
+        let seg = DepthSegmenter {
+            params: DepthParams {
+                max_jump_pitches: bad,
+                ..DepthParams::default()
+            },
+        };
+        let e = seg.segment(&frame).unwrap_err().to_string();
+        assert!(e.contains("max_jump_pitches"), "{e}");
+    }
+}
