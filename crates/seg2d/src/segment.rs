@@ -335,6 +335,12 @@ impl DepthSegmenter {
                 ),
             });
         }
+        if u32::try_from(w * h).is_err() {
+            return Err(Seg2dError::BadInput {
+                op: "depth segmenter",
+                msg: format!("a {w} x {h} cloud has more pixels than the segmenter indexes (2^32)"),
+            });
+        }
         let ok = |v: f32| v.is_finite() && v >= 0.0;
         if !(ok(p.max_jump)
             && ok(p.max_jump_pitches)
