@@ -324,7 +324,9 @@ impl DepthSegmenter {
             });
         };
         let (w, h) = (cloud.width, cloud.height);
-        if cloud.xyz.len() != w * h || (frame.intensity.width, frame.intensity.height) != (w, h) {
+        if w.checked_mul(h) != Some(cloud.xyz.len())
+            || (frame.intensity.width, frame.intensity.height) != (w, h)
+        {
             return Err(Seg2dError::BadInput {
                 op: "depth segmenter",
                 msg: format!(
